@@ -1,0 +1,31 @@
+"""Frozen constants of the archive format (docs/FORMAT.md). Values here never change meaning;
+a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
+
+FORMAT_VERSION = 1
+READABLE_VERSIONS = (1,)
+
+#: Key of the group attribute holding the archive header.
+HEADER_KEY = "coddyac"
+
+#: Byte streams concatenated, in this order, into the ``streams`` array.
+STREAM_NAMES = ("connectivity", "order", "residuals")
+
+PROFILES = ("default", "paper")
+BASIS_CODECS = ("float64", "float32")
+PREDICTORS = ("parallelogram", "multi-parallelogram")
+
+#: Header fields every version-1 archive has, with their JSON types.
+HEADER_FIELDS = {
+    "format_version": int,
+    "profile": str,
+    "frames": int,
+    "vertices": int,
+    "triangles": int,
+    "basis_size": int,
+    "step": float,
+    "basis_codec": str,
+    "predictor": str,
+    "mean": bool,
+    "streams": dict,
+    "error": dict,
+}

@@ -1,0 +1,212 @@
+"""Writing and reading archives (zarr v3 groups on local disk).
+
+The writer fills a hidden temporary sibling directory and renames it into place at the end, so an
+interrupted run never leaves an archive that opens as complete. Every array carries a CRC32C
+codec; the header attribute carries a CRC32C of its own canonical JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import crc32c
+import numpy as np
+import zarr
+from zarr.codecs import Crc32cCodec
+
+from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
+                      UnsupportedVersionError)
+from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_KEY, PREDICTORS, PROFILES,
+                     READABLE_VERSIONS, STREAM_NAMES)
+
+
+@dataclass
+class ArchiveContents:
+    """Everything an archive holds.
+
+    Attributes
+    ----------
+    header : dict -- the header fields of docs/FORMAT.md (without ``streams`` and ``checksum``,
+        which the writer derives)
+    streams : dict name -> bytes, one per STREAM_NAMES
+    basis : (3F, N) float64 or float32
+    mean : (3F,) float32, or None when the profile stores no mean
+    """
+
+    header: dict
+    streams: dict
+    basis: np.ndarray
+    mean: np.ndarray | None = None
+    path: str | None = field(default=None, compare=False)
+
+
+def _canonical(obj) -> bytes:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
+
+
+def _header_checksum(header: dict) -> str:
+    return f"{crc32c.crc32c(_canonical(header)):08x}"
+
+
+def _array(group, name: str, data: np.ndarray):
+    arr = group.create_array(name, shape=data.shape, dtype=data.dtype, chunks=data.shape,
+                             compressors=[Crc32cCodec()], filters=None, fill_value=0)
+    arr[...] = data
+    return arr
+
+
+def _compact_metadata(root: Path) -> None:
+    """Rewrite every zarr.json without indentation: metadata counts in the archive's rate."""
+    for meta in root.rglob("zarr.json"):
+        doc = json.loads(meta.read_text())
+        meta.write_text(json.dumps(doc, separators=(",", ":")))
+
+
+def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> Path:
+    """Write ``contents`` as an archive directory at ``path``.
+
+    Raises
+    ------
+    OutputExistsError
+        When ``path`` exists and ``overwrite`` is false.
+    """
+    target = Path(path)
+    if target.exists() and not overwrite:
+        raise OutputExistsError(f"{target}: output exists (use --overwrite to replace it)")
+    tmp = target.with_name(f".{target.name}.tmp-{uuid.uuid4().hex[:8]}")
+    try:
+        group = zarr.open_group(str(tmp), mode="w")
+        blob = b"".join(contents.streams[name] for name in STREAM_NAMES)
+        offsets, start = {}, 0
+        for name in STREAM_NAMES:
+            offsets[name] = [start, len(contents.streams[name])]
+            start += len(contents.streams[name])
+        _array(group, "streams", np.frombuffer(blob, dtype=np.uint8))
+        _array(group, "basis", np.ascontiguousarray(contents.basis))
+        if contents.mean is not None:
+            _array(group, "mean", np.ascontiguousarray(contents.mean, dtype=np.float32))
+        header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
+        group.attrs[HEADER_KEY] = dict(header, checksum=_header_checksum(header))
+        _compact_metadata(tmp)
+        if target.exists():
+            shutil.rmtree(target) if target.is_dir() else target.unlink()
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
+    return target
+
+
+def _open_group(path: Path):
+    if not path.exists():
+        raise FormatError(f"{path}: no such archive")
+    if not (path / "zarr.json").is_file():
+        raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
+    try:
+        return zarr.open_group(str(path), mode="r")
+    except Exception as exc:  # zarr raises several types for unreadable metadata
+        raise CorruptArchiveError(f"{path}/zarr.json: unreadable group metadata ({exc})") from None
+
+
+def _read_header(path: Path, group) -> dict:
+    try:
+        raw = group.attrs.get(HEADER_KEY)
+    except Exception as exc:
+        raise CorruptArchiveError(f"{path}/zarr.json: unreadable attributes ({exc})") from None
+    if not isinstance(raw, dict):
+        raise FormatError(f"{path}: not a coddyac archive (no '{HEADER_KEY}' attribute)")
+    header = dict(raw)
+    stored = header.pop("checksum", None)
+    version = header.get("format_version")
+    if isinstance(version, int) and version not in READABLE_VERSIONS:
+        raise UnsupportedVersionError(
+            f"{path}: format version {version} is not supported (this reader knows {list(READABLE_VERSIONS)})")
+    if stored != _header_checksum(header):
+        raise CorruptArchiveError(f"{path}/zarr.json: header checksum mismatch")
+    for key, kind in HEADER_FIELDS.items():
+        value = header.get(key)
+        ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
+        if not ok or isinstance(value, bool) and kind is not bool:
+            raise FormatError(f"{path}: header field '{key}' is missing or not a {kind.__name__}")
+    if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS \
+            or header["predictor"] not in PREDICTORS:
+        raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")
+    return header
+
+
+def _read_array(path: Path, group, name: str) -> np.ndarray:
+    try:
+        arr = group[name]
+    except KeyError:
+        raise IncompleteArchiveError(f"{path}: array '{name}' is missing") from None
+    except Exception as exc:
+        raise CorruptArchiveError(f"{path}/{name}/zarr.json: unreadable array metadata ({exc})") from None
+    try:
+        if arr.nchunks_initialized != arr.nchunks:
+            raise IncompleteArchiveError(f"{path}: array '{name}' has missing chunks")
+        return arr[...]
+    except IncompleteArchiveError:
+        raise
+    except Exception as exc:
+        raise CorruptArchiveError(f"{path}: array '{name}' is corrupt ({exc})") from None
+
+
+def read_archive(path) -> ArchiveContents:
+    """Read and check an archive (every checksum, every part present).
+
+    Raises
+    ------
+    FormatError and its subclasses, naming the part at fault.
+    """
+    root = Path(path)
+    group = _open_group(root)
+    header = _read_header(root, group)
+    blob = _read_array(root, group, "streams")
+    if blob.dtype != np.uint8 or blob.ndim != 1:
+        raise FormatError(f"{root}: array 'streams' must be 1-D uint8")
+    blob = blob.tobytes()
+    streams = {}
+    for name in STREAM_NAMES:
+        span = header["streams"].get(name)
+        if not (isinstance(span, list) and len(span) == 2 and all(isinstance(v, int) and v >= 0 for v in span)
+                and span[0] + span[1] <= len(blob)):
+            raise FormatError(f"{root}: header field 'streams.{name}' does not fit the streams array")
+        streams[name] = blob[span[0]:span[0] + span[1]]
+    basis = _read_array(root, group, "basis")
+    frames, n = header["frames"], header["basis_size"]
+    if basis.shape != (3 * frames, n) or basis.dtype != np.dtype(header["basis_codec"]):
+        raise FormatError(f"{root}: array 'basis' has shape {basis.shape} {basis.dtype}, "
+                          f"expected ({3 * frames}, {n}) {header['basis_codec']}")
+    mean = None
+    if header["mean"]:
+        mean = _read_array(root, group, "mean")
+        if mean.shape != (3 * frames,) or mean.dtype != np.float32:
+            raise FormatError(f"{root}: array 'mean' has shape {mean.shape} {mean.dtype}, "
+                              f"expected ({3 * frames},) float32")
+    header = {k: v for k, v in header.items() if k != "streams"}
+    return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root))
+
+
+def stored_bits(path) -> dict:
+    """Bits on disk of each part: basis, mean, residuals, connectivity, order and other
+    (metadata, checksums), and the total. Stream parts count their payload bytes."""
+    root = Path(path)
+    total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    group = _open_group(root)
+    header = _read_header(root, group)
+
+    def chunk_payload(name):
+        arr = group[name] if name in group else None
+        return 0 if arr is None else int(arr.nbytes)
+
+    parts = {name: 8 * header["streams"][name][1] for name in STREAM_NAMES}
+    parts["basis"] = 8 * chunk_payload("basis")
+    parts["mean"] = 8 * chunk_payload("mean") if header["mean"] else 0
+    parts["other"] = 8 * total - sum(parts.values())
+    parts["total"] = 8 * total
+    return parts

@@ -1,0 +1,33 @@
+"""One error tree for the whole library.
+
+Everything the library raises on purpose derives from :class:`CoddyacError`, so a caller
+(and the command line) can catch one class and print a one-line message.
+"""
+
+
+class CoddyacError(Exception):
+    """Base class of every error raised on purpose by coddyac_batch."""
+
+
+class InputError(CoddyacError):
+    """The input animation is missing, unreadable or invalid (names file, frame, vertex or field)."""
+
+
+class OutputExistsError(CoddyacError):
+    """The output path exists and overwriting was not asked for."""
+
+
+class FormatError(CoddyacError):
+    """An archive does not follow docs/FORMAT.md (names the part at fault)."""
+
+
+class CorruptArchiveError(FormatError):
+    """An archive's bytes fail a checksum or a stream does not decode (names the part at fault)."""
+
+
+class IncompleteArchiveError(FormatError):
+    """An archive lacks a part, or was never marked complete."""
+
+
+class UnsupportedVersionError(FormatError):
+    """An archive's format version is newer or unknown to this reader."""

@@ -1,0 +1,109 @@
+"""Choosing the basis size N and the step q for a target KG error.
+
+Two facts make the error known before anything is coded:
+
+* truncation: the discarded eigenvalues of the Gram matrix sum to ``||A - A_N||_F^2``;
+* quantization: the prediction runs on integers, so every decoded coefficient is exactly
+  ``q * round(c / q)`` whatever the predictor, and its error ``c - q round(c / q)`` lies in the
+  span of the (orthonormal) basis, orthogonal to the truncation error.
+
+So ``||A - A'||^2 = truncation(N) + sum (c - q round(c / q))^2`` can be evaluated for any (N, q)
+from the coefficients alone, and the rate can be measured by coding the residuals for real.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+import numpy as np
+
+
+def quantization_error(coefficients: np.ndarray, step: float) -> float:
+    """``sum (c - q round(c / q))^2`` over a (V, N) coefficient array."""
+    c = np.asarray(coefficients, dtype=np.float64)
+    return float(np.sum((c - step * np.round(c / step)) ** 2))
+
+
+def step_for_budget(coefficients: np.ndarray, budget: float, iterations: int = 14) -> float:
+    """Largest step (to within a few percent) whose quantization error stays within ``budget``.
+
+    Parameters
+    ----------
+    coefficients : (V, N) float64
+    budget : float, squared error allowed for quantization (> 0)
+    """
+    if not budget > 0:
+        raise ValueError(f"quantization budget must be positive, got {budget}")
+    count = max(coefficients.size, 1)
+    # The uniform-noise model q^2 / 12 per value overestimates the error of small coefficients,
+    # so its step is (almost always) feasible: start there and grow.
+    lo = math.sqrt(12.0 * budget / count)
+    if quantization_error(coefficients, lo) > budget:
+        hi = lo
+        while quantization_error(coefficients, lo) > budget and lo > 1e-300:
+            hi, lo = lo, lo / 2
+    else:
+        hi = lo * 1.5
+        grow = 0
+        while quantization_error(coefficients, hi) <= budget and grow < 60:
+            lo, hi = hi, hi * 1.5
+            grow += 1
+    for _ in range(iterations):
+        mid = math.sqrt(lo * hi)
+        if quantization_error(coefficients, mid) <= budget:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, budget: float,
+                          measure_bits: Callable[[int, float], int], basis_size: int | None = None,
+                          step: float | None = None, patience: int = 4) -> tuple[int, float]:
+    """N and q meeting ``truncation(N) + quantization(N, q) <= budget`` with the fewest bits.
+
+    Parameters
+    ----------
+    eigenvalues : (3F,) descending eigenvalues of the Gram matrix that was decomposed
+    coefficients : (V, N_max) float64 projections onto the first N_max eigenvectors
+    budget : float, allowed squared error ``(kg / 100)^2 * ||A - E(A)||^2``
+    measure_bits : callable (N, q) -> bits of the archive parts that depend on them
+    basis_size, step : fixed by the user, or None to choose
+    patience : stop growing N after this many sizes without improvement
+
+    Returns
+    -------
+    (N, q)
+    """
+    n_max = coefficients.shape[1]
+    tails = np.concatenate([np.cumsum(eigenvalues[::-1])[::-1], [0.0]])
+    truncation = lambda n: float(tails[n]) if n < len(tails) else 0.0  # noqa: E731
+    if basis_size is not None and step is not None:
+        return basis_size, step
+    if basis_size is not None:
+        n = min(basis_size, n_max)
+        room = budget - truncation(n)
+        # An N too small for the target still gets a step: one that adds 5% to its truncation error.
+        room = room if room > 0 else 0.05 * max(truncation(n), 1e-300)
+        return basis_size, step_for_budget(coefficients[:, :n], room)
+    candidates = [n for n in range(1, n_max + 1) if truncation(n) < budget]
+    if not candidates:
+        candidates = [n_max]
+    best = None
+    stale = 0
+    for n in candidates:
+        if step is not None:
+            if truncation(n) + quantization_error(coefficients[:, :n], step) > budget and n != candidates[-1]:
+                continue
+            q = step
+        else:
+            q = step_for_budget(coefficients[:, :n], budget - truncation(n))
+        bits = measure_bits(n, q)
+        if best is None or bits < best[0]:
+            best, stale = (bits, n, q), 0
+        else:
+            stale += 1
+            if stale >= patience:
+                break
+    return best[1], best[2]

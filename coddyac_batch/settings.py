@@ -1,0 +1,65 @@
+"""Compression settings and the two profiles."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Profile:
+    """What a profile fixes about the method.
+
+    Attributes
+    ----------
+    name : str
+    subtract_mean : bool -- centre the trajectories on the mean trajectory before the PCA
+    basis_codec : str -- how the basis is stored ("float64" or "float32")
+    predictor : str -- "parallelogram" (one per new vertex, the paper) or "multi-parallelogram"
+    """
+
+    name: str
+    subtract_mean: bool
+    basis_codec: str
+    predictor: str
+
+
+PROFILES = {
+    # Exactly the paper: no mean subtraction, 64-bit basis, one parallelogram per C operation.
+    "paper": Profile("paper", subtract_mean=False, basis_codec="float64", predictor="parallelogram"),
+    # Measurably better at equal error: centred PCA, 32-bit basis with refitted coefficients,
+    # the average of every available parallelogram.
+    "default": Profile("default", subtract_mean=True, basis_codec="float32",
+                       predictor="multi-parallelogram"),
+}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What the user asked for.
+
+    Attributes
+    ----------
+    profile : str
+    target_kg : float -- upper bound on the achieved KG error when basis/step are chosen
+    basis_size : int | None -- N, or None to choose it
+    step : float | None -- quantization step q in coordinate units, or None to choose it
+    chunk_vertices : int -- vertices per chunk of the Gram reduction and the projection
+    """
+
+    profile: str = "default"
+    target_kg: float = 0.5
+    basis_size: int | None = None
+    step: float | None = None
+    chunk_vertices: int = 65536
+
+    def __post_init__(self):
+        if self.profile not in PROFILES:
+            raise ValueError(f"unknown profile {self.profile!r} (choose from {sorted(PROFILES)})")
+        if not (self.target_kg > 0):
+            raise ValueError(f"target KG must be positive, got {self.target_kg}")
+        if self.basis_size is not None and self.basis_size < 1:
+            raise ValueError(f"basis size must be at least 1, got {self.basis_size}")
+        if self.step is not None and not (self.step > 0):
+            raise ValueError(f"step must be positive, got {self.step}")
+        if self.chunk_vertices < 1:
+            raise ValueError(f"chunk_vertices must be at least 1, got {self.chunk_vertices}")

@@ -1,0 +1,88 @@
+import json
+import os
+
+import numpy as np
+import pytest
+
+from coddyac_batch.archive import ArchiveContents, read_archive, stored_bits, write_archive
+from coddyac_batch.errors import (CorruptArchiveError, FormatError, IncompleteArchiveError,
+                                  OutputExistsError, UnsupportedVersionError)
+
+
+def _contents():
+    header = {"profile": "default", "frames": 2, "vertices": 3, "triangles": 1, "basis_size": 2,
+              "step": 0.5, "basis_codec": "float32", "predictor": "multi-parallelogram",
+              "mean": True, "error": {"kg": 0.1, "mse": 0.01, "max_error": 0.2}}
+    streams = {"connectivity": b"\x01\x02\x03", "order": b"", "residuals": b"\xff" * 10}
+    basis = np.arange(12, dtype=np.float32).reshape(6, 2)
+    return ArchiveContents(header=header, streams=streams, basis=basis, mean=np.ones(6, np.float32))
+
+
+def test_round_trip_and_sizes(tmp_path):
+    path = write_archive(tmp_path / "a.zarr", _contents())
+    back = read_archive(path)
+    assert back.streams == _contents().streams
+    assert np.array_equal(back.basis, _contents().basis)
+    assert back.header["format_version"] == 1
+    bits = stored_bits(path)
+    total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    assert bits["total"] == 8 * total
+    assert bits["residuals"] == 80 and bits["connectivity"] == 24 and bits["basis"] == 12 * 4 * 8
+    assert sum(bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")) == bits["total"]
+    # plain zarr sees the arrays and the header
+    import zarr
+    g = zarr.open_group(str(path), mode="r")
+    assert set(g.array_keys()) == {"streams", "basis", "mean"}
+    assert g.attrs["coddyac"]["format_version"] == 1
+
+
+def test_existing_output_is_refused_and_no_temp_is_left(tmp_path):
+    path = write_archive(tmp_path / "a.zarr", _contents())
+    with pytest.raises(OutputExistsError):
+        write_archive(path, _contents())
+    write_archive(path, _contents(), overwrite=True)
+    assert sorted(os.listdir(tmp_path)) == ["a.zarr"]
+
+
+def _flip(path, offset):
+    data = bytearray(path.read_bytes())
+    data[offset % len(data)] ^= 0x10
+    path.write_bytes(bytes(data))
+
+
+def test_corrupt_chunk_names_the_array(tmp_path):
+    path = write_archive(tmp_path / "a.zarr", _contents())
+    _flip(path / "streams" / "c" / "0", 2)
+    with pytest.raises(CorruptArchiveError, match="streams"):
+        read_archive(path)
+
+
+def test_missing_chunk_or_array_is_incomplete(tmp_path):
+    path = write_archive(tmp_path / "a.zarr", _contents())
+    os.remove(path / "basis" / "c" / "0" / "0")
+    with pytest.raises(IncompleteArchiveError, match="basis"):
+        read_archive(path)
+    path = write_archive(tmp_path / "b.zarr", _contents())
+    import shutil
+    shutil.rmtree(path / "mean")
+    with pytest.raises(IncompleteArchiveError, match="mean"):
+        read_archive(path)
+
+
+def test_header_tampering_and_versions(tmp_path):
+    path = write_archive(tmp_path / "a.zarr", _contents())
+    meta = path / "zarr.json"
+    doc = json.loads(meta.read_text())
+    doc["attributes"]["coddyac"]["frames"] = 3
+    meta.write_text(json.dumps(doc))
+    with pytest.raises(CorruptArchiveError, match="checksum"):
+        read_archive(path)
+    doc["attributes"]["coddyac"]["format_version"] = 99
+    meta.write_text(json.dumps(doc))
+    with pytest.raises(UnsupportedVersionError, match="99"):
+        read_archive(path)
+    with pytest.raises(FormatError, match="no such archive"):
+        read_archive(tmp_path / "missing.zarr")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(FormatError, match="not a coddyac archive"):
+        read_archive(tmp_path / "empty")

@@ -1,0 +1,91 @@
+import numpy as np
+import pytest
+from hypothesis import given, strategies as st
+
+from coddyac_batch.predict import (PredictionPlan, coding_slots, coefficients_from_residuals,
+                                   multi_parallelogram_plan, residuals_from_coefficients,
+                                   single_parallelogram_plan)
+from coddyac_batch.predict import _reference
+
+
+@st.composite
+def plans(draw):
+    m = draw(st.integers(0, 25))
+    ptr, refs, weights = [0], [], []
+    for s in range(m):
+        k = draw(st.integers(0, min(s, 6)))
+        refs += draw(st.lists(st.integers(0, s - 1), min_size=k, max_size=k)) if s else []
+        weights += draw(st.lists(st.integers(-3, 3), min_size=k, max_size=k))
+        ptr.append(len(refs))
+    den = draw(st.lists(st.integers(1, 7), min_size=m, max_size=m))
+    return PredictionPlan(np.array(ptr, np.int64), np.array(refs, np.int64),
+                          np.array(weights, np.int64), np.array(den, np.int64))
+
+
+@given(plans(), st.integers(1, 5), st.data())
+def test_kernels_match_reference_and_invert(plan, n, data):
+    m = plan.n_coded
+    q = np.array(data.draw(st.lists(st.lists(st.integers(-2**30, 2**30), min_size=n, max_size=n),
+                                    min_size=m, max_size=m)), dtype=np.int64).reshape(m, n)
+    r = residuals_from_coefficients(q, plan)
+    assert r.tolist() == _reference.residuals(q.tolist(), plan)
+    back = coefficients_from_residuals(r, plan)
+    assert np.array_equal(back, q)
+    assert back.tolist() == _reference.reconstruct(r.tolist(), plan)
+
+
+def test_rounding_of_negative_averages_is_floor_of_half_up():
+    plan = PredictionPlan(np.array([0, 0, 1], np.int64), np.array([0], np.int64),
+                          np.array([1], np.int64), np.array([1, 2], np.int64))
+    q = np.array([[-3], [0]], dtype=np.int64)
+    # prediction of row 1 = floor((-3 + 1) / 2) = -1
+    assert residuals_from_coefficients(q, plan)[1, 0] == 1
+
+
+def test_plan_referring_forward_is_rejected():
+    plan = PredictionPlan(np.array([0, 1], np.int64), np.array([0], np.int64),
+                          np.array([1], np.int64), np.array([1], np.int64))
+    with pytest.raises(ValueError, match="not yet decoded"):
+        residuals_from_coefficients(np.zeros((1, 2), np.int64), plan)
+
+
+def test_coding_slots_code_each_original_once_and_skip_dummies():
+    d2o = np.array([2, 0, -1, 2, 1], dtype=np.int64)
+    slot_of_decoded, original_of_slot = coding_slots(d2o, 3)
+    assert original_of_slot.tolist() == [2, 0, 1]
+    assert slot_of_decoded.tolist() == [0, 1, -1, 0, 2]
+    with pytest.raises(ValueError):
+        coding_slots(np.array([0, 0]), 2)
+
+
+def _strip(n):
+    """A triangle strip 0-1-2-3-... decoded in order: vertex k's C gate is (k-2, k-1)."""
+    faces = np.array([[k, k + 1, k + 2] if k % 2 == 0 else [k + 1, k, k + 2] for k in range(n - 2)])
+    triples = np.full((n, 3), -1)
+    triples[1] = [0, -1, -1]
+    triples[2] = [0, 1, -1]
+    for k in range(3, n):
+        triples[k] = [k - 2, k - 1, k - 3]
+    return faces, triples
+
+
+def test_single_parallelogram_is_a_plus_b_minus_o():
+    faces, triples = _strip(6)
+    slots, _ = coding_slots(np.arange(6), 6)
+    plan = single_parallelogram_plan(triples, slots, 6)
+    q = np.arange(6, dtype=np.int64)[:, None] * 10
+    r = residuals_from_coefficients(q, plan)
+    # a + b - o on a linear ramp is exact from vertex 3 on.
+    assert r[3:, 0].tolist() == [0, 0, 0]
+    assert r[:3, 0].tolist() == [0, 10, 15]  # 0 from nothing, 10 - 0, 20 - (0 + 10) / 2
+
+
+def test_multi_parallelogram_uses_every_available_parallelogram():
+    # Vertex 4 closes a fan around vertex 0 where two parallelograms are available.
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]])
+    triples = np.array([[-1, -1, -1], [0, -1, -1], [0, 1, -1], [0, 2, 1], [0, 3, 2]])
+    slots, _ = coding_slots(np.arange(5), 5)
+    plan = multi_parallelogram_plan(faces, triples, slots, 5)
+    terms = plan.ptr[4 + 1] - plan.ptr[4]
+    assert plan.den[4] == terms // 3 >= 2
+    assert set(plan.refs[plan.ptr[4]:plan.ptr[5]]) <= {0, 1, 2, 3}

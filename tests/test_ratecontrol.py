@@ -1,0 +1,43 @@
+import numpy as np
+from hypothesis import given, strategies as st
+
+from coddyac_batch.ratecontrol import choose_basis_and_step, quantization_error, step_for_budget
+
+
+@given(st.integers(0, 2**32 - 1), st.floats(1e-6, 10.0))
+def test_step_for_budget_is_feasible_and_nearly_maximal(seed, budget_scale):
+    rng = np.random.default_rng(seed)
+    coeffs = rng.laplace(scale=rng.uniform(0.1, 5.0), size=(200, 4))
+    budget = budget_scale * coeffs.size * 1e-3
+    q = step_for_budget(coeffs, budget)
+    assert quantization_error(coeffs, q) <= budget
+    # 10% coarser breaks the budget or is irrelevant (error saturates at the data's energy)
+    assert quantization_error(coeffs, 1.25 * q) > budget or quantization_error(coeffs, 1e9) <= budget
+
+
+def test_choice_respects_the_error_budget_and_prefers_fewer_bits():
+    rng = np.random.default_rng(3)
+    eigenvalues = np.array([100.0, 30.0, 5.0, 1.0, 0.2, 0.05])
+    coeffs = rng.normal(size=(500, 6)) * np.sqrt(eigenvalues / 500)
+    budget = 1.5
+    seen = []
+
+    def bits(n, q):
+        seen.append((n, q))
+        # more coefficients cost more, coarser steps cost less
+        return int(n * 500 * max(0.0, np.log2(1 + 1 / q)) + 1000 * n)
+
+    n, q = choose_basis_and_step(eigenvalues, coeffs, budget, bits)
+    tail = eigenvalues[n:].sum()
+    assert tail + quantization_error(coeffs[:, :n], q) <= budget
+    tried = list(seen)
+    assert bits(n, q) == min(bits(m, p) for m, p in tried)
+    assert all(eigenvalues[m:].sum() < budget for m, _ in tried)
+
+
+def test_user_fixed_values_are_kept():
+    eig = np.array([4.0, 1.0, 0.5])
+    coeffs = np.ones((10, 3))
+    assert choose_basis_and_step(eig, coeffs, 1.0, lambda n, q: 0, basis_size=2, step=0.25) == (2, 0.25)
+    n, q = choose_basis_and_step(eig, coeffs, 1.0, lambda n, q: 0, basis_size=1)
+    assert n == 1 and q > 0  # N too small for the budget: still a usable step
