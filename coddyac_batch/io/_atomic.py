@@ -1,0 +1,138 @@
+"""Write-to-temporary-then-rename helpers shared by the writers.
+
+An output is only ever seen under its final name once it is complete: files and directories are
+built under a hidden temporary sibling name (``.NAME.XXXX.tmp``, same directory, hence same file
+system, so the rename is atomic) and renamed into place at the end.  A write that fails or is
+interrupted removes its temporary; one killed outright leaves only a hidden ``*.tmp`` entry, which
+no reader takes for an output.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+from coddyac_batch.errors import OutputExistsError
+
+__all__ = ["atomic_file", "atomic_directory"]
+
+
+def _prepare(path: Path, overwrite: bool) -> None:
+    if os.path.lexists(path) and not overwrite:
+        raise OutputExistsError(f"{path}: output exists (pass overwrite=True to replace it)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+
+
+def _temporary_name(path: Path, suffix: str) -> Path:
+    return path.parent / f".{path.name}.{secrets.token_hex(6)}{suffix}"
+
+
+def _make_temporary_file(path: Path) -> tuple[int, Path]:
+    # Not tempfile.mkstemp: its 0o600 mode would be kept by the renamed output; os.open with
+    # 0o666 gives the permissions of an ordinary new file (the umask applies).
+    while True:
+        tmp = _temporary_name(path, ".tmp")
+        try:
+            return os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666), tmp
+        except FileExistsError:
+            continue
+
+
+def _make_temporary_directory(path: Path, suffix: str) -> Path:
+    # Not tempfile.mkdtemp, for the same reason (0o700).
+    while True:
+        tmp = _temporary_name(path, suffix)
+        try:
+            os.mkdir(tmp, 0o777)
+            return tmp
+        except FileExistsError:
+            continue
+
+
+def _fsync_dir(directory: Path) -> None:
+    # Makes the rename durable; not every platform / file system allows opening a directory.
+    try:
+        fd = os.open(directory, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_file(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator:
+    """Open a temporary binary file that becomes ``path`` when the block ends without error.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false (checked before anything is written).
+    """
+    path = Path(path)
+    _prepare(path, overwrite)
+    if os.path.isdir(path):
+        raise OutputExistsError(f"{path}: output exists and is a directory, not a file")
+    fd, tmp = _make_temporary_file(path)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+        if not overwrite and os.path.lexists(path):
+            raise OutputExistsError(f"{path}: output appeared while it was being written")
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
+    _fsync_dir(path.parent)
+
+
+@contextlib.contextmanager
+def atomic_directory(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
+    """Yield a temporary directory that becomes ``path`` when the block ends without error.
+
+    With ``overwrite``, an existing ``path`` is renamed aside just before the new directory is
+    renamed in, and deleted after: ``path`` is the old output, briefly absent, or the new one,
+    never a partial one. Should the second rename fail, the old output is put back.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false (checked before anything is written).
+    """
+    path = Path(path)
+    _prepare(path, overwrite)
+    tmp = _make_temporary_directory(path, ".tmp")
+    try:
+        yield tmp
+        old = None
+        if os.path.lexists(path):
+            if not overwrite:
+                raise OutputExistsError(f"{path}: output appeared while it was being written")
+            old = _temporary_name(path, ".old")
+            os.rename(path, old)
+        try:
+            os.rename(tmp, path)
+        except BaseException:
+            if old is not None:
+                os.rename(old, path)
+            raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    _fsync_dir(path.parent)
+    if old is not None:
+        if old.is_dir() and not old.is_symlink():
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                old.unlink()

@@ -1,0 +1,315 @@
+"""Animations as a directory of mesh files, one OBJ or PLY file per frame.
+
+Reading goes through trimesh with ``process=False, maintain_order=True`` (and no texture fixing),
+which keeps every vertex in file order: trimesh's defaults merge duplicate vertices, drop
+unreferenced ones and split OBJ vertices at texture seams, which would break the frame-to-frame
+vertex correspondence.  Frames are taken in natural order (``frame_2`` before ``frame_10``); hidden
+files (``.name``) and files with other extensions are ignored.
+
+Writing does not go through trimesh: the writers here emit exactly the given vertices (in order,
+unreferenced ones included) and faces (degenerate and duplicate ones included), OBJ coordinates with
+9 significant digits (enough for every float32 to read back bit-exactly) and PLY as binary
+little-endian float32 / int32.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+import numpy as np
+
+from coddyac_batch.errors import InputError, OutputExistsError
+from coddyac_batch.io._atomic import atomic_directory
+from coddyac_batch.io.animation import Animation
+from coddyac_batch.validate import (
+    _one_line,
+    validate_compatible_frames,
+    validate_faces,
+    validate_vertices,
+)
+
+__all__ = [
+    "FRAME_FORMATS",
+    "frame_file_names",
+    "list_frame_files",
+    "natural_sort_key",
+    "read_frames",
+    "write_frames",
+]
+
+#: Frame file formats, by lower-case extension without the dot.
+FRAME_FORMATS = ("obj", "ply")
+
+_DIGITS = re.compile(r"(\d+)")
+
+
+def natural_sort_key(name: str) -> tuple:
+    """Sort key putting ``frame_2`` before ``frame_10`` (digit runs compare as numbers).
+
+    Ties between names that differ only in zero padding (``f01``/``f1``) or case are broken by the
+    name itself, so the order is total and reproducible.
+    """
+    # re.split with one capture group alternates text, digits, text, ...: slot types always match.
+    parts = _DIGITS.split(name)
+    key = tuple(int(p) if i % 2 else p.casefold() for i, p in enumerate(parts))
+    return key, name
+
+
+def list_frame_files(directory: str | os.PathLike) -> tuple[list[Path], str]:
+    """List the frame files of a directory in natural order.
+
+    Parameters
+    ----------
+    directory : str or path-like
+
+    Returns
+    -------
+    files : list of Path
+        The ``.obj`` or ``.ply`` files (extension case-insensitive), naturally sorted.
+    fmt : str
+        ``"obj"`` or ``"ply"``.
+
+    Raises
+    ------
+    InputError
+        Not a directory, unreadable, no frame files, or a mix of OBJ and PLY files.
+    """
+    source = os.fspath(directory)
+    try:
+        with os.scandir(source) as it:
+            entries = list(it)
+    except FileNotFoundError:
+        raise InputError(f"{source}: no such directory") from None
+    except NotADirectoryError:
+        raise InputError(f"{source}: not a directory") from None
+    except OSError as exc:
+        raise InputError(f"{source}: cannot list: {_one_line(exc.strerror or exc)}") from None
+    by_fmt: dict[str, list[str]] = {fmt: [] for fmt in FRAME_FORMATS}
+    for entry in entries:
+        if entry.name.startswith("."):
+            continue
+        ext = os.path.splitext(entry.name)[1][1:].lower()
+        if ext in by_fmt and entry.is_file():
+            by_fmt[ext].append(entry.name)
+    present = [fmt for fmt in FRAME_FORMATS if by_fmt[fmt]]
+    if not present:
+        raise InputError(f"{source}: contains no .obj or .ply frame files")
+    if len(present) > 1:
+        counts = ", ".join(f"{len(by_fmt[fmt])} .{fmt}" for fmt in present)
+        raise InputError(f"{source}: mixes frame formats ({counts} files); use one format")
+    fmt = present[0]
+    names = sorted(by_fmt[fmt], key=natural_sort_key)
+    return [Path(source) / n for n in names], fmt
+
+
+def _load_frame(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
+    """One frame file as (vertices (V, 3) float64, faces (T, 3) int64)."""
+    import trimesh  # deferred: importing trimesh costs ~0.5 s and most commands never need it
+
+    kwargs = {"process": False, "maintain_order": True}
+    if fmt == "ply":
+        kwargs["fix_texture"] = False  # would split vertices along texture seams
+    try:
+        scene = trimesh.load_scene(os.fspath(path), file_type=fmt, **kwargs)
+    except Exception as exc:  # noqa: BLE001 - trimesh raises anything from its parsers
+        raise InputError(
+            f"{path}: cannot read {fmt.upper()} frame: {type(exc).__name__}: {_one_line(exc)}"
+        ) from None
+    geometries = list(scene.geometry.values())
+    if not geometries:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
+    if len(geometries) > 1:
+        raise InputError(
+            f"{path}: holds {len(geometries)} separate meshes (OBJ objects, groups or materials); "
+            "expected one mesh per frame file"
+        )
+    (geometry,) = geometries
+    if isinstance(geometry, trimesh.Trimesh):
+        return np.asarray(geometry.vertices), np.asarray(geometry.faces, dtype=np.int64)
+    if isinstance(geometry, trimesh.PointCloud):
+        return np.asarray(geometry.vertices), np.zeros((0, 3), dtype=np.int64)
+    raise InputError(f"{path}: holds a {type(geometry).__name__}, not a triangle mesh")
+
+
+def _store(vertices: np.ndarray, frame: int, values: np.ndarray) -> None:
+    # A coordinate beyond float32's range becomes inf here and is reported by validate_vertices.
+    with np.errstate(over="ignore", invalid="ignore"):
+        vertices[frame] = values
+
+
+def read_frames(directory: str | os.PathLike) -> Animation:
+    """Read an animation stored as one OBJ or PLY file per frame.
+
+    Parameters
+    ----------
+    directory : str or path-like
+        Directory of ``.obj`` or ``.ply`` files (not both), taken in natural order. Files are only
+        read, never modified.
+
+    Returns
+    -------
+    Animation
+        ``vertices`` (F, V, 3) float32 in file order (no vertex merged or dropped), ``faces``
+        (T, 3) int64 of the first frame, ``source`` the directory.
+
+    Raises
+    ------
+    InputError
+        No frame files, an unreadable file, a file with several meshes, a frame whose vertex
+        count or faces differ from the first frame's (naming that frame's file and how it
+        differs), or any failure of the checks of :mod:`coddyac_batch.validate` (naming the
+        frame's file).
+    """
+    source = os.fspath(directory)
+    files, fmt = list_frame_files(source)
+    first_vertices, faces = _load_frame(files[0], fmt)
+    if first_vertices.shape[0] == 0:
+        raise InputError(f"{files[0]}: frame 0 has no vertices (empty mesh)")
+    faces = validate_faces(faces, first_vertices.shape[0], os.fspath(files[0]))
+    names = [os.fspath(f) for f in files]
+    vertices = np.empty((len(files), first_vertices.shape[0], 3), dtype=np.float32)
+    _store(vertices, 0, first_vertices)
+    for i in range(1, len(files)):
+        frame_vertices, frame_faces = _load_frame(files[i], fmt)
+        validate_compatible_frames(
+            first_vertices.shape[0],
+            faces,
+            frame_vertices.shape[0],
+            frame_faces,
+            source=names[i],
+            frame=i,
+            reference=names[0],
+        )
+        _store(vertices, i, frame_vertices)
+    vertices = validate_vertices(vertices, source, frame_names=names)
+    return Animation(vertices, faces, source)
+
+
+def frame_file_names(n_frames: int, fmt: str) -> list[str]:
+    """Names :func:`write_frames` gives: ``frame_00000.obj``, ``frame_00001.obj``, ..."""
+    return [f"frame_{i:05d}.{fmt}" for i in range(n_frames)]
+
+
+def _obj_face_text(faces: np.ndarray) -> str:
+    # Same for every frame: built once.
+    one_based = (faces + 1).ravel().tolist()
+    return ("f %d %d %d\n" * faces.shape[0]) % tuple(one_based)
+
+
+def _obj_bytes(vertices: np.ndarray, face_text: str) -> bytes:
+    # '%.9g' of the float32 value: 9 significant digits identify every float32, and the decimal is
+    # so much closer to it than to the float32 rounding midpoint that reading it as float64 first
+    # (as trimesh does) and rounding to float32 still gives the same bits.
+    coords = vertices.astype(np.float64).ravel().tolist()
+    return (("v %.9g %.9g %.9g\n" * vertices.shape[0]) % tuple(coords) + face_text).encode("ascii")
+
+
+def _ply_header(n_vertices: int, n_faces: int) -> bytes:
+    return (
+        "ply\n"
+        "format binary_little_endian 1.0\n"
+        "comment coddyac-batch frame\n"
+        f"element vertex {n_vertices}\n"
+        "property float x\nproperty float y\nproperty float z\n"
+        f"element face {n_faces}\n"
+        "property list uchar int vertex_indices\n"
+        "end_header\n"
+    ).encode("ascii")
+
+
+def _ply_face_bytes(faces: np.ndarray) -> bytes:
+    rows = np.empty(faces.shape[0], dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    rows["n"] = 3
+    rows["i"] = faces
+    return rows.tobytes()
+
+
+_REPLACEABLE = {*FRAME_FORMATS, "mtl"}
+
+
+def _check_replaceable(directory: Path) -> None:
+    # overwrite=True replaces the whole directory: only do that to one that holds nothing but
+    # frame files, so that a mistyped output path cannot delete unrelated data.
+    if directory.is_symlink() or not directory.is_dir():
+        return
+    with os.scandir(directory) as entries:
+        for entry in entries:
+            ext = os.path.splitext(entry.name)[1][1:].lower()
+            if not (entry.is_file(follow_symlinks=False) and ext in _REPLACEABLE):
+                raise OutputExistsError(
+                    f"{directory}: output exists and holds {entry.name!r}, which is not a frame "
+                    "file; not replacing it (remove it yourself or choose another output)"
+                )
+
+
+def write_frames(
+    directory: str | os.PathLike,
+    animation: Animation,
+    fmt: str = "obj",
+    *,
+    overwrite: bool = False,
+) -> list[str]:
+    """Write an animation as a directory of OBJ or PLY files, one per frame.
+
+    Files are named ``frame_00000.<fmt>``, ``frame_00001.<fmt>``, ... (more digits past 99999
+    frames; :func:`read_frames` sorts them naturally). Vertex order and faces are kept exactly,
+    unreferenced vertices and degenerate faces included; float32 coordinates read back
+    bit-exactly in both formats. The frames are written into a hidden temporary sibling directory
+    that is renamed to ``directory`` at the end, so a failed write never leaves a complete-looking
+    output.
+
+    Parameters
+    ----------
+    directory : str or path-like
+        Output directory; missing parents are created.
+    animation : Animation
+    fmt : {"obj", "ply"}
+    overwrite : bool
+        Replace an existing ``directory`` (the old one is removed only after the new one is in
+        place). A directory holding anything but ``.obj``, ``.ply`` and ``.mtl`` files is never
+        replaced.
+
+    Returns
+    -------
+    names : list of str
+        The file names written, in frame order.
+
+    Raises
+    ------
+    OutputExistsError
+        ``directory`` exists and ``overwrite`` is false, or it holds other than frame files.
+    ValueError
+        Unknown ``fmt``.
+    """
+    if not isinstance(animation, Animation):
+        raise TypeError(f"write_frames needs an Animation, got {type(animation).__name__}")
+    fmt = str(fmt).lower()
+    if fmt not in FRAME_FORMATS:
+        raise ValueError(f"unknown frame format {fmt!r}, expected one of {FRAME_FORMATS}")
+    names = frame_file_names(animation.n_frames, fmt)
+    if overwrite:
+        _check_replaceable(Path(directory))
+    if fmt == "obj":
+        face_text = _obj_face_text(animation.faces)
+    else:
+        if animation.n_vertices > np.iinfo(np.int32).max:
+            raise ValueError(
+                f"PLY frames store int32 indices; {animation.n_vertices} vertices do not fit"
+            )
+        header = _ply_header(animation.n_vertices, animation.n_faces)
+        face_bytes = _ply_face_bytes(animation.faces)
+    with atomic_directory(directory, overwrite=overwrite) as tmp:
+        for name, frame in zip(names, animation.vertices):
+            with open(tmp / name, "wb") as fh:
+                if fmt == "obj":
+                    fh.write(_obj_bytes(frame, face_text))
+                else:
+                    fh.write(header)
+                    fh.write(np.ascontiguousarray(frame, dtype="<f4").tobytes())
+                    fh.write(face_bytes)
+                # The rename publishes the directory; the data must be on disk before it.
+                fh.flush()
+                os.fsync(fh.fileno())
+    return names

@@ -1,0 +1,324 @@
+"""Exact error metrics between an original and a decoded animation (GUIDE.md section 2).
+
+All three metrics come from one pass over vertex chunks, in float64:
+
+- **KG error** (Karni & Gotsman): ``100 * ||A - A'||_F / ||A - E(A)||_F``, ``A`` the original
+  (all frames, vertices, coordinates), ``E(A)`` each frame's mean vertex position repeated over its
+  vertices.  When the denominator is exactly zero (a mesh that never leaves its per-frame
+  centroid, e.g. a single vertex) KG is defined as ``0.0`` if the decoded animation is exact and
+  ``inf`` otherwise.
+- **MSE**: mean over frames, vertices and coordinates of the squared error (the paper's measure).
+- **max error**: largest Euclidean distance between a decoded vertex and its original (over all
+  frames and vertices).
+
+The denominator needs per-frame means over *all* vertices, which a chunk does not see.  Each chunk
+therefore contributes, per frame and coordinate, its vertex count, mean and sum of squared
+deviations from its own mean; partials combine exactly with the pairwise update of Chan, Golub &
+LeVeque (no ``sum(x^2) - sum(x)^2/n`` cancellation, which is severe for a mesh far from the
+origin).  Means are kept relative to a per-frame shift (a vertex of the chunk), so that the
+difference of two chunk means, on which the update depends to first order, carries rounding of
+the size of the mesh's extent rather than of its distance from the origin.
+
+The pieces follow the dask chunk / combine / aggregate pattern: :func:`error_chunk`,
+:func:`error_combine`, :func:`error_aggregate`, with :class:`ErrorAccumulator` as the stateful
+wrapper that :func:`error_report` and the out-of-core pipeline use.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+__all__ = [
+    "DEFAULT_CHUNK_VERTICES",
+    "ErrorAccumulator",
+    "error_aggregate",
+    "error_chunk",
+    "error_combine",
+    "error_report",
+    "kg_error",
+    "max_error",
+    "mse",
+]
+
+#: Vertices per chunk. Each chunk holds two float64 (F, chunk, 3) temporaries, i.e.
+#: ``48 * F * chunk`` bytes: about 160 MB at 200 frames.
+DEFAULT_CHUNK_VERTICES = 16384
+
+
+def _check_pair(original, decoded, what: str) -> tuple[int, int]:
+    so, sd = tuple(original.shape), tuple(decoded.shape)
+    if len(so) != 3 or so[2] != 3:
+        raise ValueError(f"{what}: original has shape {so}, expected (frames, vertices, 3)")
+    if sd != so:
+        raise ValueError(f"{what}: decoded has shape {sd} but original has shape {so}")
+    if so[0] == 0:
+        raise ValueError(f"{what}: arrays of shape {so} have no frames")
+    return int(so[0]), int(so[1])
+
+
+def error_chunk(original_chunk, decoded_chunk) -> dict:
+    """Partial error statistics of one vertex chunk.
+
+    Parameters
+    ----------
+    original_chunk, decoded_chunk : (F, v, 3) array_like of real numbers
+        The same vertices (all frames) of the original and decoded animation.
+
+    Returns
+    -------
+    partial : dict
+        ``n`` (int, vertices), ``sse`` (float, sum of squared errors), ``max_sq`` (float, largest
+        squared vertex distance; ``-inf`` for an empty chunk), ``shift`` ((F, 3) float64, a
+        per-frame reference point), ``mean`` ((F, 3) float64, per-frame mean of the original
+        chunk minus ``shift``), ``m2`` ((F, 3) float64, per-frame sum of squared deviations of
+        the original chunk from its mean).
+    """
+    if not hasattr(original_chunk, "shape"):
+        original_chunk = np.asarray(original_chunk)
+    if not hasattr(decoded_chunk, "shape"):
+        decoded_chunk = np.asarray(decoded_chunk)
+    n_frames, n = _check_pair(original_chunk, decoded_chunk, "error_chunk")
+    if n == 0:
+        return _empty_partial(n_frames)
+    # Copies, not views: the buffers are modified in place below, and float64 inputs would
+    # otherwise be the caller's arrays.
+    a = np.array(original_chunk, dtype=np.float64, copy=True)
+    d = np.array(decoded_chunk, dtype=np.float64, copy=True)
+    np.subtract(d, a, out=d)
+    np.multiply(d, d, out=d)
+    per_vertex = d.sum(axis=2)
+    sse = float(per_vertex.sum())
+    max_sq = float(per_vertex.max())
+    shift = a[:, 0, :].copy()
+    np.subtract(a, shift[:, None, :], out=a)
+    mean = a.mean(axis=1)
+    np.subtract(a, mean[:, None, :], out=a)
+    np.multiply(a, a, out=a)
+    m2 = a.sum(axis=1)
+    return {"n": n, "sse": sse, "max_sq": max_sq, "shift": shift, "mean": mean, "m2": m2}
+
+
+def _empty_partial(n_frames: int) -> dict:
+    return {
+        "n": 0,
+        "sse": 0.0,
+        "max_sq": -math.inf,
+        "shift": np.zeros((n_frames, 3)),
+        "mean": np.zeros((n_frames, 3)),
+        "m2": np.zeros((n_frames, 3)),
+    }
+
+
+def _combine_two(p: dict, q: dict) -> dict:
+    if p["mean"].shape != q["mean"].shape:
+        raise ValueError(
+            f"cannot combine partials of {p['mean'].shape[0]} and {q['mean'].shape[0]} frames"
+        )
+    if q["n"] == 0:
+        return p
+    if p["n"] == 0:
+        return q
+    n = p["n"] + q["n"]
+    # The shifts are input coordinates, so their difference is (nearly always) exact.
+    delta = (q["shift"] - p["shift"]) + (q["mean"] - p["mean"])
+    mean = p["mean"] + delta * (q["n"] / n)
+    m2 = p["m2"] + q["m2"] + delta * delta * (p["n"] * q["n"] / n)
+    # np.maximum, unlike max(), propagates a NaN from a broken decode.
+    max_sq = float(np.maximum(p["max_sq"], q["max_sq"]))
+    return {
+        "n": n,
+        "sse": p["sse"] + q["sse"],
+        "max_sq": max_sq,
+        "shift": p["shift"],
+        "mean": mean,
+        "m2": m2,
+    }
+
+
+def error_combine(partials: Iterable[dict]) -> dict:
+    """Combine partials of disjoint vertex sets (same frames) into one partial.
+
+    Raises
+    ------
+    ValueError
+        No partials, or partials with different frame counts.
+    """
+    partials = list(partials)
+    if not partials:
+        raise ValueError("error_combine needs at least one partial")
+    # Pairwise tree: rounding grows with log(chunks) rather than with the chunk count.
+    while len(partials) > 1:
+        paired = [
+            _combine_two(partials[i], partials[i + 1]) for i in range(0, len(partials) - 1, 2)
+        ]
+        if len(partials) % 2:
+            paired.append(partials[-1])
+        partials = paired
+    return partials[0]
+
+
+def error_aggregate(partial: dict) -> dict[str, float]:
+    """Turn a (combined) partial into the report ``{"kg", "mse", "max_error"}``.
+
+    Raises
+    ------
+    ValueError
+        The partial covers no vertices.
+    """
+    n = partial["n"]
+    if n == 0:
+        raise ValueError("no vertices: the error of an empty animation is undefined")
+    n_frames = partial["mean"].shape[0]
+    sse = float(partial["sse"])
+    denominator = float(partial["m2"].sum())
+    if denominator > 0.0:
+        kg = 100.0 * math.sqrt(sse) / math.sqrt(denominator)
+    elif sse == 0.0:
+        kg = 0.0
+    elif math.isnan(sse):
+        kg = math.nan
+    else:
+        kg = math.inf
+    max_sq = float(partial["max_sq"])
+    return {
+        "kg": kg,
+        "mse": sse / (n_frames * n * 3),
+        "max_error": math.sqrt(max_sq) if not math.isnan(max_sq) else math.nan,
+    }
+
+
+class ErrorAccumulator:
+    """Streaming error metrics over vertex chunks of an animation.
+
+    Feed every vertex of the animation exactly once, in any order and chunking, then read
+    :meth:`result`. Accumulators that saw disjoint vertex sets (e.g. on different workers) can be
+    joined with :meth:`merge`.
+
+    Examples
+    --------
+    >>> acc = ErrorAccumulator()
+    >>> for start in range(0, V, 4096):                      # doctest: +SKIP
+    ...     acc.add(original[:, start:start + 4096], decoded[:, start:start + 4096])
+    >>> acc.result()                                         # doctest: +SKIP
+    {'kg': ..., 'mse': ..., 'max_error': ...}
+    """
+
+    def __init__(self) -> None:
+        self._partial: dict | None = None
+
+    @property
+    def n_vertices(self) -> int:
+        """Vertices added so far."""
+        return 0 if self._partial is None else int(self._partial["n"])
+
+    @property
+    def n_frames(self) -> int | None:
+        """Frame count fixed by the first chunk (``None`` before any chunk)."""
+        return None if self._partial is None else int(self._partial["mean"].shape[0])
+
+    def add(self, original_chunk, decoded_chunk) -> None:
+        """Add one vertex chunk.
+
+        Parameters
+        ----------
+        original_chunk, decoded_chunk : (F, v, 3) array_like of real numbers
+            Same shape; ``F`` must equal that of earlier chunks.
+
+        Raises
+        ------
+        ValueError
+            Shapes differ, are not (F, v, 3), or ``F`` changed.
+        """
+        partial = error_chunk(original_chunk, decoded_chunk)
+        self._join(partial)
+
+    def merge(self, other: ErrorAccumulator) -> None:
+        """Fold in another accumulator that saw a disjoint set of vertices."""
+        if other._partial is not None:
+            self._join(other._partial)
+
+    def partial(self) -> dict:
+        """The current partial (see :func:`error_chunk`), for shipping between processes."""
+        if self._partial is None:
+            raise ValueError("no chunk has been added")
+        return self._partial
+
+    def _join(self, partial: dict) -> None:
+        if self._partial is None:
+            self._partial = partial
+            return
+        if partial["mean"].shape != self._partial["mean"].shape:
+            raise ValueError(
+                f"chunk has {partial['mean'].shape[0]} frames but earlier chunks had "
+                f"{self._partial['mean'].shape[0]}"
+            )
+        self._partial = _combine_two(self._partial, partial)
+
+    def result(self) -> dict[str, float]:
+        """The metrics ``{"kg": float, "mse": float, "max_error": float}`` so far.
+
+        Raises
+        ------
+        ValueError
+            No vertex has been added.
+        """
+        if self._partial is None:
+            raise ValueError("no vertices: the error of an empty animation is undefined")
+        return error_aggregate(self._partial)
+
+
+def error_report(
+    original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES
+) -> dict[str, float]:
+    """KG error, MSE and max error of a decoded animation, in one chunked pass.
+
+    Parameters
+    ----------
+    original, decoded : (F, V, 3) array_like of real numbers
+        Anything with ``.shape`` and ``[:, a:b]`` slicing (numpy arrays, memory maps, zarr
+        arrays); each chunk is read once and converted to float64.
+    chunk_vertices : int
+        Vertices per chunk (bounds memory; the result does not depend on it beyond rounding).
+
+    Returns
+    -------
+    report : dict
+        ``{"kg": float, "mse": float, "max_error": float}``; see the module docstring for the
+        zero-denominator convention of ``kg``.
+
+    Raises
+    ------
+    ValueError
+        Shapes differ or are not (F, V, 3), no frames or vertices, bad ``chunk_vertices``.
+    """
+    if not hasattr(original, "shape"):
+        original = np.asarray(original)
+    if not hasattr(decoded, "shape"):
+        decoded = np.asarray(decoded)
+    _, n_vertices = _check_pair(original, decoded, "error_report")
+    chunk = int(chunk_vertices)
+    if chunk < 1:
+        raise ValueError(f"chunk_vertices must be at least 1, got {chunk_vertices!r}")
+    acc = ErrorAccumulator()
+    for start in range(0, n_vertices, chunk):
+        stop = min(start + chunk, n_vertices)
+        acc.add(original[:, start:stop], decoded[:, start:stop])
+    return acc.result()
+
+
+def kg_error(original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES) -> float:
+    """KG error ``100 * ||A - A'||_F / ||A - E(A)||_F`` (see :func:`error_report`)."""
+    return error_report(original, decoded, chunk_vertices=chunk_vertices)["kg"]
+
+
+def mse(original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES) -> float:
+    """Mean over frames, vertices and coordinates of the squared error (see ``error_report``)."""
+    return error_report(original, decoded, chunk_vertices=chunk_vertices)["mse"]
+
+
+def max_error(original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES) -> float:
+    """Largest Euclidean distance from a decoded vertex to its original (see ``error_report``)."""
+    return error_report(original, decoded, chunk_vertices=chunk_vertices)["max_error"]

@@ -1,0 +1,47 @@
+"""Shared helpers of the io tests (a uniquely named module: other stages have conftests too)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from coddyac_batch.io import Animation
+
+#: ../shared/data relative to the repository root.
+DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+
+
+def messy_animation(frames: int = 4, seed: int = 0) -> Animation:
+    """A small animation with the defects the readers and writers must keep as they are.
+
+    Vertices 7 and 8 are unreferenced, vertex 6 is referenced by a degenerate face only; faces
+    include duplicates, a flipped duplicate and repeated-index faces. Coordinates cover awkward
+    float32 values (negative zero, subnormals, the largest finite float32, many digits).
+    """
+    rng = np.random.default_rng(seed)
+    v = (rng.standard_normal((frames, 9, 3)) * 1000).astype(np.float32)
+    v[0, 0] = [-0.0, np.float32(1e-45), np.finfo(np.float32).max]
+    v[0, 1] = [np.finfo(np.float32).tiny, -np.finfo(np.float32).max, np.float32(0.1)]
+    v[1, 7] = [np.float32(1 / 3), np.float32(-2 / 3), np.float32(1e-38)]
+    faces = np.array(
+        [
+            [0, 1, 2],
+            [1, 2, 3],
+            [0, 1, 2],  # duplicate
+            [2, 1, 0],  # flipped duplicate
+            [3, 4, 5],
+            [4, 4, 5],  # repeated index
+            [6, 6, 6],  # fully degenerate, vertex 6 referenced only here
+        ],
+        dtype=np.int64,
+    )
+    return Animation(np.ascontiguousarray(v), faces, "<test>")
+
+
+def assert_same_animation(a: Animation, b: Animation) -> None:
+    """Bit-exact coordinates (-0.0 included), identical faces in the same order."""
+    assert a.vertices.shape == b.vertices.shape
+    assert b.vertices.dtype == np.float32 and b.faces.dtype == np.int64
+    np.testing.assert_array_equal(a.vertices.view(np.uint32), b.vertices.view(np.uint32))
+    np.testing.assert_array_equal(a.faces, b.faces)

@@ -1,0 +1,14 @@
+"""Fixtures of the io tests."""
+
+from __future__ import annotations
+
+import pytest
+from _io_helpers import messy_animation
+
+from coddyac_batch.io import Animation
+
+
+@pytest.fixture
+def messy() -> Animation:
+    """See :func:`_io_helpers.messy_animation`."""
+    return messy_animation()

@@ -1,0 +1,215 @@
+"""Error metrics against direct numpy formulas; chunking does not change the result."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from coddyac_batch.metrics import (
+    ErrorAccumulator,
+    error_aggregate,
+    error_chunk,
+    error_combine,
+    error_report,
+    kg_error,
+    max_error,
+    mse,
+)
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+
+
+def direct(original, decoded) -> dict:
+    """The GUIDE.md section 2 formulas, written out on whole float64 arrays."""
+    a = np.asarray(original, dtype=np.float64)
+    d = np.asarray(decoded, dtype=np.float64)
+    e = a.mean(axis=1, keepdims=True)  # each frame's mean vertex, repeated over its vertices
+    return {
+        "kg": 100 * np.linalg.norm((a - d).ravel()) / np.linalg.norm((a - e).ravel()),
+        "mse": float(np.mean((a - d) ** 2)),
+        "max_error": float(np.max(np.sqrt(np.sum((a - d) ** 2, axis=2)))),
+    }
+
+
+@st.composite
+def animation_pairs(draw):
+    frames = draw(st.integers(1, 6))
+    vertices = draw(st.integers(1, 40))
+    seed = draw(st.integers(0, 2**32 - 1))
+    scale = draw(st.sampled_from([1e-3, 1.0, 1e3]))
+    offset = draw(st.sampled_from([0.0, 1.0, 1e4]))
+    noise = draw(st.sampled_from([0.0, 1e-6, 1e-2, 1.0]))
+    rng = np.random.default_rng(seed)
+    a = (rng.standard_normal((frames, vertices, 3)) * scale + offset).astype(np.float32)
+    d = (a + rng.standard_normal(a.shape) * noise * scale).astype(np.float32)
+    return a, d
+
+
+@SETTINGS
+@given(animation_pairs())
+def test_matches_direct_formula(pair):
+    a, d = pair
+    # A single vertex (or all vertices of every frame on one point) has a zero denominator,
+    # tested on its own below.
+    centered = a.astype(np.float64) - a.astype(np.float64).mean(axis=1, keepdims=True)
+    assume(np.sum(centered**2) > 0)
+    want = direct(a, d)
+    got = error_report(a, d)
+    assert set(got) == {"kg", "mse", "max_error"}
+    assert got["mse"] == pytest.approx(want["mse"], rel=1e-12, abs=0)
+    assert got["max_error"] == pytest.approx(want["max_error"], rel=1e-15, abs=0)
+    assert got["kg"] == pytest.approx(want["kg"], rel=1e-9, abs=0)
+    assert kg_error(a, d) == got["kg"]
+    assert mse(a, d) == got["mse"]
+    assert max_error(a, d) == got["max_error"]
+
+
+@SETTINGS
+@given(animation_pairs(), st.integers(1, 45))
+def test_chunked_equals_unchunked(pair, chunk):
+    a, d = pair
+    whole = error_report(a, d, chunk_vertices=a.shape[1])
+    chunked = error_report(a, d, chunk_vertices=chunk)
+    # The max is taken over identically computed per-vertex values: exactly equal. Sums are
+    # regrouped: equal up to rounding.
+    assert chunked["max_error"] == whole["max_error"]
+    assert chunked["mse"] == pytest.approx(whole["mse"], rel=1e-12, abs=0)
+    if math.isfinite(whole["kg"]):
+        assert chunked["kg"] == pytest.approx(whole["kg"], rel=1e-10, abs=0)
+    else:
+        assert chunked["kg"] == whole["kg"]
+
+
+@SETTINGS
+@given(animation_pairs(), st.data())
+def test_accumulator_any_order_and_merge(pair, data):
+    a, d = pair
+    n = a.shape[1]
+    assume(n > 1)
+    cuts = sorted(set(data.draw(st.lists(st.integers(1, n - 1), max_size=5))))
+    bounds = list(zip([0, *cuts], [*cuts, n]))
+    order = data.draw(st.permutations(bounds))
+    left, right = ErrorAccumulator(), ErrorAccumulator()
+    for i, (s, e) in enumerate(order):
+        (left if i % 2 else right).add(a[:, s:e], d[:, s:e])
+    left.merge(right)
+    assert left.n_vertices == n and left.n_frames == a.shape[0]
+    got, want = left.result(), error_report(a, d)
+    assert got["max_error"] == want["max_error"]
+    assert got["mse"] == pytest.approx(want["mse"], rel=1e-12)
+    assert got["kg"] == pytest.approx(want["kg"], rel=1e-10)
+
+    combined = error_aggregate(error_combine(error_chunk(a[:, s:e], d[:, s:e]) for s, e in order))
+    assert combined["kg"] == pytest.approx(want["kg"], rel=1e-10)
+
+
+def test_known_values():
+    # Two vertices at +-1 on x in one frame: E(A) = 0, ||A - E(A)||^2 = 2.
+    a = np.array([[[1.0, 0, 0], [-1.0, 0, 0]]])
+    d = np.array([[[1.0, 0.5, 0], [-1.0, 0, 0]]])
+    r = error_report(a, d)
+    assert r["kg"] == pytest.approx(100 * 0.5 / math.sqrt(2))
+    assert r["mse"] == pytest.approx(0.25 / 6)
+    assert r["max_error"] == pytest.approx(0.5)
+
+
+def test_identical_is_zero():
+    a = np.random.default_rng(0).standard_normal((3, 10, 3)).astype(np.float32)
+    assert error_report(a, a.copy()) == {"kg": 0.0, "mse": 0.0, "max_error": 0.0}
+
+
+def test_kg_is_translation_invariant_in_the_denominator():
+    # The mesh far from the origin: a naive sum(x^2) - sum(x)^2/n would cancel badly.
+    rng = np.random.default_rng(1)
+    a = rng.standard_normal((4, 500, 3))
+    d = a + rng.standard_normal(a.shape) * 1e-3
+    near = error_report(a, d, chunk_vertices=7)
+    far = error_report(a + 1e7, d + 1e7, chunk_vertices=7)
+    assert far["kg"] == pytest.approx(near["kg"], rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "original",
+    [
+        np.array([[[1.0, 2.0, 3.0]], [[4.0, 5.0, 6.0]]]),  # one vertex, moving
+        np.full((3, 4, 3), 0.5),  # every vertex of every frame on the centroid
+    ],
+)
+def test_zero_denominator(original):
+    assert error_report(original, original.copy())["kg"] == 0.0
+    shifted = original + 0.25
+    r = error_report(original, shifted)
+    assert r["kg"] == math.inf
+    assert r["mse"] == pytest.approx(0.0625)
+    assert r["max_error"] == pytest.approx(0.25 * math.sqrt(3))
+
+
+def test_nan_propagates():
+    a = np.zeros((2, 3, 3))
+    a[:, 1, 0] = 1.0
+    d = a.copy()
+    d[1, 2, 1] = np.nan
+    r = error_report(a, d, chunk_vertices=1)
+    assert all(math.isnan(r[k]) for k in ("kg", "mse", "max_error"))
+
+
+def test_inputs_not_modified():
+    rng = np.random.default_rng(2)
+    a = rng.standard_normal((2, 50, 3))
+    d = rng.standard_normal((2, 50, 3))
+    a0, d0 = a.copy(), d.copy()
+    error_report(a, d, chunk_vertices=16)
+    np.testing.assert_array_equal(a, a0)
+    np.testing.assert_array_equal(d, d0)
+
+
+def test_memmap_and_lists(tmp_path):
+    a = np.lib.format.open_memmap(tmp_path / "a.npy", mode="w+", dtype=np.float32,
+                                  shape=(2, 9, 3))
+    a[:] = np.arange(54).reshape(2, 9, 3)
+    d = np.asarray(a) + 1
+    assert error_report(a, d, chunk_vertices=4) == pytest.approx(error_report(np.array(a), d))
+    assert error_report(a.tolist(), d.tolist())["mse"] == pytest.approx(1.0)
+
+
+def test_bad_arguments():
+    a = np.zeros((2, 3, 3))
+    with pytest.raises(ValueError, match=r"\(2, 4, 3\)"):
+        error_report(a, np.zeros((2, 4, 3)))
+    with pytest.raises(ValueError, match=r"\(2, 3\)"):
+        error_report(np.zeros((2, 3)), np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="no frames"):
+        error_report(np.zeros((0, 3, 3)), np.zeros((0, 3, 3)))
+    with pytest.raises(ValueError, match="no vertices"):
+        error_report(np.zeros((2, 0, 3)), np.zeros((2, 0, 3)))
+    with pytest.raises(ValueError, match="chunk_vertices"):
+        error_report(a, a, chunk_vertices=0)
+    acc = ErrorAccumulator()
+    with pytest.raises(ValueError, match="no vertices"):
+        acc.result()
+    acc.add(a, a)
+    with pytest.raises(ValueError, match="frames"):
+        acc.add(np.zeros((3, 3, 3)), np.zeros((3, 3, 3)))
+    with pytest.raises(ValueError, match="at least one"):
+        error_combine([])
+
+
+def test_real_data_set():
+    path = DATA / "fox_walk" / "fox_walk.npz"
+    if not path.is_file():
+        pytest.skip(f"real data absent: {path} (../shared/data is not mounted here)")
+    with np.load(path) as z:
+        a = z["vertices"]
+    rng = np.random.default_rng(0)
+    d = (a + rng.standard_normal(a.shape) * 0.01).astype(np.float32)
+    got = error_report(a, d, chunk_vertices=37)
+    want = direct(a, d)
+    assert got["kg"] == pytest.approx(want["kg"], rel=1e-9)
+    assert got["mse"] == pytest.approx(want["mse"], rel=1e-12)
+    assert got["max_error"] == pytest.approx(want["max_error"], rel=1e-15)
