@@ -60,7 +60,8 @@ def step_for_budget(coefficients: np.ndarray, budget: float, iterations: int = 1
 
 def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, budget: float,
                           measure_bits: Callable[[int, float], int], basis_size: int | None = None,
-                          step: float | None = None, patience: int = 4) -> tuple[int, float]:
+                          step: float | None = None, patience: int = 4,
+                          coefficient_share: float = 1.0) -> tuple[int, float]:
     """N and q meeting ``truncation(N) + quantization(N, q) <= budget`` with the fewest bits.
 
     Parameters
@@ -71,6 +72,8 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
     measure_bits : callable (N, q) -> bits of the archive parts that depend on them
     basis_size, step : fixed by the user, or None to choose
     patience : stop growing N after this many sizes without improvement
+    coefficient_share : part of the room left by truncation given to the coefficients' rounding
+        (the rest goes to rounding the basis)
 
     Returns
     -------
@@ -86,7 +89,7 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
         room = budget - truncation(n)
         # An N too small for the target still gets a step: one that adds 5% to its truncation error.
         room = room if room > 0 else 0.05 * max(truncation(n), 1e-300)
-        return basis_size, step_for_budget(coefficients[:, :n], room)
+        return basis_size, step_for_budget(coefficients[:, :n], coefficient_share * room)
     candidates = [n for n in range(1, n_max + 1) if truncation(n) < budget]
     if not candidates:
         candidates = [n_max]
@@ -94,11 +97,12 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
     stale = 0
     for n in candidates:
         if step is not None:
-            if truncation(n) + quantization_error(coefficients[:, :n], step) > budget and n != candidates[-1]:
+            if truncation(n) + quantization_error(coefficients[:, :n], step) / coefficient_share > budget \
+                    and n != candidates[-1]:
                 continue
             q = step
         else:
-            q = step_for_budget(coefficients[:, :n], budget - truncation(n))
+            q = step_for_budget(coefficients[:, :n], coefficient_share * (budget - truncation(n)))
         bits = measure_bits(n, q)
         if best is None or bits < best[0]:
             best, stale = (bits, n, q), 0

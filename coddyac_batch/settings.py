@@ -13,7 +13,7 @@ class Profile:
     ----------
     name : str
     subtract_mean : bool -- centre the trajectories on the mean trajectory before the PCA
-    basis_codec : str -- how the basis is stored ("float64" or "float32")
+    basis_codec : str -- how the basis is stored ("float64", "float32" or "quantized")
     predictor : str -- "parallelogram" (one per new vertex, the paper) or "multi-parallelogram"
     """
 
@@ -26,9 +26,9 @@ class Profile:
 PROFILES = {
     # Exactly the paper: no mean subtraction, 64-bit basis, one parallelogram per C operation.
     "paper": Profile("paper", subtract_mean=False, basis_codec="float64", predictor="parallelogram"),
-    # Measurably better at equal error: centred PCA, 32-bit basis with refitted coefficients,
-    # the average of every available parallelogram.
-    "default": Profile("default", subtract_mean=True, basis_codec="float32",
+    # Measurably better at equal error: centred PCA, the basis and mean quantized and coded along
+    # time with the coefficients refitted to them, the average of every available parallelogram.
+    "default": Profile("default", subtract_mean=True, basis_codec="quantized",
                        predictor="multi-parallelogram"),
 }
 

@@ -7,11 +7,14 @@ READABLE_VERSIONS = (1,)
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
 
-#: Byte streams concatenated, in this order, into the ``streams`` array.
-STREAM_NAMES = ("connectivity", "order", "residuals")
+#: Byte streams concatenated, in this order, into the ``streams`` array. Every archive has the
+#: first three; "basis" and "mean" are streams only when the basis codec is "quantized" (otherwise
+#: they are plain arrays of the same names).
+STREAM_NAMES = ("connectivity", "order", "residuals", "basis", "mean")
+REQUIRED_STREAMS = ("connectivity", "order", "residuals")
 
 PROFILES = ("default", "paper")
-BASIS_CODECS = ("float64", "float32")
+BASIS_CODECS = ("float64", "float32", "quantized")
 PREDICTORS = ("parallelogram", "multi-parallelogram")
 
 #: Header fields every version-1 archive has, with their JSON types.

@@ -22,7 +22,7 @@ from zarr.codecs import Crc32cCodec
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
 from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_KEY, PREDICTORS, PROFILES,
-                     READABLE_VERSIONS, STREAM_NAMES)
+                     READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
 
 
 @dataclass
@@ -33,14 +33,15 @@ class ArchiveContents:
     ----------
     header : dict -- the header fields of docs/FORMAT.md (without ``streams`` and ``checksum``,
         which the writer derives)
-    streams : dict name -> bytes, one per STREAM_NAMES
-    basis : (3F, N) float64 or float32
-    mean : (3F,) float32, or None when the profile stores no mean
+    streams : dict name -> bytes: the REQUIRED_STREAMS, plus "basis" and "mean" when the basis
+        codec is "quantized"
+    basis : (3F, N) float64 or float32 array, or None when the basis is a stream
+    mean : (3F,) float32 array, or None when there is no mean or it is a stream
     """
 
     header: dict
     streams: dict
-    basis: np.ndarray
+    basis: np.ndarray | None = None
     mean: np.ndarray | None = None
     path: str | None = field(default=None, compare=False)
 
@@ -81,13 +82,15 @@ def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> P
     tmp = target.with_name(f".{target.name}.tmp-{uuid.uuid4().hex[:8]}")
     try:
         group = zarr.open_group(str(tmp), mode="w")
-        blob = b"".join(contents.streams[name] for name in STREAM_NAMES)
+        names = [name for name in STREAM_NAMES if name in contents.streams]
+        blob = b"".join(contents.streams[name] for name in names)
         offsets, start = {}, 0
-        for name in STREAM_NAMES:
+        for name in names:
             offsets[name] = [start, len(contents.streams[name])]
             start += len(contents.streams[name])
         _array(group, "streams", np.frombuffer(blob, dtype=np.uint8))
-        _array(group, "basis", np.ascontiguousarray(contents.basis))
+        if contents.basis is not None:
+            _array(group, "basis", np.ascontiguousarray(contents.basis))
         if contents.mean is not None:
             _array(group, "mean", np.ascontiguousarray(contents.mean, dtype=np.float32))
         header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
@@ -170,24 +173,30 @@ def read_archive(path) -> ArchiveContents:
     if blob.dtype != np.uint8 or blob.ndim != 1:
         raise FormatError(f"{root}: array 'streams' must be 1-D uint8")
     blob = blob.tobytes()
+    quantized = header["basis_codec"] == "quantized"
+    expected = list(REQUIRED_STREAMS) + (["basis"] + (["mean"] if header["mean"] else []) if quantized else [])
+    if sorted(header["streams"]) != sorted(expected):
+        raise FormatError(f"{root}: header field 'streams' lists {sorted(header['streams'])}, "
+                          f"expected {sorted(expected)}")
     streams = {}
-    for name in STREAM_NAMES:
-        span = header["streams"].get(name)
+    for name in expected:
+        span = header["streams"][name]
         if not (isinstance(span, list) and len(span) == 2 and all(isinstance(v, int) and v >= 0 for v in span)
                 and span[0] + span[1] <= len(blob)):
             raise FormatError(f"{root}: header field 'streams.{name}' does not fit the streams array")
         streams[name] = blob[span[0]:span[0] + span[1]]
-    basis = _read_array(root, group, "basis")
+    basis = mean = None
     frames, n = header["frames"], header["basis_size"]
-    if basis.shape != (3 * frames, n) or basis.dtype != np.dtype(header["basis_codec"]):
-        raise FormatError(f"{root}: array 'basis' has shape {basis.shape} {basis.dtype}, "
-                          f"expected ({3 * frames}, {n}) {header['basis_codec']}")
-    mean = None
-    if header["mean"]:
-        mean = _read_array(root, group, "mean")
-        if mean.shape != (3 * frames,) or mean.dtype != np.float32:
-            raise FormatError(f"{root}: array 'mean' has shape {mean.shape} {mean.dtype}, "
-                              f"expected ({3 * frames},) float32")
+    if not quantized:
+        basis = _read_array(root, group, "basis")
+        if basis.shape != (3 * frames, n) or basis.dtype != np.dtype(header["basis_codec"]):
+            raise FormatError(f"{root}: array 'basis' has shape {basis.shape} {basis.dtype}, "
+                              f"expected ({3 * frames}, {n}) {header['basis_codec']}")
+        if header["mean"]:
+            mean = _read_array(root, group, "mean")
+            if mean.shape != (3 * frames,) or mean.dtype != np.float32:
+                raise FormatError(f"{root}: array 'mean' has shape {mean.shape} {mean.dtype}, "
+                                  f"expected ({3 * frames},) float32")
     header = {k: v for k, v in header.items() if k != "streams"}
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root))
 
@@ -201,12 +210,11 @@ def stored_bits(path) -> dict:
     header = _read_header(root, group)
 
     def chunk_payload(name):
-        arr = group[name] if name in group else None
-        return 0 if arr is None else int(arr.nbytes)
+        return int(group[name].nbytes) if name in group else 0
 
-    parts = {name: 8 * header["streams"][name][1] for name in STREAM_NAMES}
-    parts["basis"] = 8 * chunk_payload("basis")
-    parts["mean"] = 8 * chunk_payload("mean") if header["mean"] else 0
+    parts = {name: 8 * header["streams"].get(name, [0, 0])[1] for name in STREAM_NAMES}
+    parts["basis"] += 8 * chunk_payload("basis")
+    parts["mean"] += 8 * chunk_payload("mean")
     parts["other"] = 8 * total - sum(parts.values())
     parts["total"] = 8 * total
     return parts

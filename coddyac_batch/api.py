@@ -1,0 +1,64 @@
+"""File-level operations shared by the command line and the pipelines."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import decoder, encoder
+from .archive import read_archive, stored_bits, write_archive
+from .errors import OutputExistsError
+from .io import Animation, read_animation, write_animation
+from .settings import Settings
+
+
+def _refuse_existing(path: Path, overwrite: bool) -> None:
+    if path.exists() and not overwrite:
+        raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
+
+
+def compress_file(source, archive, settings: Settings = Settings(), overwrite: bool = False) -> dict:
+    """Compress an animation file or frame directory into an archive; returns :func:`inspect_archive`."""
+    archive = Path(archive)
+    _refuse_existing(archive, overwrite)
+    animation = read_animation(source)
+    result = encoder.encode(animation.vertices, animation.faces, settings)
+    write_archive(archive, result.contents, overwrite=overwrite)
+    return inspect_archive(archive)
+
+
+def decompress_file(archive, output, fmt: str | None = None, overwrite: bool = False) -> Animation:
+    """Decompress an archive into an .npz file or a directory of OBJ/PLY frames."""
+    output = Path(output)
+    _refuse_existing(output, overwrite)
+    contents = read_archive(archive)
+    vertices, faces = decoder.decode(contents)
+    animation = Animation(vertices=vertices, faces=faces, source=str(archive))
+    write_animation(output, animation, fmt=fmt, overwrite=overwrite)
+    return animation
+
+
+def inspect_archive(archive) -> dict:
+    """What an archive holds and what it cost, from its header and its stored sizes."""
+    contents = read_archive(archive)
+    h = contents.header
+    bits = stored_bits(archive)
+    vertex_frames = max(h["vertices"] * h["frames"], 1)
+    return {
+        "path": str(archive),
+        "format_version": h["format_version"],
+        "profile": h["profile"],
+        "frames": h["frames"],
+        "vertices": h["vertices"],
+        "triangles": h["triangles"],
+        "basis_size": h["basis_size"],
+        "step": h["step"],
+        "basis_codec": h["basis_codec"],
+        "predictor": h["predictor"],
+        "bits": {k: bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")},
+        "total_bits": bits["total"],
+        "bpvf": bits["total"] / vertex_frames,
+        "connectivity_bits_per_triangle": bits["connectivity"] / max(h["triangles"], 1),
+        "kg": h["error"]["kg"],
+        "mse": h["error"]["mse"],
+        "max_error": h["error"]["max_error"],
+    }

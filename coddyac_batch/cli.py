@@ -1,0 +1,153 @@
+"""The ``coddyac`` command line.
+
+Every error the user can cause ends as one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .errors import CoddyacError
+
+EXIT_USAGE = 2
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number: {text!r}")
+    return value
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1: {text!r}")
+    return value
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="coddyac", description=(
+        "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."))
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("compress", help="compress an .npz or a directory of OBJ/PLY frames")
+    c.add_argument("input")
+    c.add_argument("output", help="archive directory to create (a zarr v3 group)")
+    c.add_argument("--target-kg", type=_positive_float, default=0.5,
+                   help="largest KG error allowed when N and the step are chosen (default 0.5)")
+    c.add_argument("--basis", type=_positive_int, default=None, metavar="N",
+                   help="number of basis vectors (default: chosen for the target)")
+    c.add_argument("--step", type=_positive_float, default=None, metavar="Q",
+                   help="quantization step of the coefficient residuals, in coordinate units")
+    c.add_argument("--profile", choices=("default", "paper"), default="default")
+    c.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    c.add_argument("--json", action="store_true", help="print the archive summary as JSON")
+
+    d = sub.add_parser("decompress", help="decompress an archive to .npz or a frame directory")
+    d.add_argument("archive")
+    d.add_argument("output", help="an .npz file, or a directory of frames")
+    d.add_argument("--format", choices=("obj", "ply"), default=None,
+                   help="frame format when OUTPUT is a directory (default obj)")
+    d.add_argument("--overwrite", action="store_true", help="replace an existing output")
+
+    i = sub.add_parser("inspect", help="describe an archive")
+    i.add_argument("archive")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
+
+    s = sub.add_parser("sample", help="write the built-in sample animation (.npz)")
+    s.add_argument("output")
+    s.add_argument("--frames", type=_positive_int, default=120)
+    s.add_argument("--overwrite", action="store_true")
+    return parser
+
+
+def _table(info: dict) -> str:
+    rows = [
+        ("archive", info["path"]),
+        ("format version", info["format_version"]),
+        ("profile", info["profile"]),
+        ("frames x vertices", f"{info['frames']} x {info['vertices']}"),
+        ("triangles", info["triangles"]),
+        ("basis size N", info["basis_size"]),
+        ("step q", f"{info['step']:.6g}"),
+        ("basis / predictor", f"{info['basis_codec']} / {info['predictor']}"),
+    ]
+    total = max(info["total_bits"], 1)
+    for part in ("basis", "mean", "residuals", "connectivity", "order", "other"):
+        bits = info["bits"][part]
+        rows.append((f"  {part}", f"{bits / 8:>10.0f} bytes {100 * bits / total:5.1f} %"))
+    rows += [
+        ("total", f"{info['total_bits'] / 8:.0f} bytes"),
+        ("bpvf", f"{info['bpvf']:.4f}"),
+        ("connectivity", f"{info['connectivity_bits_per_triangle']:.3f} bits/triangle"),
+        ("KG error", f"{info['kg']:.4f}"),
+        ("MSE", f"{info['mse']:.4g}"),
+        ("max error", f"{info['max_error']:.4g}"),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
+
+
+def _run(args) -> int:
+    from . import api
+    from .settings import Settings
+
+    if args.command == "compress":
+        settings = Settings(profile=args.profile, target_kg=args.target_kg,
+                            basis_size=args.basis, step=args.step)
+        info = api.compress_file(args.input, args.output, settings, overwrite=args.overwrite)
+        if args.json:
+            print(json.dumps(info))
+        else:
+            print(f"wrote {info['path']}: {info['total_bits'] / 8:.0f} bytes, {info['bpvf']:.4f} bpvf, "
+                  f"N={info['basis_size']}, step={info['step']:.4g}, KG {info['kg']:.4f}, "
+                  f"MSE {info['mse']:.4g}, max error {info['max_error']:.4g}")
+    elif args.command == "decompress":
+        animation = api.decompress_file(args.archive, args.output, fmt=args.format,
+                                        overwrite=args.overwrite)
+        f, v, _ = animation.vertices.shape
+        print(f"wrote {args.output}: {f} frames x {v} vertices, {len(animation.faces)} triangles")
+    elif args.command == "inspect":
+        info = api.inspect_archive(args.archive)
+        print(json.dumps(info) if args.json else _table(info))
+    elif args.command == "sample":
+        from .io import Animation, write_animation
+        from .sample import sample_animation
+        from pathlib import Path
+        out = Path(args.output)
+        if out.exists() and not args.overwrite:
+            raise api.OutputExistsError(f"{out}: output exists (use --overwrite to replace it)")
+        vertices, faces = sample_animation(args.frames)
+        write_animation(out, Animation(vertices=vertices, faces=faces, source="sample"), overwrite=args.overwrite)
+        print(f"wrote {out}: sample animation, {vertices.shape[0]} frames x {vertices.shape[1]} vertices")
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return _run(args)
+    except CoddyacError as exc:
+        print(f"coddyac: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"coddyac: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("coddyac: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,121 @@
+"""How the basis and the mean trajectory are stored.
+
+``float64`` and ``float32`` keep them as plain arrays. ``quantized`` (the default profile) rounds
+each column to a step of its own and codes the integers along time: basis vectors and the mean are
+trajectories too, smooth from frame to frame, so the difference to the previous frame (or the
+linear extrapolation of the two previous frames) is small.
+
+Steps are allocated so that every column adds the same error: rounding column k with step d_k
+perturbs the reconstruction by about ``R d_k^2 / 12 * energy_k`` (R = 3F rows, energy_k the sum of
+squares of that column's coefficients), and the fewest bits for a given total put
+``d_k = sqrt(12 budget / (R columns energy_k))``. The coefficients are then refitted to the
+rounded basis, which recovers part of that error.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from .. import entropy
+from ..errors import CorruptArchiveError
+
+#: Temporal predictors of a quantized column: none, previous frame, linear extrapolation.
+PREDICTOR_ORDERS = (0, 1, 2)
+#: A column stores its step as float32 and its predictor order as one byte.
+COLUMN_HEADER = struct.Struct("<fB")
+#: Columns past this share the last entropy context.
+MAX_CONTEXTS = 32
+#: No step coarser than this: a unit-norm column quantized with step 1 is already almost gone.
+MAX_STEP = 1.0
+
+
+def column_steps(rows: int, energies: np.ndarray, budget: float) -> np.ndarray:
+    """Quantization step of each column for a total squared-error ``budget``.
+
+    Parameters
+    ----------
+    rows : int, R = 3F
+    energies : (K,) float64, the sum of squared coefficients multiplying each column
+    budget : float > 0
+    """
+    e = np.maximum(np.asarray(energies, dtype=np.float64), 1e-300)
+    steps = np.sqrt(12.0 * budget / (rows * len(e) * e))
+    # float32 is how the step is stored: the encoder must use exactly what the decoder reads.
+    return np.minimum(steps, MAX_STEP).astype(np.float32).astype(np.float64)
+
+
+def _temporal_residuals(q: np.ndarray, order: int) -> np.ndarray:
+    """Residual of a (F, 3) column of integers under the temporal predictor ``order``."""
+    pred = np.zeros_like(q)
+    if order >= 1 and len(q) > 1:
+        pred[1:] = q[:-1]
+    if order == 2 and len(q) > 2:
+        pred[2:] = 2 * q[1:-1] - q[:-2]
+    return q - pred
+
+
+def _from_residuals(r: np.ndarray, order: int) -> np.ndarray:
+    """Inverse of :func:`_temporal_residuals` (running sums, one per predictor order)."""
+    if order == 0 or len(r) < 2:
+        return r.copy() if order == 0 else np.cumsum(r, axis=0)
+    if order == 1:
+        return np.cumsum(r, axis=0)
+    # r[1] is a first difference, r[2:] second differences.
+    return np.cumsum(np.concatenate([r[:1], np.cumsum(r[1:], axis=0)]), axis=0)
+
+
+def _cost(r: np.ndarray) -> float:
+    return float(np.log2(1.0 + np.abs(r)).sum())
+
+
+def encode_columns(columns: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """Quantize and code trajectory-shaped columns.
+
+    Parameters
+    ----------
+    columns : (R, K) float64, R = 3F rows in frame-major xyz order
+    steps : (K,) float64 from :func:`column_steps`
+
+    Returns
+    -------
+    stream : bytes
+    stored : (R, K) float64, exactly what :func:`decode_columns` returns
+    """
+    rows, k = columns.shape
+    header = bytearray()
+    residuals = []
+    stored = np.empty((rows, k))
+    for j in range(k):
+        q = np.round(columns[:, j] / steps[j]).astype(np.int64).reshape(-1, 3)
+        candidates = [_temporal_residuals(q, order) for order in PREDICTOR_ORDERS]
+        order = int(np.argmin([_cost(r) for r in candidates]))
+        header += COLUMN_HEADER.pack(steps[j], order)
+        residuals.append(candidates[order].ravel())
+        stored[:, j] = q.ravel() * steps[j]
+    values = np.concatenate(residuals) if residuals else np.zeros(0, np.int64)
+    contexts = _contexts(rows, k)
+    return bytes(header) + entropy.encode_ints(values, contexts, MAX_CONTEXTS), stored
+
+
+def _contexts(rows: int, k: int) -> np.ndarray:
+    return np.repeat(np.minimum(np.arange(k), MAX_CONTEXTS - 1), rows).astype(np.int32)
+
+
+def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis") -> np.ndarray:
+    """Inverse of :func:`encode_columns`: (R, K) float64."""
+    size = COLUMN_HEADER.size * k
+    if len(stream) < size:
+        raise CorruptArchiveError(f"stream '{what}': {len(stream)} bytes, shorter than its {size}-byte header")
+    steps, orders = np.empty(k), np.empty(k, dtype=np.int64)
+    for j in range(k):
+        steps[j], orders[j] = COLUMN_HEADER.unpack_from(stream, COLUMN_HEADER.size * j)
+    if np.any(orders > max(PREDICTOR_ORDERS)) or not np.all(np.isfinite(steps)) or np.any(steps <= 0):
+        raise CorruptArchiveError(f"stream '{what}': bad column step or predictor")
+    values = entropy.decode_ints(stream[size:], _contexts(rows, k), MAX_CONTEXTS)
+    out = np.empty((rows, k))
+    for j in range(k):
+        r = values[j * rows:(j + 1) * rows].reshape(-1, 3)
+        out[:, j] = _from_residuals(r, int(orders[j])).ravel() * steps[j]
+    return out

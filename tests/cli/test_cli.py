@@ -1,0 +1,127 @@
+"""The command line, through the installed ``coddyac`` console script."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coddyac_batch.sample import sample_animation
+
+COMMAND = Path(sys.executable).parent / "coddyac"
+
+
+def run(*args, cwd=None):
+    proc = subprocess.run([str(COMMAND), *map(str, args)], capture_output=True, text=True, cwd=cwd,
+                          timeout=600)
+    return proc
+
+
+def assert_clean_error(proc, *fragments):
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def sample_npz(tmp_path_factory):
+    path = tmp_path_factory.mktemp("cli") / "sample.npz"
+    v, f = sample_animation(16)
+    np.savez(path, vertices=v, faces=f)
+    return path
+
+
+@pytest.fixture(scope="module")
+def archive(sample_npz):
+    out = sample_npz.parent / "sample.zarr"
+    proc = run("compress", sample_npz, out, "--target-kg", "1.0")
+    assert proc.returncode == 0, proc.stderr
+    return out
+
+
+def test_compress_reports_and_inspect_json_has_every_field(archive):
+    proc = run("inspect", archive, "--json")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    for key in ("format_version", "profile", "frames", "vertices", "triangles", "basis_size", "step",
+                "bits", "bpvf", "kg", "mse", "max_error"):
+        assert key in info
+    assert set(info["bits"]) == {"basis", "mean", "residuals", "connectivity", "order", "other"}
+    assert info["kg"] <= 1.0
+    on_disk = sum(p.stat().st_size for p in archive.rglob("*") if p.is_file())
+    assert info["bpvf"] == pytest.approx(8 * on_disk / (info["vertices"] * info["frames"]))
+    table = run("inspect", archive)
+    assert table.returncode == 0 and "bpvf" in table.stdout and "residuals" in table.stdout
+
+
+def test_decompress_npz_and_frame_directories(archive, sample_npz, tmp_path):
+    v, f = sample_animation(16)
+    out = tmp_path / "back.npz"
+    proc = run("decompress", archive, out)
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out) as d:
+        assert d["vertices"].shape == v.shape
+        assert d["faces"].shape == f.shape
+    for fmt in ("obj", "ply"):
+        frames = tmp_path / f"frames_{fmt}"
+        proc = run("decompress", archive, frames, "--format", fmt)
+        assert proc.returncode == 0, proc.stderr
+        assert len(list(frames.glob(f"*.{fmt}"))) == 16
+    # a directory of frames is a valid input too
+    proc = run("compress", tmp_path / "frames_obj", tmp_path / "again.zarr")
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_existing_output_is_refused_unless_overwrite(archive, sample_npz):
+    before = sorted(p.name for p in archive.rglob("*"))
+    assert_clean_error(run("compress", sample_npz, archive), str(archive), "exists")
+    assert sorted(p.name for p in archive.rglob("*")) == before
+    assert run("compress", sample_npz, archive, "--overwrite", "--target-kg", "1.0").returncode == 0
+
+
+def test_bad_inputs_exit_2_with_one_line(tmp_path):
+    assert_clean_error(run("compress", tmp_path / "nope.npz", tmp_path / "o.zarr"), "nope.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip file")
+    assert_clean_error(run("compress", bad, tmp_path / "o.zarr"), "bad.npz")
+    v, f = sample_animation(4)
+    nan = v.copy()
+    nan[2, 17, 1] = np.nan
+    np.savez(tmp_path / "nan.npz", vertices=nan, faces=f)
+    assert_clean_error(run("compress", tmp_path / "nan.npz", tmp_path / "o.zarr"), "frame 2", "vertex 17")
+    out_of_range = f.copy()
+    out_of_range[5, 0] = v.shape[1] + 3
+    np.savez(tmp_path / "oor.npz", vertices=v, faces=out_of_range)
+    assert_clean_error(run("compress", tmp_path / "oor.npz", tmp_path / "o.zarr"), "face 5")
+    np.savez(tmp_path / "quads.npz", vertices=v, faces=np.zeros((3, 4), np.int32))
+    assert_clean_error(run("compress", tmp_path / "quads.npz", tmp_path / "o.zarr"), "faces")
+    np.savez(tmp_path / "nofaces.npz", vertices=v)
+    assert_clean_error(run("compress", tmp_path / "nofaces.npz", tmp_path / "o.zarr"), "faces")
+    np.savez(tmp_path / "empty.npz", vertices=np.zeros((3, 0, 3), np.float32), faces=np.zeros((0, 3), np.int32))
+    assert_clean_error(run("compress", tmp_path / "empty.npz", tmp_path / "o.zarr"), "empty.npz")
+    assert not (tmp_path / "o.zarr").exists()
+    assert_clean_error(run("decompress", tmp_path / "missing.zarr", tmp_path / "x.npz"), "missing.zarr")
+    assert_clean_error(run("inspect", tmp_path), str(tmp_path))
+
+
+def test_frame_directory_with_a_different_frame_names_it(tmp_path):
+    import trimesh
+    v, f = sample_animation(3)
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(3):
+        verts = v[i] if i != 2 else v[i][:-5]
+        faces = f if i != 2 else f[:10]
+        trimesh.Trimesh(verts, faces, process=False).export(frames / f"frame_{i}.obj")
+    assert_clean_error(run("compress", frames, tmp_path / "o.zarr"), "frame_2")
+
+
+def test_usage_errors_exit_2():
+    assert run("compress").returncode == 2
+    assert run("compress", "a", "b", "--step", "-1").returncode == 2
+    assert run("compress", "a", "b", "--profile", "nope").returncode == 2
