@@ -41,7 +41,7 @@ def test_smaller_target_costs_more_and_errs_less(sample):
     vertices, faces = sample
     coarse, m_coarse = roundtrip(vertices, faces, Settings(target_kg=2.0))
     fine, m_fine = roundtrip(vertices, faces, Settings(target_kg=0.2))
-    size = lambda r: sum(len(s) for s in r.contents.streams.values()) + r.contents.basis.nbytes  # noqa: E731
+    size = lambda r: sum(len(s) for s in r.contents.streams.values())  # noqa: E731  (quantized basis is a stream)
     assert m_fine["kg"] < m_coarse["kg"]
     assert size(fine) > size(coarse)
 
