@@ -1,0 +1,32 @@
+"""Entropy-coding stage: adaptive multi-context range coder (numba).
+
+Public API
+----------
+encode_ints / decode_ints
+    Signed 64-bit integers with caller-supplied contexts.
+encode_residual_matrix / decode_residual_matrix
+    (M, N) matrix of quantised PCA-coefficient residuals, contexts from coefficient index and the
+    magnitude of the previous coefficient of the same vertex.
+encode_symbols / decode_symbols
+    Byte-valued symbol strings (EdgeBreaker CLERS) with an order-0/1/2 adaptive model.
+
+Byte format: ``docs/parts/entropy.md`` (format version 1).
+"""
+
+from .coder import (
+    decode_ints,
+    decode_residual_matrix,
+    decode_symbols,
+    encode_ints,
+    encode_residual_matrix,
+    encode_symbols,
+)
+
+__all__ = [
+    "encode_ints",
+    "decode_ints",
+    "encode_residual_matrix",
+    "decode_residual_matrix",
+    "encode_symbols",
+    "decode_symbols",
+]
