@@ -1,6 +1,9 @@
 """Reproduction of the paper's table on dance (first 100 frames): --profile paper for N = 18..30,
 rate counted as the paper does (coded residuals + 64-bit basis) and as the whole archive, beside
-the default profile at the same MSE."""
+the default profile at the same MSE.
+
+The paper gives no step; 0.01 (dance is about 2 units tall) puts the residual entropy in the
+paper's range (about 2.2 bits per value at N = 18 down to 1.75 at N = 30)."""
 
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ def _archive_bits(result) -> dict:
         return stored_bits(path)
 
 
-def run(step: float = 0.002, frames: int = 100) -> dict:
+def run(step: float = 0.01, frames: int = 100) -> dict:
     data = load("dance", frames)
     if data is None:
         return {}

@@ -1,0 +1,120 @@
+"""``make bench``: run every benchmark and rewrite BENCHMARKS.md with what was measured.
+
+    python -m benchmarks.run [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from . import bench_codec, bench_connectivity, bench_entropy, paper, peers
+from .common import REPO, machine, today
+
+
+def _fmt(x, digits=3):
+    return f"{x:.{digits}f}" if isinstance(x, float) else str(x)
+
+
+def render(results: dict) -> str:
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Measured on {results['date']} on {results['machine']}, single-threaded numba kernels,",
+        "medians of several runs (first-call compilation excluded). Regenerate with `make bench`.",
+        "Data sets are read from `../shared/data` (evaluation only, not in the repository).",
+        "",
+    ]
+    ent = results["entropy"]
+    lines += ["## Entropy coder (residual-like data)", "",
+              "| stream | encode M symbols/s | decode M symbols/s | bits/value | empirical entropy |",
+              "|---|---|---|---|---|"]
+    for row in ent["cases"].values():
+        lines.append(f"| {row['name']} | {row['encode_msym_s']:.1f} | {row['decode_msym_s']:.1f} | "
+                     f"{row['bits_per_value']:.3f} | {row['entropy_bits_per_value']:.3f} |")
+    lines += ["", "## Connectivity (EdgeBreaker)", "",
+              "| mesh | triangles | encode M tri/s | decode M tri/s | bits/triangle |", "|---|---|---|---|---|"]
+    for key, row in results["connectivity"].items():
+        if isinstance(row, dict) and "triangles" in row:
+            enc = row.get("encode_mtri_s")
+            dec = row.get("decode_mtri_s")
+            lines.append(f"| {key} | {row['triangles']} | {_fmt(enc, 2) if enc is not None else '-'} | "
+                         f"{_fmt(dec, 2) if dec is not None else '-'} | {row['bits_per_triangle']:.3f} |")
+    lines += ["", "## Whole codec (default profile, --target-kg 0.5)", "",
+              "| data | frames x vertices | N | KG | compress (auto N, q) vf/s | compress (fixed N, q) vf/s | decompress vf/s |",
+              "|---|---|---|---|---|---|---|"]
+    for key, row in results["codec"].items():
+        lines.append(f"| {key} | {row['frames']} x {row['vertices']} | {row['basis_size']} | {row['kg']:.3f} | "
+                     f"{row['compress_vf_per_s'] / 1e6:.2f} M | {row['compress_fixed_vf_per_s'] / 1e6:.2f} M | "
+                     f"{row['decompress_vf_per_s'] / 1e6:.2f} M |")
+    pap = results["paper"]
+    if pap:
+        lines += ["", f"## Paper reproduction: dance, first {pap['frames']} frames, {pap['vertices']} vertices", "",
+                  f"`--profile paper --basis N --step {pap['step']}`. \"paper bpvf\" counts as the paper does "
+                  "(coded residuals + 64 bits per basis value, connectivity not counted); \"archive bpvf\" is the "
+                  "whole archive on disk. The default profile is run with the KG target that gives the paper "
+                  "row's MSE (so its MSE is at most the paper row's).", "",
+                  "| N | encoded values | entropy bits/value | basis values | total kbit | paper bpvf | archive bpvf | MSE | default N | default MSE | default archive bpvf |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in pap["rows"]:
+            lines.append(f"| {r['N']} | {r['encoded_values']} | {r['entropy_bits_per_value']:.4f} | {r['basis_values']} | "
+                         f"{r['paper_total_kbit']:.1f} | {r['paper_bpvf']:.3f} | {r['archive_bpvf']:.3f} | {r['mse']:.3g} | "
+                         f"{r['default_N']} | {r['default_mse']:.3g} | {r['default_bpvf']:.3f} |")
+    per = results["peers"]
+    if per:
+        lines += ["", f"## Against what users pick instead: {per['name']}, {per['frames']} frames x {per['vertices']} vertices", "",
+                  f"float32 + zstd level 19 (lossless): {per['zstd19_float32_bpvf']:.1f} bpvf.", "",
+                  "| method | bpvf | KG | MSE | max error |", "|---|---|---|---|---|"]
+        for d in per["draco"]:
+            lines.append(f"| Draco per frame, level 7, {d['quantization_bits']}-bit positions | {d['bpvf']:.2f} | "
+                         f"{d['kg']:.3f} | {d['mse']:.3g} | {d['max_error']:.3g} |")
+        for d in per.get("coddyac", []):
+            lines.append(f"| coddyac default, --target-kg {d['target_kg']} | {d['bpvf']:.3f} | {d['kg']:.3f} | "
+                         f"{d['mse']:.3g} | {d['max_error']:.3g} |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _coddyac_points(name: str, targets) -> list:
+    import tempfile
+    from coddyac_batch import encoder
+    from coddyac_batch.archive import stored_bits, write_archive
+    from coddyac_batch.settings import Settings
+    from .common import load
+    data = load(name)
+    if data is None:
+        return []
+    v, f = data
+    out = []
+    for kg in targets:
+        result = encoder.encode(v, f, Settings(target_kg=kg))
+        with tempfile.TemporaryDirectory() as tmp:
+            bits = stored_bits(write_archive(Path(tmp) / "a.zarr", result.contents))
+        out.append({"target_kg": kg, "bpvf": bits["total"] / (v.shape[0] * v.shape[1]), **result.error})
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.run")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (figures are then rougher)")
+    parser.add_argument("--json", default=None, help="also write the raw figures to this file")
+    args = parser.parse_args(argv)
+    repeats = 3 if args.quick else 5
+    results = {"date": today(), "machine": machine()}
+    results["entropy"] = bench_entropy.run(repeats=repeats)
+    results["connectivity"] = bench_connectivity.run(repeats=repeats)
+    results["codec"] = bench_codec.run(repeats=3)
+    results["paper"] = paper.run()
+    results["peers"] = peers.run("dance")
+    if results["peers"]:
+        results["peers"]["coddyac"] = _coddyac_points("dance", (0.16, 0.3, 0.63, 1.75))
+    (REPO / "BENCHMARKS.md").write_text(render(results))
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2, default=float))
+    print(render(results))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
