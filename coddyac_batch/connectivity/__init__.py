@@ -1,0 +1,33 @@
+"""Connectivity stage: EdgeBreaker coding of any triangle soup, and the vertex-order stream.
+
+Public API
+----------
+encode_connectivity(faces, n_vertices) -> ConnectivityEncoding
+decode_connectivity(stream) -> DecodedConnectivity
+restore_faces(decoded, decoded_to_original) -> (T, 3) int64
+encode_vertex_order(decoded_to_original, n_original) -> bytes
+decode_vertex_order(data, decoded, n_original) -> (V',) int64
+
+Byte format: ``docs/parts/connectivity.md`` (format version 1).
+"""
+
+from .codec import (
+    ConnectivityEncoding,
+    DecodedConnectivity,
+    clers_string,
+    decode_connectivity,
+    encode_connectivity,
+    restore_faces,
+)
+from .vertex_order import decode_vertex_order, encode_vertex_order
+
+__all__ = [
+    "ConnectivityEncoding",
+    "DecodedConnectivity",
+    "encode_connectivity",
+    "decode_connectivity",
+    "restore_faces",
+    "encode_vertex_order",
+    "decode_vertex_order",
+    "clers_string",
+]

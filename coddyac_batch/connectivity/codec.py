@@ -1,0 +1,519 @@
+"""Connectivity coder: any triangle soup <-> one byte stream (format: docs/parts/connectivity.md).
+
+The encoder makes the soup a closed oriented manifold (``_manifold``), runs the EdgeBreaker
+traversal (``_kernels._eb_encode``), replaces the splits whose tip offset the decoder cannot
+derive from the symbol string by explicit ones, and entropy-codes the parts.  The decoder
+rebuilds the traversal forward with active boundary loops (``_kernels._eb_decode``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols
+from ..errors import CorruptArchiveError, InputError
+from . import _kernels as K
+from ._constants import (
+    CONN_FIELDS,
+    CONN_MAGIC,
+    CONN_VERSION,
+    FLIPS_ORDER,
+    INT_CTX_OFFSET,
+    INT_CTX_SPLIT,
+    INT_CTX_STACK,
+    MAX_HEADER_VALUE,
+    MAX_ITEMS_PER_BYTE,
+    N_EXTRA_CTX,
+    N_INT_CTX,
+    N_OPS,
+    OP_D,
+    OP_M,
+    OP_S,
+    OP_X,
+    ST_BAD_OFFSET,
+    ST_BAD_OP,
+    ST_CAPACITY,
+    ST_INTS_COUNT,
+    ST_OK,
+    ST_OPS_LONG,
+    ST_OPS_SHORT,
+)
+from ._manifold import build_closed_manifold
+
+__all__ = [
+    "DecodedConnectivity",
+    "ConnectivityEncoding",
+    "encode_connectivity",
+    "decode_connectivity",
+    "restore_faces",
+    "clers_string",
+]
+
+_STATUS = {
+    ST_BAD_OP: "impossible CLERS symbol for the decoder state",
+    ST_BAD_OFFSET: "split offset or merge operand out of range",
+    ST_OPS_SHORT: "CLERS string ends inside a component",
+    ST_OPS_LONG: "CLERS symbols left after the last component",
+    ST_INTS_COUNT: "side ints not consumed exactly",
+    ST_CAPACITY: "more triangles or vertices than the header announces",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class DecodedConnectivity:
+    """What :func:`decode_connectivity` rebuilds.
+
+    Attributes
+    ----------
+    n_decoded : int
+        ``V'``: traversal vertices (dummies and split copies included, in order of creation),
+        then the isolated vertices.
+    is_dummy : (V',) bool
+    traversal_faces : (T', 3) int64
+        Manifold part in decoded ids, consistently oriented, in traversal order; each row is
+        ``(tip, left, right)`` of its triangle (a component's first triangle: its 3 new vertices).
+    prediction_triples : (V', 3) int64
+        ``(a, b, o)`` per decoded vertex: gate ends and the vertex across the gate (-1 where
+        missing or a dummy); see ``docs/parts/connectivity.md``.
+    flips : (T',) bool
+        Input orientation of each traversal face was reversed.
+    extra_faces : (n_extra, 3) int64
+        Faces kept out of the manifold part, in their input orientation, in decoded ids.
+    n_faces : int
+        ``T``, faces of the input (``T' + n_extra``).
+    n_components : int
+    n_isolated : int
+    """
+
+    n_decoded: int
+    is_dummy: np.ndarray
+    traversal_faces: np.ndarray
+    prediction_triples: np.ndarray
+    flips: np.ndarray
+    extra_faces: np.ndarray
+    n_faces: int
+    n_components: int
+    n_isolated: int
+
+
+@dataclass(frozen=True, eq=False)
+class ConnectivityEncoding:
+    """Result of :func:`encode_connectivity`.
+
+    Attributes
+    ----------
+    stream : bytes
+        Everything the decoder needs (the vertex order is stored separately).
+    decoded_to_original : (V',) int64
+        Original id of each decoded vertex, -1 for a dummy.
+    decoded : DecodedConnectivity
+        Exactly what ``decode_connectivity(stream)`` returns.
+    symbols : (n_symbols,) uint8
+        The CLERS string (``clers_string`` prints it).
+    stats : dict
+        Symbol counts and sub-stream sizes, for reports.
+    """
+
+    stream: bytes
+    decoded_to_original: np.ndarray
+    decoded: DecodedConnectivity
+    symbols: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+
+def clers_string(symbols) -> str:
+    """The CLERS string as text, one letter per symbol (``CLERSDXM``)."""
+    return "".join("CLERSDXM"[int(s)] for s in np.asarray(symbols))
+
+
+# ----------------------------------------------------------------------------- header
+def _put_varint(out: bytearray, v: int) -> None:
+    while True:
+        b = v & 0x7F
+        v >>= 7
+        if v:
+            out.append(b | 0x80)
+        else:
+            out.append(b)
+            return
+
+
+def _get_varint(buf: bytes, pos: int, what: str) -> tuple[int, int]:
+    v = 0
+    shift = 0
+    while True:
+        if pos >= len(buf):
+            raise CorruptArchiveError(f"{what}: header truncated")
+        b = buf[pos]
+        pos += 1
+        v |= (b & 0x7F) << shift
+        if not b & 0x80:
+            break
+        shift += 7
+        if shift > 42:
+            raise CorruptArchiveError(f"{what}: header varint too long")
+    if v > MAX_HEADER_VALUE or (shift and b == 0):
+        raise CorruptArchiveError(f"{what}: header value {v} out of range or not canonical")
+    return v, pos
+
+
+# ----------------------------------------------------------------------------- validation
+def _check_faces(faces, n_vertices) -> tuple[np.ndarray, int]:
+    f = np.asarray(faces)
+    if f.ndim != 2 or f.shape[1] != 3 or f.dtype.kind not in "iu":
+        raise ValueError(f"faces must be a (T, 3) integer array, got {f.dtype} of shape {f.shape}")
+    if isinstance(n_vertices, (bool, np.bool_)) or not isinstance(n_vertices, (int, np.integer)):
+        raise ValueError(f"n_vertices must be an int, got {type(n_vertices).__name__}")
+    n_vertices = int(n_vertices)
+    if n_vertices < 0 or n_vertices >= 2**31:
+        raise InputError(f"n_vertices must be in [0, 2**31), got {n_vertices}")
+    f = np.ascontiguousarray(f, dtype=np.int64)
+    if f.size and (int(f.min()) < 0 or int(f.max()) >= n_vertices):
+        raise InputError(
+            f"faces (shape {f.shape}) must index vertices in [0, {n_vertices}), got values in "
+            f"[{int(f.min())}, {int(f.max())}]"
+        )
+    return f, n_vertices
+
+
+# ----------------------------------------------------------------------------- ints layout
+def _side_int_layout(ops: np.ndarray):
+    """Positions and contexts of the side ints: one per X, two per M, in op order."""
+    is_x = ops == OP_X
+    is_m = ops == OP_M
+    per = is_x.astype(np.int64) + 2 * is_m
+    start = np.cumsum(per) - per
+    n = int(per.sum())
+    ctx = np.empty(n, dtype=np.int32)
+    ctx[start[is_x]] = INT_CTX_SPLIT
+    ctx[start[is_m]] = INT_CTX_STACK
+    ctx[start[is_m] + 1] = INT_CTX_OFFSET
+    return is_x, is_m, start, ctx
+
+
+def _extra_values(extra: np.ndarray):
+    """Extra faces as ints: first vertex minus the previous face's first, then 2nd/3rd minus 1st."""
+    vals = np.empty(extra.shape, dtype=np.int64)
+    first = extra[:, 0]
+    vals[:, 0] = np.diff(first, prepend=0)
+    vals[:, 1] = extra[:, 1] - first
+    vals[:, 2] = extra[:, 2] - first
+    ctx = np.tile(np.arange(3, dtype=np.int32), extra.shape[0])
+    return vals.ravel(), ctx
+
+
+def _best_symbols(symbols: np.ndarray, alphabet: int) -> tuple[bytes, int]:
+    """Shortest coding over context orders 0-2 (order 2 alone on long strings, where it wins)."""
+    best = None
+    for order in (0, 1, 2) if symbols.size < 200_000 else (2,):
+        data = encode_symbols(symbols, alphabet, order)
+        if best is None or len(data) < len(best[0]):
+            best = (data, order)
+    return best
+
+
+# ----------------------------------------------------------------------------- encoder
+def encode_connectivity(faces, n_vertices) -> ConnectivityEncoding:
+    """Encode the connectivity of any triangle soup.
+
+    Parameters
+    ----------
+    faces : (T, 3) integer array
+        Vertex indices in ``[0, n_vertices)``; repeated indices, duplicate faces, non-manifold
+        edges and vertices, inconsistent orientation, boundaries, handles are all allowed.
+    n_vertices : int
+        Number of original vertices (unreferenced ones become isolated decoded vertices).
+
+    Returns
+    -------
+    ConnectivityEncoding
+
+    Raises
+    ------
+    ValueError
+        ``faces`` is not a (T, 3) integer array.
+    InputError
+        An index is out of range.
+    """
+    f, n_vertices = _check_faces(faces, n_vertices)
+    t_all = f.shape[0]
+    mf = build_closed_manifold(f)
+    n_faces_c = mf.cv.size // 3
+    n_vert_c = mf.vdummy.size
+    ops = np.empty(n_faces_c, dtype=np.uint8)
+    op_a = np.empty(n_faces_c, dtype=np.int64)
+    op_b = np.empty(n_faces_c, dtype=np.int64)
+    tri_corner = np.empty(n_faces_c, dtype=np.int64)
+    tri = np.empty((n_faces_c, 3), dtype=np.int64)
+    dec_vertex = np.empty(n_vert_c, dtype=np.int64)
+    triples = np.empty((n_vert_c, 3), dtype=np.int64)
+    st, n_ops, n_tri, n_dec, n_comp = K._eb_encode(
+        mf.cv, mf.co, mf.n_real, mf.vdummy, ops, op_a, op_b, tri_corner, tri, dec_vertex, triples
+    )
+    if st != ST_OK or n_tri != n_faces_c or n_dec != n_vert_c:  # pragma: no cover - a bug
+        raise AssertionError(f"internal error in the EdgeBreaker encoder (status {st})")
+    ops = ops[:n_ops]
+    op_a = op_a[:n_ops]
+    op_b = op_b[:n_ops]
+
+    # Splits whose offset the decoder would derive wrongly (around handles and merges) become X.
+    is_m = ops == OP_M
+    m_ints = np.stack([op_a[is_m], op_b[is_m]], axis=1).ravel()
+    derived = np.empty(n_ops, dtype=np.int64)
+    st = K._derive_offsets(ops, m_ints, derived)
+    if st != ST_OK:  # pragma: no cover - a bug
+        raise AssertionError(f"internal error deriving split offsets (status {st})")
+    ops[(ops == OP_S) & (derived != op_a)] = OP_X
+    is_x, is_m, start, int_ctx = _side_int_layout(ops)
+    side = np.empty(int_ctx.size, dtype=np.int64)
+    side[start[is_x]] = op_a[is_x]
+    side[start[is_m]] = op_a[is_m]
+    side[start[is_m] + 1] = op_b[is_m]
+
+    # Decoded ids and the decoded view the decoder will rebuild.
+    vdummy = mf.vdummy.astype(bool)
+    face_of = tri_corner // 3
+    real = face_of < mf.n_real
+    traversal_faces = tri[real]
+    flips = mf.flip[face_of[real]].astype(bool)
+
+    referenced = np.zeros(n_vertices, dtype=bool)
+    referenced[mf.split_orig] = True
+    isolated = np.flatnonzero(~referenced)
+    is_dummy_dec = vdummy[dec_vertex]
+    d2o_trav = np.full(n_vert_c, -1, dtype=np.int64)
+    d2o_trav[~is_dummy_dec] = mf.split_orig[dec_vertex[~is_dummy_dec]]
+    d2o = np.concatenate([d2o_trav, isolated])
+    n_dec_all = d2o.size
+    # Extra faces name their vertices by one decoded copy each (any copy restores the same id).
+    if mf.extra_idx.size:
+        copy_of = np.full(n_vertices, -1, dtype=np.int64)
+        real_ids = np.flatnonzero(d2o >= 0)
+        copy_of[d2o[real_ids]] = real_ids
+        extra = copy_of[f[mf.extra_idx]]
+    else:
+        extra = np.zeros((0, 3), dtype=np.int64)
+
+    decoded = DecodedConnectivity(
+        n_decoded=n_dec_all,
+        is_dummy=np.concatenate([is_dummy_dec, np.zeros(isolated.size, dtype=bool)]),
+        traversal_faces=traversal_faces,
+        prediction_triples=np.concatenate(
+            [triples, np.full((isolated.size, 3), -1, dtype=np.int64)]
+        ),
+        flips=flips,
+        extra_faces=extra,
+        n_faces=t_all,
+        n_components=int(n_comp),
+        n_isolated=int(isolated.size),
+    )
+
+    # Sub-streams.
+    clers, clers_order = _best_symbols(ops, N_OPS) if n_ops else (b"", 2)
+    ints_data = encode_ints(side, int_ctx, N_INT_CTX)
+    flips_data = (
+        encode_symbols(flips.astype(np.uint8), 2, FLIPS_ORDER) if flips.any() else b""
+    )
+    ev, ec = _extra_values(extra)
+    extra_data = encode_ints(ev, ec, N_EXTRA_CTX)
+    values = {
+        "n_faces": t_all,
+        "n_extra": int(extra.shape[0]),
+        "n_components": int(n_comp),
+        "n_symbols": int(n_ops),
+        "n_isolated": int(isolated.size),
+        "clers_order": clers_order,
+        "clers_bytes": len(clers),
+        "ints_bytes": len(ints_data),
+        "flips_bytes": len(flips_data),
+        "extra_bytes": len(extra_data),
+        "pad_bytes": 0,
+    }
+    items = _items(values)
+    body = clers + ints_data + flips_data + extra_data
+    pad = 0
+    while True:
+        values["pad_bytes"] = pad
+        head = _header(values)
+        total = len(head) + len(body) + pad
+        if items <= MAX_ITEMS_PER_BYTE * total:
+            break
+        pad = -(-items // MAX_ITEMS_PER_BYTE) - len(head) - len(body)
+    stream = head + body + bytes(pad)
+    counts = np.bincount(ops, minlength=N_OPS)
+    stats = {
+        "n_symbols": int(n_ops),
+        **{f"n_{ch}": int(counts[k]) for k, ch in enumerate("CLERSDXM")},
+        "n_dummies": int(vdummy.sum()),
+        "n_split_copies": int(mf.split_orig.size - np.count_nonzero(referenced)),
+        "n_flipped": int(flips.sum()),
+        "clers_order": clers_order,
+        "header_bytes": len(head),
+        "clers_bytes": len(clers),
+        "ints_bytes": len(ints_data),
+        "flips_bytes": len(flips_data),
+        "extra_bytes": len(extra_data),
+        "pad_bytes": pad,
+        "stream_bytes": len(stream),
+    }
+    return ConnectivityEncoding(
+        stream=stream, decoded_to_original=d2o, decoded=decoded, symbols=ops, stats=stats
+    )
+
+
+def _items(v: dict) -> int:
+    return v["n_symbols"] + v["n_isolated"] + 3 * v["n_extra"] + v["n_components"]
+
+
+def _header(values: dict) -> bytes:
+    out = bytearray(CONN_MAGIC)
+    out.append(CONN_VERSION)
+    out.append(len(CONN_FIELDS))
+    for name in CONN_FIELDS:
+        _put_varint(out, int(values[name]))
+    return bytes(out)
+
+
+# ----------------------------------------------------------------------------- decoder
+def _parse_header(buf: bytes) -> tuple[dict, int]:
+    what = "connectivity stream"
+    if len(buf) < len(CONN_MAGIC) + 2 or buf[: len(CONN_MAGIC)] != CONN_MAGIC:
+        raise CorruptArchiveError(f"{what}: bad magic (not a connectivity stream)")
+    pos = len(CONN_MAGIC)
+    version = buf[pos]
+    n_fields = buf[pos + 1]
+    pos += 2
+    if version != CONN_VERSION:
+        raise CorruptArchiveError(f"{what}: unsupported version {version} (this reader: 1)")
+    if n_fields != len(CONN_FIELDS):
+        raise CorruptArchiveError(f"{what}: {n_fields} header fields, version 1 has 11")
+    values = {}
+    for name in CONN_FIELDS:
+        values[name], pos = _get_varint(buf, pos, what)
+    return values, pos
+
+
+def decode_connectivity(stream) -> DecodedConnectivity:
+    """Decode a stream written by :func:`encode_connectivity`.
+
+    Parameters
+    ----------
+    stream : bytes
+
+    Returns
+    -------
+    DecodedConnectivity
+
+    Raises
+    ------
+    CorruptArchiveError
+        When ``stream`` is not a stream the encoder can write (every allocation is bounded by
+        the stream length first).
+    """
+    if not isinstance(stream, (bytes, bytearray, memoryview)):
+        raise ValueError(f"stream must be bytes, got {type(stream).__name__}")
+    buf = bytes(stream)
+    what = "connectivity stream"
+    v, pos = _parse_header(buf)
+    sizes = [v["clers_bytes"], v["ints_bytes"], v["flips_bytes"], v["extra_bytes"], v["pad_bytes"]]
+    if pos + sum(sizes) != len(buf):
+        raise CorruptArchiveError(
+            f"{what}: {len(buf)} bytes, header announces {pos + sum(sizes)}"
+        )
+    if _items(v) > MAX_ITEMS_PER_BYTE * len(buf):
+        raise CorruptArchiveError(f"{what}: counts too large for a stream of {len(buf)} bytes")
+    n_ops = v["n_symbols"]
+    n_comp = v["n_components"]
+    n_extra = v["n_extra"]
+    n_iso = v["n_isolated"]
+    if n_comp > n_ops or v["clers_order"] > 2 or n_extra > v["n_faces"]:
+        raise CorruptArchiveError(f"{what}: inconsistent header counts")
+    parts = []
+    for s in sizes:
+        parts.append(buf[pos : pos + s])
+        pos += s
+    clers_data, ints_data, flips_data, extra_data, pad = parts
+    if any(pad):
+        raise CorruptArchiveError(f"{what}: non-zero padding")
+
+    ops = decode_symbols(clers_data, n_ops, N_OPS, v["clers_order"])
+    _, _, _, int_ctx = _side_int_layout(ops)
+    side = decode_ints(ints_data, int_ctx, N_INT_CTX)
+    derived = np.empty(n_ops, dtype=np.int64)
+    st = K._derive_offsets(ops, side, derived)
+    if st != ST_OK:
+        raise CorruptArchiveError(f"{what}: {_STATUS.get(st, f'status {st}')}")
+    counts = np.bincount(ops, minlength=N_OPS)
+    n_trav_v = 3 * n_comp + int(counts[0] + counts[OP_D])
+    faces = np.empty((n_ops + n_comp, 3), dtype=np.int64)
+    triples = np.empty((n_trav_v + n_iso, 3), dtype=np.int64)
+    is_dummy = np.zeros(n_trav_v + n_iso, dtype=np.uint8)
+    st, n_tri, n_dec = K._eb_decode(ops, derived, side, n_comp, faces, triples[:n_trav_v],
+                                    is_dummy[:n_trav_v])
+    if st != ST_OK:
+        raise CorruptArchiveError(f"{what}: {_STATUS.get(st, f'status {st}')}")
+    if n_tri != faces.shape[0] or n_dec != n_trav_v:
+        raise CorruptArchiveError(f"{what}: traversal does not match the symbol counts")
+    triples[n_trav_v:] = -1
+    is_dummy = is_dummy.astype(bool)
+    real = ~np.any(is_dummy[faces], axis=1)
+    traversal_faces = faces[real]
+    n_real = traversal_faces.shape[0]
+    if n_real + n_extra != v["n_faces"]:
+        raise CorruptArchiveError(f"{what}: {n_real} + {n_extra} faces, header says {v['n_faces']}")
+    if flips_data:
+        flips = decode_symbols(flips_data, n_real, 2, FLIPS_ORDER).astype(bool)
+    else:
+        flips = np.zeros(n_real, dtype=bool)
+    ev = decode_ints(extra_data, np.tile(np.arange(3, dtype=np.int32), n_extra), N_EXTRA_CTX)
+    ev = ev.reshape(n_extra, 3)
+    extra = np.empty((n_extra, 3), dtype=np.int64)
+    extra[:, 0] = np.cumsum(ev[:, 0])
+    extra[:, 1] = ev[:, 1] + extra[:, 0]
+    extra[:, 2] = ev[:, 2] + extra[:, 0]
+    n_all = n_trav_v + n_iso
+    if n_extra and (extra.min() < 0 or extra.max() >= n_all or is_dummy[extra].any()):
+        raise CorruptArchiveError(f"{what}: extra face names a missing or dummy vertex")
+    return DecodedConnectivity(
+        n_decoded=n_all,
+        is_dummy=is_dummy,
+        traversal_faces=traversal_faces,
+        prediction_triples=triples,
+        flips=flips,
+        extra_faces=extra,
+        n_faces=int(v["n_faces"]),
+        n_components=int(n_comp),
+        n_isolated=int(n_iso),
+    )
+
+
+def restore_faces(decoded: DecodedConnectivity, decoded_to_original) -> np.ndarray:
+    """The input faces, in original ids (same multiset of oriented triangles).
+
+    Parameters
+    ----------
+    decoded : DecodedConnectivity
+    decoded_to_original : (V',) int64
+        From :func:`decode_vertex_order` (or the encoder).
+
+    Returns
+    -------
+    (T, 3) int64
+        Traversal faces (input orientation restored) then the extra faces.
+    """
+    d2o = np.asarray(decoded_to_original)
+    if d2o.shape != (decoded.n_decoded,) or d2o.dtype.kind not in "iu":
+        raise ValueError(
+            f"decoded_to_original must be a ({decoded.n_decoded},) integer array, got "
+            f"{d2o.dtype} of shape {d2o.shape}"
+        )
+    f = decoded.traversal_faces.copy()
+    fl = decoded.flips
+    f[fl, 1] = decoded.traversal_faces[fl, 2]
+    f[fl, 2] = decoded.traversal_faces[fl, 1]
+    out = d2o.astype(np.int64)[np.concatenate([f, decoded.extra_faces])]
+    if out.size and out.min() < 0:
+        raise CorruptArchiveError("vertex order maps a face vertex to a dummy")
+    return out

@@ -1,0 +1,54 @@
+"""Golden streams of format version 1 (docs/parts/connectivity.md).
+
+These bytes are the format: if a change to the code alters them, the change breaks every
+archive already written.  Only a new format version may add new golden streams; these stay.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _conn_helpers import round_trip
+
+from coddyac_batch.connectivity import clers_string, decode_connectivity, encode_vertex_order
+
+MESSY = [
+    [5, 4, 1], [1, 5, 2], [2, 5, 3], [0, 3, 2], [7, 6, 3], [3, 7, 4], [8, 7, 4], [5, 8, 4],
+    [5, 8, 6], [5, 6, 3], [6, 0, 1], [6, 1, 7], [7, 1, 2], [7, 2, 8], [0, 2, 8], [8, 0, 6],
+    [10, 4, 1], [9, 10, 1], [3, 10, 9], [0, 3, 9], [12, 11, 3], [4, 12, 3], [13, 12, 4],
+    [10, 13, 4], [11, 13, 10], [3, 11, 10], [1, 0, 11], [12, 1, 11], [9, 1, 12], [12, 9, 13],
+    [0, 9, 13], [11, 0, 13], [1, 0, 0], [14, 18, 19], [15, 19, 20], [21, 20, 16],
+    [17, 21, 14], [14, 19, 15], [15, 20, 16], [16, 21, 17], [18, 14, 17],
+]  # fmt: skip  (genus 2 with flipped faces, a repeated-index face, a Moebius strip, 2 isolated)
+
+GOLDEN = [
+    # (faces, n_vertices, CLERS, connectivity stream, vertex-order stream)
+    ([[0, 1, 2]], 3, "DRE", "4342636e010b0100010300000300000000a30925", "01000003000000"),
+    (
+        [[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]],
+        6,
+        "CCRCRRE",
+        "4342636e010b080001070000040000000017040c1b",
+        "0100000500bd5ebfdc0f6e",
+    ),
+    (
+        MESSY,
+        24,
+        None,
+        "4342636e010b290102300200140707050013252615801db1223455f675c418e2a9e9e0c10e5dcb995d8383"
+        "6c80cea1cfa038452c5614d50b",
+        "01000011132950c0261cd432844be318672c0a83e0190087de2dd21241",
+    ),
+]
+
+
+@pytest.mark.parametrize("case", GOLDEN, ids=["triangle", "octahedron", "messy"])
+def test_golden(case):
+    faces, n, clers, stream_hex, order_hex = case
+    faces = np.array(faces, dtype=np.int64)
+    enc = round_trip(faces, n)
+    if clers is not None:
+        assert clers_string(enc.symbols) == clers
+    assert enc.stream.hex() == stream_hex
+    assert encode_vertex_order(enc.decoded_to_original, n).hex() == order_hex
+    decode_connectivity(bytes.fromhex(stream_hex))
