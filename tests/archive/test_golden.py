@@ -1,0 +1,81 @@
+"""Golden archives of format version 1: they must keep decoding, forever.
+
+The fixtures are regenerated only with ``make golden`` (CODDYAC_UPDATE_GOLDEN=1); a change that
+makes an old archive decode differently is a format break, not a fixture to refresh. New format
+versions add a new folder beside v1.
+"""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coddyac_batch import decoder, encoder
+from coddyac_batch.archive import read_archive, write_archive
+from coddyac_batch.settings import Settings
+from coddyac_batch.testing.compare import same_oriented_faces
+
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v1"
+UPDATE = os.environ.get("CODDYAC_UPDATE_GOLDEN") == "1"
+
+
+def _messy_mesh():
+    """A small deterministic mesh with everything real files have: a torus (genus 1), an open grid
+    with a hole, a non-manifold fin, a flipped face, a duplicate, a degenerate face, an isolated
+    vertex, shuffled vertex numbers."""
+    from coddyac_batch.testing import strategies as s
+    rng = np.random.default_rng(2026)
+    torus = s.grid_torus(8, 5)
+    grid = s.grid(5, 4)
+    faces, n = s.concat(torus, grid)
+    faces = np.asarray(faces)
+    faces, n = s.add_fins(faces, n, rng, 2)
+    faces = s.flip_faces(faces, rng, 0.05)
+    faces = s.add_duplicates(faces, rng, 1)
+    faces = s.add_degenerate(faces, n, rng, 1)
+    faces, n = s.add_isolated(faces, n, rng, 1)
+    faces, n = s.shuffle_vertices(faces, n, rng)
+    t = np.linspace(0, 1, 6)[:, None, None]
+    rest = rng.normal(size=(1, n, 3))
+    vertices = rest + np.sin(3 * t + rest) * 0.2
+    return vertices.astype(np.float32), np.asarray(faces, dtype=np.int64)
+
+
+CASES = {
+    "messy-default": (_messy_mesh, Settings(target_kg=1.0)),
+    "messy-paper": (_messy_mesh, Settings(profile="paper", basis_size=6, step=0.01)),
+}
+
+
+@pytest.mark.skipif(not UPDATE, reason="golden fixtures are regenerated only with make golden")
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_regenerate(name):
+    make, settings = CASES[name]
+    vertices, faces = make()
+    result = encoder.encode(vertices, faces, settings)
+    write_archive(FIXTURES / f"{name}.zarr", result.contents, overwrite=True)
+    decoded, back = decoder.decode(read_archive(FIXTURES / f"{name}.zarr"))
+    np.savez(FIXTURES / f"{name}.expected.npz", vertices=decoded, faces=back, original_faces=faces)
+
+
+def _golden():
+    return sorted(p for p in FIXTURES.glob("*.zarr"))
+
+
+def test_fixtures_exist():
+    assert {p.name.removesuffix(".zarr") for p in _golden()} >= set(CASES)
+
+
+@pytest.mark.parametrize("path", _golden(), ids=lambda p: p.name)
+def test_golden_archive_decodes_as_recorded(path):
+    with np.load(path.with_name(path.name.removesuffix(".zarr") + ".expected.npz")) as d:
+        expected_vertices, expected_faces, original_faces = d["vertices"], d["faces"], d["original_faces"]
+    contents = read_archive(path)
+    assert contents.header["format_version"] == 1
+    vertices, faces = decoder.decode(contents)
+    assert same_oriented_faces(faces, expected_faces)
+    assert same_oriented_faces(faces, original_faces)
+    # Integers decode exactly; the final float64 products may differ in the last bits between BLAS builds.
+    scale = float(np.abs(expected_vertices).max())
+    assert np.allclose(vertices, expected_vertices, rtol=0, atol=1e-6 * scale)
