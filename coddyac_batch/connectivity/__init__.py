@@ -8,7 +8,7 @@ restore_faces(decoded, decoded_to_original) -> (T, 3) int64
 encode_vertex_order(decoded_to_original, n_original) -> bytes
 decode_vertex_order(data, decoded, n_original) -> (V',) int64
 
-Byte format: ``docs/parts/connectivity.md`` (format version 1).
+Byte format: ``docs/format/connectivity.md`` (format version 1).
 """
 
 from .codec import (

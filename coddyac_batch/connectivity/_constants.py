@@ -1,6 +1,6 @@
 """Frozen constants of the connectivity streams (format version 1).
 
-Every number here is part of the byte format specified in ``docs/parts/connectivity.md``;
+Every number here is part of the byte format specified in ``docs/format/connectivity.md``;
 changing one changes the bytes.  The numba kernels read them as compile-time constants and the
 pure-Python reference imports the same names.
 """
@@ -24,8 +24,6 @@ CONN_FIELDS = (
     "extra_bytes",
     "pad_bytes",  # zero bytes closing the stream (see MAX_ITEMS_PER_BYTE)
 )
-#: Largest varint accepted in the header (also keeps every count far below int64 overflow).
-MAX_HEADER_VALUE = (1 << 40) - 1
 #: n_symbols + n_isolated + 3 * n_extra + n_components must not exceed this many times the whole
 #: stream length.  It bounds every allocation of the decoder by the length of its input; the
 #: encoder appends zero padding in the (synthetic, perfectly regular) cases that compress better.

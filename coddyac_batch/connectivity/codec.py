@@ -1,4 +1,4 @@
-"""Connectivity coder: any triangle soup <-> one byte stream (format: docs/parts/connectivity.md).
+"""Connectivity coder: any triangle soup <-> one byte stream (format: docs/format/connectivity.md).
 
 The encoder makes the soup a closed oriented manifold (``_manifold``), runs the EdgeBreaker
 traversal (``_kernels._eb_encode``), replaces the splits whose tip offset the decoder cannot
@@ -14,6 +14,7 @@ import numpy as np
 
 from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols
 from ..errors import CorruptArchiveError, InputError
+from ..varint import get_varint, put_varint
 from . import _kernels as K
 from ._constants import (
     CONN_FIELDS,
@@ -23,7 +24,6 @@ from ._constants import (
     INT_CTX_OFFSET,
     INT_CTX_SPLIT,
     INT_CTX_STACK,
-    MAX_HEADER_VALUE,
     MAX_ITEMS_PER_BYTE,
     N_EXTRA_CTX,
     N_INT_CTX,
@@ -76,7 +76,7 @@ class DecodedConnectivity:
         ``(tip, left, right)`` of its triangle (a component's first triangle: its 3 new vertices).
     prediction_triples : (V', 3) int64
         ``(a, b, o)`` per decoded vertex: gate ends and the vertex across the gate (-1 where
-        missing or a dummy); see ``docs/parts/connectivity.md``.
+        missing or a dummy); see ``docs/format/connectivity.md``.
     flips : (T',) bool
         Input orientation of each traversal face was reversed.
     extra_faces : (n_extra, 3) int64
@@ -126,37 +126,6 @@ class ConnectivityEncoding:
 def clers_string(symbols) -> str:
     """The CLERS string as text, one letter per symbol (``CLERSDXM``)."""
     return "".join("CLERSDXM"[int(s)] for s in np.asarray(symbols))
-
-
-# ----------------------------------------------------------------------------- header
-def _put_varint(out: bytearray, v: int) -> None:
-    while True:
-        b = v & 0x7F
-        v >>= 7
-        if v:
-            out.append(b | 0x80)
-        else:
-            out.append(b)
-            return
-
-
-def _get_varint(buf: bytes, pos: int, what: str) -> tuple[int, int]:
-    v = 0
-    shift = 0
-    while True:
-        if pos >= len(buf):
-            raise CorruptArchiveError(f"{what}: header truncated")
-        b = buf[pos]
-        pos += 1
-        v |= (b & 0x7F) << shift
-        if not b & 0x80:
-            break
-        shift += 7
-        if shift > 42:
-            raise CorruptArchiveError(f"{what}: header varint too long")
-    if v > MAX_HEADER_VALUE or (shift and b == 0):
-        raise CorruptArchiveError(f"{what}: header value {v} out of range or not canonical")
-    return v, pos
 
 
 # ----------------------------------------------------------------------------- validation
@@ -372,7 +341,7 @@ def _header(values: dict) -> bytes:
     out.append(CONN_VERSION)
     out.append(len(CONN_FIELDS))
     for name in CONN_FIELDS:
-        _put_varint(out, int(values[name]))
+        put_varint(out, int(values[name]))
     return bytes(out)
 
 
@@ -391,7 +360,7 @@ def _parse_header(buf: bytes) -> tuple[dict, int]:
         raise CorruptArchiveError(f"{what}: {n_fields} header fields, version 1 has 11")
     values = {}
     for name in CONN_FIELDS:
-        values[name], pos = _get_varint(buf, pos, what)
+        values[name], pos = get_varint(buf, pos, what)
     return values, pos
 
 

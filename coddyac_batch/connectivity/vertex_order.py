@@ -1,4 +1,4 @@
-"""Vertex-order stream: the original id of each decoded vertex (format: docs/parts/connectivity.md).
+"""Vertex-order stream: the original id of each decoded vertex (format: docs/format/connectivity.md).
 
 Real meshes number neighbouring vertices close together, and consecutive decoded vertices are
 neighbours, so the original id of each non-dummy decoded vertex is coded as the difference to a
@@ -18,7 +18,7 @@ import numpy as np
 from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols
 from ..errors import CorruptArchiveError
 from . import _kernels as K
-from .codec import _get_varint, _put_varint
+from ..varint import get_varint, put_varint
 from ._constants import (
     N_ORDER_MODES,
     ORDER_CLASSES,
@@ -86,7 +86,7 @@ def _encode_mode(ids: np.ndarray, mode: int) -> bytes:
     sym_data, order = best
     mant_data = encode_ints(mant[wide], e[wide].astype(np.int32), ORDER_MAX_EXP + 1)
     out = bytearray([ORDER_VERSION, mode, order])
-    _put_varint(out, len(sym_data))
+    put_varint(out, len(sym_data))
     return bytes(out) + sym_data + mant_data
 
 
@@ -156,7 +156,7 @@ def decode_vertex_order(data, decoded, n_original) -> np.ndarray:
     if len(buf) < 4 or buf[0] != ORDER_VERSION or buf[1] >= N_ORDER_MODES or buf[2] > 2:
         raise CorruptArchiveError(f"{_WHAT}: bad version, mode or symbol order")
     mode, order = buf[1], buf[2]
-    n_sym, pos = _get_varint(buf, 3, _WHAT)
+    n_sym, pos = get_varint(buf, 3, _WHAT)
     if pos + n_sym > len(buf):
         raise CorruptArchiveError(f"{_WHAT}: symbol stream runs past the end")
     alphabet = 2 * ORDER_CLASSES if mode == ORDER_MODE_PREV2 else ORDER_CLASSES

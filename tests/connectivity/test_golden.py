@@ -1,4 +1,4 @@
-"""Golden streams of format version 1 (docs/parts/connectivity.md).
+"""Golden streams of format version 1 (docs/format/connectivity.md).
 
 These bytes are the format: if a change to the code alters them, the change breaks every
 archive already written.  Only a new format version may add new golden streams; these stay.
