@@ -26,12 +26,13 @@ def compress_file(source, archive, settings: Settings = Settings(), overwrite: b
     return inspect_archive(archive)
 
 
-def decompress_file(archive, output, fmt: str | None = None, overwrite: bool = False) -> Animation:
-    """Decompress an archive into an .npz file or a directory of OBJ/PLY frames."""
+def decompress_file(archive, output, fmt: str | None = None, overwrite: bool = False,
+                    frames: tuple[int, int] | None = None) -> Animation:
+    """Decompress an archive (or frames A..B-1 of it) into an .npz file or a frame directory."""
     output = Path(output)
     _refuse_existing(output, overwrite)
     contents = read_archive(archive)
-    vertices, faces = decoder.decode(contents)
+    vertices, faces = decoder.decode(contents, frames=frames)
     animation = Animation(vertices=vertices, faces=faces, source=str(archive))
     write_animation(output, animation, fmt=fmt, overwrite=overwrite)
     return animation
@@ -54,6 +55,9 @@ def inspect_archive(archive) -> dict:
         "step": h["step"],
         "basis_codec": h["basis_codec"],
         "predictor": h["predictor"],
+        "patches": h.get("patches", 1),
+        "chunk_vertices": h.get("chunk_vertices", h["vertices"]),
+        "ghost_vertices": bits["ghost_vertices"],
         "bits": {k: bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")},
         "total_bits": bits["total"],
         "bpvf": bits["total"] / vertex_frames,

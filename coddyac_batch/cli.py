@@ -34,6 +34,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _frame_range(text: str) -> tuple[int, int]:
+    start, sep, stop = text.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        return int(start), int(stop)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected A:B (two frame numbers), got {text!r}") from None
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coddyac", description=(
         "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."))
@@ -49,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--step", type=_positive_float, default=None, metavar="Q",
                    help="quantization step of the coefficient residuals, in coordinate units")
     c.add_argument("--profile", choices=("default", "paper"), default="default")
+    c.add_argument("--chunk-vertices", type=_positive_int, default=32768, metavar="C",
+                   help="most vertices per independently coded patch (default 32768)")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output")
     c.add_argument("--json", action="store_true", help="print the archive summary as JSON")
 
@@ -57,6 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     d.add_argument("output", help="an .npz file, or a directory of frames")
     d.add_argument("--format", choices=("obj", "ply"), default=None,
                    help="frame format when OUTPUT is a directory (default obj)")
+    d.add_argument("--frames", type=_frame_range, default=None, metavar="A:B",
+                   help="decode only frames A to B-1 (0-based)")
     d.add_argument("--overwrite", action="store_true", help="replace an existing output")
 
     i = sub.add_parser("inspect", help="describe an archive")
@@ -76,6 +90,8 @@ def _table(info: dict) -> str:
         ("format version", info["format_version"]),
         ("profile", info["profile"]),
         ("frames x vertices", f"{info['frames']} x {info['vertices']}"),
+        ("patches", f"{info['patches']} of at most {info['chunk_vertices']} vertices, "
+                    f"{info['ghost_vertices']} ghost vertices"),
         ("triangles", info["triangles"]),
         ("basis size N", info["basis_size"]),
         ("step q", f"{info['step']:.6g}"),
@@ -103,7 +119,7 @@ def _run(args) -> int:
 
     if args.command == "compress":
         settings = Settings(profile=args.profile, target_kg=args.target_kg,
-                            basis_size=args.basis, step=args.step)
+                            basis_size=args.basis, step=args.step, patch_vertices=args.chunk_vertices)
         info = api.compress_file(args.input, args.output, settings, overwrite=args.overwrite)
         if args.json:
             print(json.dumps(info))
@@ -113,7 +129,7 @@ def _run(args) -> int:
                   f"MSE {info['mse']:.4g}, max error {info['max_error']:.4g}")
     elif args.command == "decompress":
         animation = api.decompress_file(args.archive, args.output, fmt=args.format,
-                                        overwrite=args.overwrite)
+                                        overwrite=args.overwrite, frames=args.frames)
         f, v, _ = animation.vertices.shape
         print(f"wrote {args.output}: {f} frames x {v} vertices, {len(animation.faces)} triangles")
     elif args.command == "inspect":

@@ -1,5 +1,5 @@
 """The CoDDyaC decoder: connectivity first, then the coefficients at each new vertex, then
-trajectories = basis x coefficients (+ mean)."""
+trajectories = basis x coefficients (+ mean). Reads format versions 1 and 2."""
 
 from __future__ import annotations
 
@@ -7,11 +7,12 @@ import numpy as np
 
 from . import connectivity, entropy
 from .archive import ArchiveContents
-from .encoder import prediction_plan
-from .errors import CorruptArchiveError
+from .archive.blob import patch_spans
+from .errors import CorruptArchiveError, FormatError
+from .patches import decode_patch
 from .pca import reconstruct
 from .pca.storage import decode_columns
-from .predict import coding_slots, coefficients_from_residuals
+from .predict import coding_slots, coefficients_from_residuals, plan_for
 
 
 def stored_basis(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
@@ -27,31 +28,80 @@ def stored_basis(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
     return basis, mean
 
 
-def decode(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
-    """Decompress archive contents.
+def _where(contents: ArchiveContents) -> str:
+    return contents.path or "archive"
 
-    Returns
-    -------
-    vertices : (F, V, 3) float32 in the input's vertex order
-    faces : (T, 3) int64, the input's faces (orientation kept, canonical order)
-    """
+
+def _coefficients_v1(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
+    """Quantized coefficients (V, N) and faces of a version-1 archive (one traversal)."""
     h = contents.header
-    where = contents.path or "archive"
     n_vertices, n = h["vertices"], h["basis_size"]
     decoded = connectivity.decode_connectivity(contents.streams["connectivity"])
     d2o = connectivity.decode_vertex_order(contents.streams["order"], decoded, n_vertices)
     try:
         slot_of_decoded, original_of_slot = coding_slots(d2o, n_vertices)
     except ValueError as exc:
-        raise CorruptArchiveError(f"{where}: stream 'order': {exc}") from None
-    plan = prediction_plan(h["predictor"], decoded, slot_of_decoded, n_vertices)
+        raise CorruptArchiveError(f"{_where(contents)}: stream 'order': {exc}") from None
+    plan = plan_for(h["predictor"], decoded, slot_of_decoded, n_vertices)
     residuals = entropy.decode_residual_matrix(contents.streams["residuals"], n_vertices, n)
     quantized = np.empty((n_vertices, n), dtype=np.int64)
     quantized[original_of_slot] = coefficients_from_residuals(residuals, plan)
-    basis, mean = stored_basis(contents)
-    vertices = reconstruct(quantized * h["step"], basis, mean)
-    faces = connectivity.restore_faces(decoded, d2o)
+    return quantized, connectivity.restore_faces(decoded, d2o)
+
+
+def _coefficients_v2(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
+    """Quantized coefficients (V, N) and faces of a version-2 archive, patch by patch."""
+    h = contents.header
+    n_vertices, n = h["vertices"], h["basis_size"]
+    quantized = np.empty((n_vertices, n), dtype=np.int64)
+    seen = np.zeros(n_vertices, dtype=bool)
+    faces = []
+    blob = contents.streams["patches"]
+    spans = patch_spans(contents.streams["patch_index"], h["patches"], len(blob), _where(contents))
+    for p, (offset, length) in enumerate(spans):
+        what = f"{_where(contents)}: patch {p}"
+        patch = decode_patch(blob[offset:offset + length], n_vertices, n, h["predictor"], what)
+        if seen[patch.owned].any():
+            raise CorruptArchiveError(f"{what}: owns a vertex another patch owns")
+        seen[patch.owned] = True
+        quantized[patch.owned] = patch.quantized
+        faces.append(patch.faces)
+    if not seen.all():
+        raise CorruptArchiveError(f"{_where(contents)}: vertex {int(np.argmin(seen))} belongs to no patch")
+    return quantized, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
+
+
+def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, int]:
+    """Validated [start, stop) of a frame selection (None: every frame)."""
+    if selection is None:
+        return 0, frames
+    start, stop = selection
+    if not (0 <= start < stop <= frames):
+        raise FormatError(f"frames {start}:{stop} outside the archive's 0:{frames}")
+    return start, stop
+
+
+def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Decompress archive contents.
+
+    Parameters
+    ----------
+    contents : ArchiveContents
+    frames : (start, stop) to decode only frames start..stop-1; None for all
+
+    Returns
+    -------
+    vertices : (F', V, 3) float32 in the input's vertex order
+    faces : (T, 3) int64, the input's faces (orientation kept, canonical order)
+    """
+    h = contents.header
+    start, stop = frame_range(h["frames"], frames)
+    coefficients = _coefficients_v1 if h["format_version"] == 1 else _coefficients_v2
+    quantized, faces = coefficients(contents)
     if len(faces) != h["triangles"]:
-        raise CorruptArchiveError(f"{where}: stream 'connectivity' gives {len(faces)} triangles, "
+        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
                                   f"header says {h['triangles']}")
+    basis, mean = stored_basis(contents)
+    rows = slice(3 * start, 3 * stop)
+    vertices = reconstruct(quantized * h["step"], basis[rows], mean[rows])
     return vertices, faces

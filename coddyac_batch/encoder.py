@@ -16,14 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import connectivity, entropy, metrics
-from .archive import ArchiveContents
+from . import metrics
+from .archive import FORMAT_VERSION, ArchiveContents
+from .archive.blob import patch_index
 from .errors import InputError
 from .pca import eigenbasis, gram_chunk, gram_combine, gram_finalize, project, reconstruct
 from .pca.gram import centered_energy
 from .pca.storage import column_steps, encode_columns
-from .predict import (coding_slots, multi_parallelogram_plan, residuals_from_coefficients,
-                      single_parallelogram_plan)
+from .partition import partition
+from .patches import patch_geometry
 from .ratecontrol import choose_basis_and_step, quantization_error
 from .settings import PROFILES, Settings
 
@@ -50,14 +51,6 @@ class EncodeResult:
 def _chunks(n: int, size: int):
     for start in range(0, n, size):
         yield start, min(n, start + size)
-
-
-def prediction_plan(predictor: str, decoded, slot_of_decoded: np.ndarray, n_slots: int):
-    """The predictor named in the header, built from the decoded connectivity (both sides)."""
-    if predictor == "parallelogram":
-        return single_parallelogram_plan(decoded.prediction_triples, slot_of_decoded, n_slots)
-    return multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples,
-                                    slot_of_decoded, n_slots)
 
 
 def _project_all(vertices, basis, mean, chunk):
@@ -145,10 +138,9 @@ def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Setting
     rows = 3 * frames
     if settings.basis_size is not None and settings.basis_size > rows:
         raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
-    conn = connectivity.encode_connectivity(faces, n_vertices)
-    order_stream = connectivity.encode_vertex_order(conn.decoded_to_original, n_vertices)
-    slot_of_decoded, original_of_slot = coding_slots(conn.decoded_to_original, n_vertices)
-    plan = prediction_plan(profile.predictor, conn.decoded, slot_of_decoded, n_vertices)
+    parts = partition(vertices[0], faces, settings.patch_vertices)
+    geometries = [patch_geometry(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
+                  for p in range(parts.n_patches)]
 
     chunk = settings.chunk_vertices
     part = gram_combine(gram_chunk(vertices[:, a:b]) for a, b in _chunks(n_vertices, chunk))
@@ -174,12 +166,10 @@ def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Setting
         return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices,
                            basis_budget(n, step))
 
-    def residual_stream(coeffs: np.ndarray, step: float) -> bytes:
-        q = _quantize(coeffs, step)[original_of_slot]
-        return entropy.encode_residual_matrix(residuals_from_coefficients(q, plan))
-
     def measure_bits(n: int, step: float) -> int:
-        return 8 * len(residual_stream(full[:, :n], step)) + stored_for(n, step).bits
+        q = _quantize(full[:, :n], step)
+        coded = sum(len(g.residual_stream(q[g.owned])) for g in geometries)
+        return 8 * coded + stored_for(n, step).bits
 
     n, step = choose_basis_and_step(eig.values, full, budget, measure_bits,
                                     basis_size=settings.basis_size, step=settings.step,
@@ -196,10 +186,10 @@ def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Setting
         if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
             break
         step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
-    residuals = entropy.encode_residual_matrix(
-        residuals_from_coefficients(quantized[original_of_slot], plan))
+    blobs = [g.blob(quantized[g.owned]) for g in geometries]
 
     header = {
+        "format_version": FORMAT_VERSION,
         "profile": profile.name,
         "frames": int(frames),
         "vertices": int(n_vertices),
@@ -209,9 +199,11 @@ def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Setting
         "basis_codec": profile.basis_codec,
         "predictor": profile.predictor,
         "mean": mean is not None,
+        "chunk_vertices": int(settings.patch_vertices),
+        "patches": int(parts.n_patches),
         "error": {k: float(v) for k, v in error.items()},
     }
-    streams = {"connectivity": conn.stream, "order": order_stream, "residuals": residuals, **stored.streams}
+    streams = {"patch_index": patch_index(blobs), "patches": b"".join(blobs), **stored.streams}
     contents = ArchiveContents(header=header, streams=streams, basis=stored.arrays.get("basis"),
                                mean=stored.arrays.get("mean"))
     return EncodeResult(contents, error)

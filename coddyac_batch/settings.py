@@ -44,6 +44,7 @@ class Settings:
     basis_size : int | None -- N, or None to choose it
     step : float | None -- quantization step q in coordinate units, or None to choose it
     chunk_vertices : int -- vertices per chunk of the Gram reduction and the projection
+    patch_vertices : int -- most vertices per independently coded patch of the archive
     """
 
     profile: str = "default"
@@ -51,6 +52,7 @@ class Settings:
     basis_size: int | None = None
     step: float | None = None
     chunk_vertices: int = 65536
+    patch_vertices: int = 32768
 
     def __post_init__(self):
         if self.profile not in PROFILES:
@@ -61,5 +63,5 @@ class Settings:
             raise ValueError(f"basis size must be at least 1, got {self.basis_size}")
         if self.step is not None and not (self.step > 0):
             raise ValueError(f"step must be positive, got {self.step}")
-        if self.chunk_vertices < 1:
-            raise ValueError(f"chunk_vertices must be at least 1, got {self.chunk_vertices}")
+        if self.chunk_vertices < 1 or self.patch_vertices < 1:
+            raise ValueError("chunk_vertices and patch_vertices must be at least 1")

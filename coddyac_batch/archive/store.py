@@ -21,8 +21,9 @@ from zarr.codecs import Crc32cCodec
 
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
-from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_KEY, PREDICTORS, PROFILES,
-                     READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
+from .blob import patch_spans, unpack_blob
+from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_FIELDS_V2, HEADER_KEY,
+                     PREDICTORS, PROFILES, READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
 
 
 @dataclass
@@ -126,12 +127,15 @@ def _read_header(path: Path, group) -> dict:
     header = dict(raw)
     stored = header.pop("checksum", None)
     version = header.get("format_version")
-    if isinstance(version, int) and version not in READABLE_VERSIONS:
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise FormatError(f"{path}: header field 'format_version' is missing or not an int")
+    if version not in READABLE_VERSIONS:
         raise UnsupportedVersionError(
             f"{path}: format version {version} is not supported (this reader knows {list(READABLE_VERSIONS)})")
     if stored != _header_checksum(header):
         raise CorruptArchiveError(f"{path}/zarr.json: header checksum mismatch")
-    for key, kind in HEADER_FIELDS.items():
+    fields = dict(HEADER_FIELDS, **(HEADER_FIELDS_V2 if version >= 2 else {}))
+    for key, kind in fields.items():
         value = header.get(key)
         ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
         if not ok or isinstance(value, bool) and kind is not bool:
@@ -139,6 +143,11 @@ def _read_header(path: Path, group) -> dict:
     if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS \
             or header["predictor"] not in PREDICTORS:
         raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")
+    counts = [header[k] for k in ("frames", "vertices", "basis_size")] + \
+        ([header["patches"], header["chunk_vertices"]] if version >= 2 else [])
+    if min(counts) < 1 or header["basis_size"] > 3 * header["frames"] or header["triangles"] < 0 \
+            or not (header["step"] > 0 and header["step"] < float("inf")):
+        raise FormatError(f"{path}: header counts or step out of range")
     return header
 
 
@@ -174,7 +183,7 @@ def read_archive(path) -> ArchiveContents:
         raise FormatError(f"{root}: array 'streams' must be 1-D uint8")
     blob = blob.tobytes()
     quantized = header["basis_codec"] == "quantized"
-    expected = list(REQUIRED_STREAMS) + (["basis"] + (["mean"] if header["mean"] else []) if quantized else [])
+    expected = list(REQUIRED_STREAMS[header["format_version"]]) + (["basis"] + (["mean"] if header["mean"] else []) if quantized else [])
     if sorted(header["streams"]) != sorted(expected):
         raise FormatError(f"{root}: header field 'streams' lists {sorted(header['streams'])}, "
                           f"expected {sorted(expected)}")
@@ -202,8 +211,9 @@ def read_archive(path) -> ArchiveContents:
 
 
 def stored_bits(path) -> dict:
-    """Bits on disk of each part: basis, mean, residuals, connectivity, order and other
-    (metadata, checksums), and the total. Stream parts count their payload bytes."""
+    """Bits on disk of each part: basis, mean, residuals, connectivity, order (including which
+    vertices each patch owns and its ghosts) and other (metadata, checksums, patch headers), the
+    total, and the number of ghost vertices (what cutting into patches costs)."""
     root = Path(path)
     total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
     group = _open_group(root)
@@ -212,9 +222,22 @@ def stored_bits(path) -> dict:
     def chunk_payload(name):
         return int(group[name].nbytes) if name in group else 0
 
-    parts = {name: 8 * header["streams"].get(name, [0, 0])[1] for name in STREAM_NAMES}
+    stream_bytes = {name: header["streams"].get(name, [0, 0])[1] for name in STREAM_NAMES}
+    parts = {name: 8 * stream_bytes[name] for name in ("connectivity", "order", "residuals", "basis", "mean")}
     parts["basis"] += 8 * chunk_payload("basis")
     parts["mean"] += 8 * chunk_payload("mean")
+    ghosts = 0
+    if header["format_version"] >= 2:
+        contents = read_archive(root)
+        blob = contents.streams["patches"]
+        for offset, length in patch_spans(contents.streams["patch_index"], header["patches"], len(blob), str(root)):
+            fields, _ = unpack_blob(blob[offset:offset + length], str(root))
+            parts["connectivity"] += 8 * fields["connectivity_bytes"]
+            # Which vertices a patch owns, and its ghosts, are vertex-identity information too.
+            parts["order"] += 8 * (fields["order_bytes"] + fields["owned_bytes"] + fields["ghost_bytes"])
+            parts["residuals"] += 8 * fields["residual_bytes"]
+            ghosts += fields["ghosts"]
     parts["other"] = 8 * total - sum(parts.values())
     parts["total"] = 8 * total
+    parts["ghost_vertices"] = ghosts
     return parts

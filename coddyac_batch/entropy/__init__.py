@@ -10,7 +10,7 @@ encode_residual_matrix / decode_residual_matrix
 encode_symbols / decode_symbols
     Byte-valued symbol strings (EdgeBreaker CLERS) with an order-0/1/2 adaptive model.
 
-Byte format: ``docs/parts/entropy.md`` (format version 1).
+Byte format: ``docs/format/entropy.md`` (format version 1).
 """
 
 from .coder import (

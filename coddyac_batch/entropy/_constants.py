@@ -1,6 +1,6 @@
 """Frozen constants of the entropy-coding streams (format version 1).
 
-Every number here is part of the byte format specified in ``docs/parts/entropy.md``: changing one
+Every number here is part of the byte format specified in ``docs/format/entropy.md``: changing one
 changes the bytes, so they are frozen once released.  The numba kernels read them as compile-time
 constants and the pure-Python reference imports the same names, so the two cannot drift apart.
 """

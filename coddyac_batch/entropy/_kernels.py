@@ -1,6 +1,6 @@
 """numba kernels of the adaptive range coder (private; see ``coder.py`` for the public API).
 
-Byte format: ``docs/parts/entropy.md``.  The pure-Python twin of every kernel is in
+Byte format: ``docs/format/entropy.md``.  The pure-Python twin of every kernel is in
 ``_reference.py``; the tests compare them byte for byte.
 
 All kernels take contiguous typed arrays allocated by the wrapper (models, output) and return

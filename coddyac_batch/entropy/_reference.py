@@ -1,6 +1,6 @@
 """Slow pure-Python reference of the entropy streams (byte-identical to the numba kernels).
 
-Written for clarity, one object per concept of ``docs/parts/entropy.md``: the range encoder and
+Written for clarity, one object per concept of ``docs/format/entropy.md``: the range encoder and
 decoder, the adaptive frequency model, the integer binarisation and the context rules.  The tests
 compare it with the kernels byte for byte (encoders) and status for status (decoders); it is not
 meant for real data (tens of microseconds per symbol).

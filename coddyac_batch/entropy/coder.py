@@ -3,7 +3,7 @@
 Each function validates its arguments (``ValueError`` naming the shape or dtype), allocates the
 models and the output, makes exactly one kernel call for the whole stream, and turns the kernel's
 status code into :class:`coddyac_batch.errors.CorruptArchiveError`.  Stream format:
-``docs/parts/entropy.md``.
+``docs/format/entropy.md``.
 """
 
 from __future__ import annotations

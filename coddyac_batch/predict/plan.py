@@ -193,3 +193,14 @@ def _parallelograms(faces: np.ndarray, slot_of_decoded: np.ndarray):
     # Only the first decoded copy of a vertex is coded; its slot equals that of later copies, so
     # keep quadruples from every copy (they all describe the same original vertex).
     return target[ok], x[ok], y[ok], o[ok]
+
+
+def plan_for(predictor: str, decoded, slot_of_decoded: np.ndarray, n_slots: int) -> PredictionPlan:
+    """The predictor a header names ("parallelogram" or "multi-parallelogram"), built from the
+    decoded connectivity; encoder and decoder both call this."""
+    if predictor == "parallelogram":
+        return single_parallelogram_plan(decoded.prediction_triples, slot_of_decoded, n_slots)
+    if predictor == "multi-parallelogram":
+        return multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples,
+                                        slot_of_decoded, n_slots)
+    raise ValueError(f"unknown predictor {predictor!r}")

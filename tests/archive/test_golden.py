@@ -1,8 +1,8 @@
-"""Golden archives of format version 1: they must keep decoding, forever.
+"""Golden archives of every format version: they must keep decoding, forever.
 
-The fixtures are regenerated only with ``make golden`` (CODDYAC_UPDATE_GOLDEN=1); a change that
-makes an old archive decode differently is a format break, not a fixture to refresh. New format
-versions add a new folder beside v1.
+``make golden`` (CODDYAC_UPDATE_GOLDEN=1) writes the fixtures of the CURRENT version only, into
+fixtures/vN; older folders are never rewritten. A change that makes an old archive decode
+differently is a format break, not a fixture to refresh.
 """
 
 import os
@@ -16,7 +16,10 @@ from coddyac_batch.archive import read_archive, write_archive
 from coddyac_batch.settings import Settings
 from coddyac_batch.testing.compare import same_oriented_faces
 
-FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "v1"
+from coddyac_batch.archive import FORMAT_VERSION
+
+ROOT = Path(__file__).resolve().parents[1] / "fixtures"
+FIXTURES = ROOT / f"v{FORMAT_VERSION}"
 UPDATE = os.environ.get("CODDYAC_UPDATE_GOLDEN") == "1"
 
 
@@ -45,6 +48,8 @@ def _messy_mesh():
 CASES = {
     "messy-default": (_messy_mesh, Settings(target_kg=1.0)),
     "messy-paper": (_messy_mesh, Settings(profile="paper", basis_size=6, step=0.01)),
+    # Patches of 40 vertices: several patches, ghosts on every border.
+    "messy-patches": (_messy_mesh, Settings(target_kg=1.0, patch_vertices=40)),
 }
 
 
@@ -53,6 +58,7 @@ CASES = {
 def test_regenerate(name):
     make, settings = CASES[name]
     vertices, faces = make()
+    FIXTURES.mkdir(parents=True, exist_ok=True)
     result = encoder.encode(vertices, faces, settings)
     write_archive(FIXTURES / f"{name}.zarr", result.contents, overwrite=True)
     decoded, back = decoder.decode(read_archive(FIXTURES / f"{name}.zarr"))
@@ -60,19 +66,20 @@ def test_regenerate(name):
 
 
 def _golden():
-    return sorted(p for p in FIXTURES.glob("*.zarr"))
+    return sorted(ROOT.glob("v*/*.zarr"))
 
 
 def test_fixtures_exist():
-    assert {p.name.removesuffix(".zarr") for p in _golden()} >= set(CASES)
+    assert {p.name.removesuffix(".zarr") for p in FIXTURES.glob("*.zarr")} >= set(CASES)
+    assert (ROOT / "v1").is_dir(), "format version 1 fixtures must never be deleted"
 
 
-@pytest.mark.parametrize("path", _golden(), ids=lambda p: p.name)
+@pytest.mark.parametrize("path", _golden(), ids=lambda p: f"{p.parent.name}/{p.name}")
 def test_golden_archive_decodes_as_recorded(path):
     with np.load(path.with_name(path.name.removesuffix(".zarr") + ".expected.npz")) as d:
         expected_vertices, expected_faces, original_faces = d["vertices"], d["faces"], d["original_faces"]
     contents = read_archive(path)
-    assert contents.header["format_version"] == 1
+    assert contents.header["format_version"] == int(path.parent.name[1:])
     vertices, faces = decoder.decode(contents)
     assert same_oriented_faces(faces, expected_faces)
     assert same_oriented_faces(faces, original_faces)

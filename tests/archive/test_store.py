@@ -12,8 +12,11 @@ from coddyac_batch.errors import (CorruptArchiveError, FormatError, IncompleteAr
 def _contents():
     header = {"profile": "default", "frames": 2, "vertices": 3, "triangles": 1, "basis_size": 2,
               "step": 0.5, "basis_codec": "float32", "predictor": "multi-parallelogram",
-              "mean": True, "error": {"kg": 0.1, "mse": 0.01, "max_error": 0.2}}
-    streams = {"connectivity": b"\x01\x02\x03", "order": b"", "residuals": b"\xff" * 10}
+              "mean": True, "chunk_vertices": 32768, "patches": 1,
+              "error": {"kg": 0.1, "mse": 0.01, "max_error": 0.2}}
+    # One patch blob: header varints (3 owned, 0 ghosts, stream lengths 1, 0, 3, 0, 10), streams.
+    blob = bytes([3, 0, 1, 0, 3, 0, 10]) + b"\x00" + b"\x01\x02\x03" + b"\xff" * 10
+    streams = {"patch_index": bytes([len(blob)]), "patches": blob}
     basis = np.arange(12, dtype=np.float32).reshape(6, 2)
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=np.ones(6, np.float32))
 
@@ -23,17 +26,18 @@ def test_round_trip_and_sizes(tmp_path):
     back = read_archive(path)
     assert back.streams == _contents().streams
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == 1
+    assert back.header["format_version"] == 2
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total
-    assert bits["residuals"] == 80 and bits["connectivity"] == 24 and bits["basis"] == 12 * 4 * 8
+    assert bits["residuals"] == 80 and bits["connectivity"] == 24 and bits["order"] == 8
+    assert bits["basis"] == 12 * 4 * 8
     assert sum(bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")) == bits["total"]
     # plain zarr sees the arrays and the header
     import zarr
     g = zarr.open_group(str(path), mode="r")
     assert set(g.array_keys()) == {"streams", "basis", "mean"}
-    assert g.attrs["coddyac"]["format_version"] == 1
+    assert g.attrs["coddyac"]["format_version"] == 2
 
 
 def test_existing_output_is_refused_and_no_temp_is_left(tmp_path):

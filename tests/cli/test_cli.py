@@ -125,3 +125,13 @@ def test_usage_errors_exit_2():
     assert run("compress").returncode == 2
     assert run("compress", "a", "b", "--step", "-1").returncode == 2
     assert run("compress", "a", "b", "--profile", "nope").returncode == 2
+
+
+def test_decompress_a_frame_range(archive, tmp_path):
+    out = tmp_path / "some.npz"
+    proc = run("decompress", archive, out, "--frames", "2:5")
+    assert proc.returncode == 0, proc.stderr
+    with np.load(out) as d:
+        assert d["vertices"].shape[0] == 3
+    assert_clean_error(run("decompress", archive, tmp_path / "bad.npz", "--frames", "5:99"), "frames 5:99")
+    assert run("decompress", archive, tmp_path / "bad.npz", "--frames", "x").returncode == 2

@@ -93,3 +93,38 @@ def test_real_data_round_trips(name, setting):
     _, measured = roundtrip(vertices, faces, settings_)
     if setting != "paper-fixed":
         assert measured["kg"] <= settings_.target_kg
+
+
+@settings(max_examples=20)
+@given(animated_meshes(), st.integers(1, 40), st.sampled_from(["default", "paper"]))
+def test_small_patches_round_trip(mesh, patch_vertices, profile):
+    vertices, faces = mesh
+    result, _ = roundtrip(vertices, faces, Settings(profile=profile, target_kg=1.0, patch_vertices=patch_vertices))
+    assert result.contents.header["patches"] == max(1, -(-vertices.shape[1] // patch_vertices))
+
+
+def test_patches_decode_the_same_mesh_as_one_patch(sample):
+    vertices, faces = sample
+    fixed = dict(basis_size=8, step=0.02)
+    one = encoder.encode(vertices, faces, Settings(**fixed))
+    many = encoder.encode(vertices, faces, Settings(patch_vertices=300, **fixed))
+    assert many.contents.header["patches"] > 5
+    a, fa = decoder.decode(one.contents)
+    b, fb = decoder.decode(many.contents)
+    assert same_oriented_faces(fa, fb)
+    # Same basis and step: the same quantized coefficients, so the same vertices.
+    assert np.array_equal(a, b)
+
+
+def test_a_frame_range_decodes_only_those_frames(sample):
+    vertices, faces = sample
+    result = encoder.encode(vertices, faces, Settings(patch_vertices=500))
+    every, _ = decoder.decode(result.contents)
+    some, back = decoder.decode(result.contents, frames=(3, 9))
+    assert some.shape == (6,) + vertices.shape[1:]
+    assert np.array_equal(some, every[3:9])
+    assert same_oriented_faces(back, faces)
+    from coddyac_batch.errors import FormatError
+    for bad in ((5, 5), (-1, 3), (0, vertices.shape[0] + 1)):
+        with pytest.raises(FormatError):
+            decoder.decode(result.contents, frames=bad)

@@ -1,4 +1,4 @@
-"""Format version 1 golden vectors: these bytes are frozen (docs/parts/entropy.md).
+"""Format version 1 golden vectors: these bytes are frozen (docs/format/entropy.md).
 
 If one of these fails, the stream format changed: that needs a new format version, not a new
 expected value.
