@@ -4,6 +4,11 @@
 modules (:mod:`.npz`, :mod:`.frames`) can be used directly. Inputs are never modified; outputs are
 written under a temporary name and renamed into place, so an interrupted write never leaves a
 complete-looking output.
+
+The out-of-core path streams inputs too large for memory: :func:`open_source` opens any input
+(also ``.pc2`` / ``.mdd`` point caches with ``faces=MESH``, and the trajectory store of
+:mod:`.store`) as a :class:`VertexSource` read by vertex ranges; :func:`write_store` ingests one
+into a store chunk by chunk; :func:`open_sink` opens an output written block by block.
 """
 
 from __future__ import annotations
@@ -16,18 +21,51 @@ from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.frames import FRAME_FORMATS, list_frame_files, read_frames, write_frames
 from coddyac_batch.io.npz import read_npz, write_npz
+from coddyac_batch.io.sinks import FramesSink, NpzSink, Sink, open_sink
+from coddyac_batch.io.sources import (
+    DEFAULT_CHUNK_VERTICES,
+    AnimationSource,
+    VertexSource,
+    iter_chunks,
+    open_source,
+)
+from coddyac_batch.io.pc2 import PC2Info, PC2Source, PC2Writer, read_pc2_header, write_pc2
+from coddyac_batch.io.mdd import MDDInfo, MDDSource, MDDWriter, read_mdd_header, write_mdd
+from coddyac_batch.io.store import StoreSource, StoreWriter, write_store
 from coddyac_batch.validate import _one_line
 
 __all__ = [
     "Animation",
+    "AnimationSource",
+    "DEFAULT_CHUNK_VERTICES",
     "FRAME_FORMATS",
+    "FramesSink",
+    "MDDInfo",
+    "MDDSource",
+    "MDDWriter",
+    "NpzSink",
+    "PC2Info",
+    "PC2Source",
+    "PC2Writer",
+    "Sink",
+    "StoreSource",
+    "StoreWriter",
+    "VertexSource",
+    "iter_chunks",
     "list_frame_files",
+    "open_sink",
+    "open_source",
     "read_animation",
     "read_frames",
+    "read_mdd_header",
     "read_npz",
+    "read_pc2_header",
     "write_animation",
     "write_frames",
+    "write_mdd",
     "write_npz",
+    "write_pc2",
+    "write_store",
 ]
 
 _KINDS = "expected a .npz file or a directory of .obj or .ply frame files"

@@ -244,6 +244,55 @@ def _check_replaceable(directory: Path) -> None:
                 )
 
 
+class _FrameFileWriter:
+    """Writes frame files one at a time, all with the same connectivity.
+
+    Shared by :func:`write_frames` and the frame-directory sink of :mod:`coddyac_batch.io.sinks`
+    (which receives frames block by block): the face text / PLY header and face records are
+    built once, each :meth:`write` emits one complete, fsynced file.
+
+    Parameters
+    ----------
+    fmt : {"obj", "ply"}
+    faces : (T, 3) int64
+    n_vertices : int
+
+    Raises
+    ------
+    ValueError
+        Unknown ``fmt``, or a PLY mesh whose vertex indices do not fit int32.
+    """
+
+    def __init__(self, fmt: str, faces: np.ndarray, n_vertices: int) -> None:
+        fmt = str(fmt).lower()
+        if fmt not in FRAME_FORMATS:
+            raise ValueError(f"unknown frame format {fmt!r}, expected one of {FRAME_FORMATS}")
+        self.fmt = fmt
+        self.n_vertices = int(n_vertices)
+        if fmt == "obj":
+            self._face_text = _obj_face_text(faces)
+        else:
+            if self.n_vertices > np.iinfo(np.int32).max:
+                raise ValueError(
+                    f"PLY frames store int32 indices; {self.n_vertices} vertices do not fit"
+                )
+            self._header = _ply_header(self.n_vertices, int(faces.shape[0]))
+            self._face_bytes = _ply_face_bytes(faces)
+
+    def write(self, path: Path, frame: np.ndarray) -> None:
+        """Write one frame, ``frame`` (V, 3) float32, as the file ``path``."""
+        with open(path, "wb") as fh:
+            if self.fmt == "obj":
+                fh.write(_obj_bytes(frame, self._face_text))
+            else:
+                fh.write(self._header)
+                fh.write(np.ascontiguousarray(frame, dtype="<f4").tobytes())
+                fh.write(self._face_bytes)
+            # The rename publishes the directory; the data must be on disk before it.
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
 def write_frames(
     directory: str | os.PathLike,
     animation: Animation,
@@ -285,31 +334,11 @@ def write_frames(
     """
     if not isinstance(animation, Animation):
         raise TypeError(f"write_frames needs an Animation, got {type(animation).__name__}")
-    fmt = str(fmt).lower()
-    if fmt not in FRAME_FORMATS:
-        raise ValueError(f"unknown frame format {fmt!r}, expected one of {FRAME_FORMATS}")
-    names = frame_file_names(animation.n_frames, fmt)
+    writer = _FrameFileWriter(fmt, animation.faces, animation.n_vertices)
+    names = frame_file_names(animation.n_frames, writer.fmt)
     if overwrite:
         _check_replaceable(Path(directory))
-    if fmt == "obj":
-        face_text = _obj_face_text(animation.faces)
-    else:
-        if animation.n_vertices > np.iinfo(np.int32).max:
-            raise ValueError(
-                f"PLY frames store int32 indices; {animation.n_vertices} vertices do not fit"
-            )
-        header = _ply_header(animation.n_vertices, animation.n_faces)
-        face_bytes = _ply_face_bytes(animation.faces)
     with atomic_directory(directory, overwrite=overwrite) as tmp:
         for name, frame in zip(names, animation.vertices):
-            with open(tmp / name, "wb") as fh:
-                if fmt == "obj":
-                    fh.write(_obj_bytes(frame, face_text))
-                else:
-                    fh.write(header)
-                    fh.write(np.ascontiguousarray(frame, dtype="<f4").tobytes())
-                    fh.write(face_bytes)
-                # The rename publishes the directory; the data must be on disk before it.
-                fh.flush()
-                os.fsync(fh.fileno())
+            writer.write(tmp / name, frame)
     return names
