@@ -1,17 +1,18 @@
-"""File-level operations shared by the command line and the pipelines."""
+"""File-level operations shared by the command line and the pipelines (in memory; the dask
+jobs in pipelines/ run the same encoder chunk by chunk)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from . import decoder, encoder
+from . import encoder
 from .archive import read_archive, stored_bits, write_archive
 from .errors import OutputExistsError
-from .io import Animation, read_animation, write_animation
+from .io import read_animation
 from .settings import Settings
 
 
-def _refuse_existing(path: Path, overwrite: bool) -> None:
+def refuse_existing(path: Path, overwrite: bool) -> None:
     if path.exists() and not overwrite:
         raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
 
@@ -19,23 +20,11 @@ def _refuse_existing(path: Path, overwrite: bool) -> None:
 def compress_file(source, archive, settings: Settings = Settings(), overwrite: bool = False) -> dict:
     """Compress an animation file or frame directory into an archive; returns :func:`inspect_archive`."""
     archive = Path(archive)
-    _refuse_existing(archive, overwrite)
+    refuse_existing(archive, overwrite)
     animation = read_animation(source)
     result = encoder.encode(animation.vertices, animation.faces, settings)
     write_archive(archive, result.contents, overwrite=overwrite)
     return inspect_archive(archive)
-
-
-def decompress_file(archive, output, fmt: str | None = None, overwrite: bool = False,
-                    frames: tuple[int, int] | None = None) -> Animation:
-    """Decompress an archive (or frames A..B-1 of it) into an .npz file or a frame directory."""
-    output = Path(output)
-    _refuse_existing(output, overwrite)
-    contents = read_archive(archive)
-    vertices, faces = decoder.decode(contents, frames=frames)
-    animation = Animation(vertices=vertices, faces=faces, source=str(archive))
-    write_animation(output, animation, fmt=fmt, overwrite=overwrite)
-    return animation
 
 
 def inspect_archive(archive) -> dict:

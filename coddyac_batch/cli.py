@@ -44,13 +44,22 @@ def _frame_range(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"expected A:B (two frame numbers), got {text!r}") from None
 
 
+def _cluster_options(parser) -> None:
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="run on this dask.distributed scheduler (default: $DASK_SCHEDULER_ADDRESS, "
+                             "else a local thread pool)")
+    parser.add_argument("--workers", type=_positive_int, default=None, metavar="N",
+                        help="local threads (default: every core)")
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coddyac", description=(
         "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."))
     sub = parser.add_subparsers(dest="command", required=True)
 
-    c = sub.add_parser("compress", help="compress an .npz or a directory of OBJ/PLY frames")
-    c.add_argument("input")
+    c = sub.add_parser("compress", help="compress an animation (npz, OBJ/PLY frames, PC2, MDD, store)")
+    c.add_argument("input", help=".npz, a directory of OBJ/PLY frames, .pc2/.mdd (with --faces) or a "
+                                 "trajectory store made by 'coddyac ingest'")
     c.add_argument("output", help="archive directory to create (a zarr v3 group)")
     c.add_argument("--target-kg", type=_positive_float, default=0.5,
                    help="largest KG error allowed when N and the step are chosen (default 0.5)")
@@ -61,17 +70,31 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--profile", choices=("default", "paper"), default="default")
     c.add_argument("--chunk-vertices", type=_positive_int, default=32768, metavar="C",
                    help="most vertices per independently coded patch (default 32768)")
+    c.add_argument("--faces", default=None, metavar="MESH",
+                   help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output")
     c.add_argument("--json", action="store_true", help="print the archive summary as JSON")
+    _cluster_options(c)
 
     d = sub.add_parser("decompress", help="decompress an archive to .npz or a frame directory")
     d.add_argument("archive")
-    d.add_argument("output", help="an .npz file, or a directory of frames")
+    d.add_argument("output", help="an .npz, .pc2 or .mdd file, a trajectory store (NAME.zarr), "
+                                  "or a directory of frames")
     d.add_argument("--format", choices=("obj", "ply"), default=None,
                    help="frame format when OUTPUT is a directory (default obj)")
     d.add_argument("--frames", type=_frame_range, default=None, metavar="A:B",
                    help="decode only frames A to B-1 (0-based)")
     d.add_argument("--overwrite", action="store_true", help="replace an existing output")
+    _cluster_options(d)
+
+    g = sub.add_parser("ingest", help="write an animation as a chunked zarr trajectory store")
+    g.add_argument("input")
+    g.add_argument("store", help="the store directory to create (NAME.zarr)")
+    g.add_argument("--faces", default=None, metavar="MESH",
+                   help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
+    g.add_argument("--chunk-vertices", type=_positive_int, default=32768, metavar="N",
+                   help="vertices per chunk (every frame of a vertex in one chunk; default 32768)")
+    g.add_argument("--overwrite", action="store_true", help="replace an existing store")
 
     i = sub.add_parser("inspect", help="describe an archive")
     i.add_argument("archive")
@@ -120,7 +143,9 @@ def _run(args) -> int:
     if args.command == "compress":
         settings = Settings(profile=args.profile, target_kg=args.target_kg,
                             basis_size=args.basis, step=args.step, patch_vertices=args.chunk_vertices)
-        info = api.compress_file(args.input, args.output, settings, overwrite=args.overwrite)
+        from pipelines.compress import compress
+        info = compress(args.input, args.output, settings, faces=args.faces, overwrite=args.overwrite,
+                        address=args.scheduler, workers=args.workers)
         if args.json:
             print(json.dumps(info))
         else:
@@ -128,10 +153,17 @@ def _run(args) -> int:
                   f"N={info['basis_size']}, step={info['step']:.4g}, KG {info['kg']:.4f}, "
                   f"MSE {info['mse']:.4g}, max error {info['max_error']:.4g}")
     elif args.command == "decompress":
-        animation = api.decompress_file(args.archive, args.output, fmt=args.format,
-                                        overwrite=args.overwrite, frames=args.frames)
-        f, v, _ = animation.vertices.shape
-        print(f"wrote {args.output}: {f} frames x {v} vertices, {len(animation.faces)} triangles")
+        from pipelines.decompress import decompress
+        out = decompress(args.archive, args.output, fmt=args.format, overwrite=args.overwrite,
+                         frames=args.frames, address=args.scheduler, workers=args.workers)
+        print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices, "
+              f"{out['triangles']} triangles")
+    elif args.command == "ingest":
+        from pipelines.ingest import ingest
+        out = ingest(args.input, args.store, faces=args.faces, chunk_vertices=args.chunk_vertices,
+                     overwrite=args.overwrite)
+        print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices in chunks of "
+              f"{out['chunk_vertices']}, {out['triangles']} triangles")
     elif args.command == "inspect":
         info = api.inspect_archive(args.archive)
         print(json.dumps(info) if args.json else _table(info))

@@ -49,7 +49,17 @@ def _coefficients_v1(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]
     return quantized, connectivity.restore_faces(decoded, d2o)
 
 
-def _coefficients_v2(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
+def _serial_map(function, items):
+    return [function(item) for item in items]
+
+
+def patch_task(item):
+    """Decode one patch blob (a module-level function, so distributed schedulers can ship it)."""
+    blob, n_vertices, n, predictor, what = item
+    return decode_patch(blob, n_vertices, n, predictor, what)
+
+
+def _coefficients_v2(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.ndarray, np.ndarray]:
     """Quantized coefficients (V, N) and faces of a version-2 archive, patch by patch."""
     h = contents.header
     n_vertices, n = h["vertices"], h["basis_size"]
@@ -58,9 +68,9 @@ def _coefficients_v2(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]
     faces = []
     blob = contents.streams["patches"]
     spans = patch_spans(contents.streams["patch_index"], h["patches"], len(blob), _where(contents))
-    for p, (offset, length) in enumerate(spans):
-        what = f"{_where(contents)}: patch {p}"
-        patch = decode_patch(blob[offset:offset + length], n_vertices, n, h["predictor"], what)
+    items = [(blob[o:o + length], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}")
+             for p, (o, length) in enumerate(spans)]
+    for (*_, what), patch in zip(items, map_fn(patch_task, items)):
         if seen[patch.owned].any():
             raise CorruptArchiveError(f"{what}: owns a vertex another patch owns")
         seen[patch.owned] = True
@@ -81,6 +91,21 @@ def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, in
     return start, stop
 
 
+def coefficients(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.ndarray, np.ndarray]:
+    """Quantized coefficients (V, N) int64 in original vertex order, and the faces (T, 3).
+
+    ``map_fn(function, items)`` runs the per-patch decoding (serially by default)."""
+    h = contents.header
+    if h["format_version"] == 1:
+        quantized, faces = _coefficients_v1(contents)
+    else:
+        quantized, faces = _coefficients_v2(contents, map_fn)
+    if len(faces) != h["triangles"]:
+        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
+                                  f"header says {h['triangles']}")
+    return quantized, faces
+
+
 def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Decompress archive contents.
 
@@ -96,11 +121,7 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     """
     h = contents.header
     start, stop = frame_range(h["frames"], frames)
-    coefficients = _coefficients_v1 if h["format_version"] == 1 else _coefficients_v2
     quantized, faces = coefficients(contents)
-    if len(faces) != h["triangles"]:
-        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
-                                  f"header says {h['triangles']}")
     basis, mean = stored_basis(contents)
     rows = slice(3 * start, 3 * stop)
     vertices = reconstruct(quantized * h["step"], basis[rows], mean[rows])

@@ -1,4 +1,4 @@
-"""The CoDDyaC encoder (paper section 3, steps 1 to 6), in memory over vertex chunks.
+"""The CoDDyaC encoder (paper section 3, steps 1 to 6), as passes over chunks of vertices.
 
 1. trajectories as columns of a 3F x V matrix (never formed whole: chunks of vertices);
 2. PCA: the 3F x 3F Gram matrix accumulated chunk by chunk, eigen-decomposed;
@@ -7,11 +7,16 @@
 5. residuals quantized (on the integer lattice, so decoded values replace the originals) and
    arithmetic coded;
 6. the basis stored.
+
+The encoder reads its input only through ``source.read(start, stop)`` (every frame of a vertex
+range) and runs every per-chunk and per-patch step through ``map_fn(function, items)``: the plain
+``map`` here, a dask map in ``pipelines/`` (the kernels never see dask). Partial results are
+combined in chunk order, so the archive's bytes do not depend on the scheduler.
 """
 
 from __future__ import annotations
 
-import math
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +37,11 @@ from .settings import PROFILES, Settings
 MAX_QUANTIZED = 2 ** 40
 #: Most basis vectors considered when choosing N.
 MAX_BASIS = 256
+#: Coefficients kept for choosing N and q: at most this many values (float32), so memory stays
+#: bounded however many vertices there are.
+CANDIDATE_VALUES = 2 ** 26
+#: Patches coded to measure the rate while choosing N and q: about this many vertices.
+RATE_SAMPLE_VERTICES = 200_000
 
 
 @dataclass
@@ -48,13 +58,44 @@ class EncodeResult:
     error: dict
 
 
-def _chunks(n: int, size: int):
-    for start in range(0, n, size):
-        yield start, min(n, start + size)
+def _chunks(n: int, size: int) -> list[tuple[int, int]]:
+    return [(start, min(n, start + size)) for start in range(0, n, size)]
 
 
-def _project_all(vertices, basis, mean, chunk):
-    return np.concatenate([project(vertices[:, a:b], basis, mean) for a, b in _chunks(vertices.shape[1], chunk)])
+def _serial_map(function, items):
+    return [function(item) for item in items]
+
+
+# Per-chunk passes. Module-level functions of picklable arguments, so that a distributed
+# scheduler can ship them; each reads its own chunk from the source.
+
+def gram_pass(source, span):
+    """Pass 1 of a chunk: its partial Gram matrix and its first-frame positions."""
+    block = source.read(*span)
+    return gram_chunk(block), block[0].astype(np.float64)
+
+
+def projection_pass(source, span, basis, mean):
+    """Pass 2 of a chunk: float32 coefficients in the unrounded basis (for choosing N and q)."""
+    return project(source.read(*span), basis, mean).astype(np.float32)
+
+
+def final_pass(source, span, basis, mean, step):
+    """Pass 3 of a chunk: refitted, quantized coefficients and the error they leave."""
+    block = source.read(*span)
+    quantized = _quantize(project(block, basis, mean), step)
+    decoded = reconstruct(quantized * step, basis, mean)
+    return quantized, metrics.error_chunk(block, decoded)
+
+
+def geometry_task(item):
+    faces, owned, predictor = item
+    return patch_geometry(faces, owned, predictor)
+
+
+def blob_task(item):
+    geometry, quantized_owned = item
+    return geometry.blob(quantized_owned)
 
 
 def _quantize(coefficients: np.ndarray, step: float) -> np.ndarray:
@@ -63,6 +104,18 @@ def _quantize(coefficients: np.ndarray, step: float) -> np.ndarray:
         raise InputError(f"step {step:g} is too small for coefficients of magnitude "
                          f"{np.abs(coefficients).max():g} (more than 2^40 steps)")
     return q.astype(np.int64)
+
+
+class ArraySource:
+    """An in-memory animation seen as a source (what :func:`encode` compresses)."""
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray):
+        self.vertices = vertices
+        self.faces = faces
+        self.n_frames, self.n_vertices, _ = vertices.shape
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        return np.ascontiguousarray(self.vertices[:, start:stop])
 
 
 @dataclass
@@ -121,29 +174,45 @@ def store_basis(codec: str, basis: np.ndarray, mean: np.ndarray | None, energies
 
 
 def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Settings()) -> EncodeResult:
-    """Compress one animation.
+    """Compress an animation held in memory: (F, V, 3) float32 vertices, (T, 3) int64 faces."""
+    return encode_source(ArraySource(vertices, faces), settings)
+
+
+def _rate_sample(geometries, n_vertices: int) -> list:
+    """Evenly spaced patches holding about RATE_SAMPLE_VERTICES vertices (all when fewer)."""
+    if n_vertices <= RATE_SAMPLE_VERTICES:
+        return list(geometries)
+    stride = max(1, round(n_vertices / RATE_SAMPLE_VERTICES))
+    return list(geometries[::stride])
+
+
+def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -> EncodeResult:
+    """Compress an animation read by vertex ranges.
 
     Parameters
     ----------
-    vertices : (F, V, 3) float32, validated
-    faces : (T, 3) int64, validated
+    source : object with ``n_frames``, ``n_vertices``, ``faces`` ((T, 3) int64, validated) and
+        ``read(start, stop) -> (F, stop - start, 3) float32`` (validated)
     settings : Settings
+    map_fn : callable (function, list) -> list of results in order; runs the per-chunk and
+        per-patch steps (serially by default)
 
     Returns
     -------
     EncodeResult
     """
     profile = PROFILES[settings.profile]
-    frames, n_vertices, _ = vertices.shape
+    frames, n_vertices, faces = source.n_frames, source.n_vertices, np.asarray(source.faces, np.int64)
     rows = 3 * frames
     if settings.basis_size is not None and settings.basis_size > rows:
         raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
-    parts = partition(vertices[0], faces, settings.patch_vertices)
-    geometries = [patch_geometry(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
-                  for p in range(parts.n_patches)]
+    spans = _chunks(n_vertices, settings.chunk_vertices)
 
-    chunk = settings.chunk_vertices
-    part = gram_combine(gram_chunk(vertices[:, a:b]) for a, b in _chunks(n_vertices, chunk))
+    # Pass 1: the Gram matrix, and the first frame for cutting patches.
+    firsts = map_fn(functools.partial(gram_pass, source), spans)
+    part = gram_combine(g for g, _ in firsts)
+    rest = np.concatenate([r for _, r in firsts])
+    del firsts
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
     mean = mean64 if profile.subtract_mean else None
@@ -153,40 +222,49 @@ def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Setting
         # A sequence that never leaves its centroids: any error is infinite KG; aim for tiny.
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
 
-    n_max = settings.basis_size or min(rows, MAX_BASIS, max(n_vertices, 1))
-    full = _project_all(vertices, eig.basis(n_max), mean64, chunk)
+    parts = partition(rest, faces, settings.patch_vertices)
+    geometries = map_fn(geometry_task, [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
+                                        for p in range(parts.n_patches)])
+
+    # Pass 2: coefficients in the unrounded basis, enough of them to choose N.
+    n_max = settings.basis_size or max(1, min(rows, MAX_BASIS, CANDIDATE_VALUES // max(n_vertices, 1)))
+    full = np.concatenate(map_fn(functools.partial(projection_pass, source, basis=eig.basis(n_max), mean=mean64),
+                                 spans))
     # Rounding the basis costs bits per basis value (3F per vector), rounding coefficients per
     # vertex (V per vector): at the rate optimum their errors stand in the ratio 3F : V.
     basis_share = rows / (rows + n_vertices) if profile.basis_codec == "quantized" else 0.0
-
-    def basis_budget(n: int, step: float) -> float:
-        return quantization_error(full[:, :n], step) * rows / n_vertices
+    sample = _rate_sample(geometries, n_vertices)
+    sampled = sum(len(g.owned) for g in sample)
 
     def stored_for(n: int, step: float) -> StoredBasis:
-        return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices,
-                           basis_budget(n, step))
+        basis_budget = quantization_error(full[:, :n], step) * rows / n_vertices
+        return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices, basis_budget)
 
     def measure_bits(n: int, step: float) -> int:
-        q = _quantize(full[:, :n], step)
-        coded = sum(len(g.residual_stream(q[g.owned])) for g in geometries)
-        return 8 * coded + stored_for(n, step).bits
+        coded = 0
+        for g in sample:
+            coded += len(g.residual_stream(_quantize(full[g.owned, :n].astype(np.float64), step)))
+        return round(8 * coded * n_vertices / sampled) + stored_for(n, step).bits
 
     n, step = choose_basis_and_step(eig.values, full, budget, measure_bits,
                                     basis_size=settings.basis_size, step=settings.step,
                                     coefficient_share=1.0 - basis_share)
+    full = np.ascontiguousarray(full[:, :n])  # only the chosen coefficients size the basis steps
+
+    # Pass 3: refit to the stored basis, quantize, measure the error; tighten if it missed.
     auto_step = settings.step is None
     for _ in range(8):
         stored = stored_for(n, step)
-        coeffs = _project_all(vertices, stored.basis, stored.mean, chunk)
-        quantized = _quantize(coeffs, step)
-        decoded = reconstruct(quantized * step, stored.basis, stored.mean)
-        error = metrics.error_report(vertices, decoded)
+        results = map_fn(functools.partial(final_pass, source, basis=stored.basis, mean=stored.mean, step=step),
+                         spans)
+        quantized = np.concatenate([q for q, _ in results])
+        error = metrics.error_aggregate(metrics.error_combine(e for _, e in results))
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
         if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
             break
         step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
-    blobs = [g.blob(quantized[g.owned]) for g in geometries]
+    blobs = map_fn(blob_task, [(g, quantized[g.owned]) for g in geometries])
 
     header = {
         "format_version": FORMAT_VERSION,
