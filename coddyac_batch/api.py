@@ -3,6 +3,7 @@ jobs in pipelines/ run the same encoder chunk by chunk)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from . import encoder
@@ -55,3 +56,25 @@ def inspect_archive(archive) -> dict:
         "mse": h["error"]["mse"],
         "max_error": h["error"]["max_error"],
     }
+
+
+def inspect_store(path) -> dict:
+    """What a trajectory store (made by ``coddyac ingest``) holds."""
+    from .io import StoreSource
+    with StoreSource(path) as store:
+        on_disk = sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
+        return {"path": str(path), "kind": "trajectory store", "frames": store.n_frames,
+                "vertices": store.n_vertices, "triangles": store.n_faces,
+                "chunk_vertices": store.chunk_vertices, "bytes": on_disk,
+                "bits_per_vertex_frame": 8 * on_disk / max(store.n_vertices * store.n_frames, 1)}
+
+
+def inspect_path(path) -> dict:
+    """:func:`inspect_store` for a trajectory store, else :func:`inspect_archive`."""
+    from .io.store import STORE_ATTRIBUTE
+    meta = Path(path) / "zarr.json"
+    try:
+        is_store = STORE_ATTRIBUTE in (json.loads(meta.read_text()).get("attributes") or {})
+    except (OSError, ValueError, AttributeError):
+        is_store = False
+    return inspect_store(path) if is_store else inspect_archive(path)

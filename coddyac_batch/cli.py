@@ -96,8 +96,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="vertices per chunk (every frame of a vertex in one chunk; default 32768)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing store")
 
-    i = sub.add_parser("inspect", help="describe an archive")
-    i.add_argument("archive")
+    i = sub.add_parser("inspect", help="describe an archive or a trajectory store")
+    i.add_argument("archive", help="an archive, or a store made by 'coddyac ingest'")
     i.add_argument("--json", action="store_true", help="print one JSON object")
 
     s = sub.add_parser("sample", help="write the built-in sample animation (.npz)")
@@ -165,8 +165,13 @@ def _run(args) -> int:
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices in chunks of "
               f"{out['chunk_vertices']}, {out['triangles']} triangles")
     elif args.command == "inspect":
-        info = api.inspect_archive(args.archive)
-        print(json.dumps(info) if args.json else _table(info))
+        info = api.inspect_path(args.archive)
+        if args.json:
+            print(json.dumps(info))
+        elif info.get("kind") == "trajectory store":
+            print("\n".join(f"{k:<22} {v}" for k, v in info.items()))
+        else:
+            print(_table(info))
     elif args.command == "sample":
         from .io import Animation, write_animation
         from .sample import sample_animation

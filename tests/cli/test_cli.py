@@ -135,3 +135,21 @@ def test_decompress_a_frame_range(archive, tmp_path):
         assert d["vertices"].shape[0] == 3
     assert_clean_error(run("decompress", archive, tmp_path / "bad.npz", "--frames", "5:99"), "frames 5:99")
     assert run("decompress", archive, tmp_path / "bad.npz", "--frames", "x").returncode == 2
+
+
+def test_ingest_point_caches_and_inspect_the_store(sample_npz, tmp_path):
+    from coddyac_batch.io import write_pc2
+    import trimesh
+    v, f = sample_animation(16)
+    write_pc2(tmp_path / "anim.pc2", v)
+    trimesh.Trimesh(v[0], f, process=False).export(tmp_path / "mesh.ply")
+    store = tmp_path / "anim.zarr"
+    proc = run("ingest", tmp_path / "anim.pc2", store, "--faces", tmp_path / "mesh.ply", "--chunk-vertices", "500")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(run("inspect", store, "--json").stdout)
+    assert info["kind"] == "trajectory store" and info["vertices"] == v.shape[1] and info["chunk_vertices"] == 500
+    assert run("compress", store, tmp_path / "a.zarr", "--workers", "2").returncode == 0
+    assert run("compress", tmp_path / "anim.pc2", tmp_path / "b.zarr", "--faces", tmp_path / "mesh.ply").returncode == 0
+    assert_clean_error(run("compress", tmp_path / "anim.pc2", tmp_path / "c.zarr"), "anim.pc2")
+    out = tmp_path / "back.mdd"
+    assert run("decompress", tmp_path / "a.zarr", out).returncode == 0 and out.stat().st_size > 0
