@@ -34,13 +34,17 @@ def render(results: dict) -> str:
         lines.append(f"| {row['name']} | {row['encode_msym_s']:.1f} | {row['decode_msym_s']:.1f} | "
                      f"{row['bits_per_value']:.3f} | {row['entropy_bits_per_value']:.3f} |")
     lines += ["", "## Connectivity (EdgeBreaker)", "",
-              "| mesh | triangles | encode M tri/s | decode M tri/s | bits/triangle |", "|---|---|---|---|---|"]
+              "Traversal = the EdgeBreaker kernels alone (on the closed manifold after preparation); "
+              "whole stage = `encode_connectivity` / `decode_connectivity` including the manifold "
+              "preparation, hole filling and entropy coding. Synthetic meshes are so regular that "
+              "their rate sits at the stream's padding floor (docs/format/connectivity.md 1.2).", "",
+              "| mesh | triangles | traversal encode M tri/s | traversal decode M tri/s | whole stage encode M tri/s | whole stage decode M tri/s | bits/triangle |",
+              "|---|---|---|---|---|---|---|"]
     for key, row in results["connectivity"].items():
         if isinstance(row, dict) and "triangles" in row:
-            enc = row.get("encode_mtri_s")
-            dec = row.get("decode_mtri_s")
-            lines.append(f"| {key} | {row['triangles']} | {_fmt(enc, 2) if enc is not None else '-'} | "
-                         f"{_fmt(dec, 2) if dec is not None else '-'} | {row['bits_per_triangle']:.3f} |")
+            lines.append(f"| {key} | {row['triangles']} | {row['kernel_encode_mtri_s']:.2f} | "
+                         f"{row['kernel_decode_mtri_s']:.2f} | {row['encode_mtri_s']:.2f} | "
+                         f"{row['decode_mtri_s']:.2f} | {row['bits_per_triangle']:.3f} |")
     lines += ["", "## Whole codec (default profile, --target-kg 0.5)", "",
               "| data | frames x vertices | N | KG | compress (auto N, q) vf/s | compress (fixed N, q) vf/s | decompress vf/s |",
               "|---|---|---|---|---|---|---|"]

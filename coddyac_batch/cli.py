@@ -50,6 +50,7 @@ def _cluster_options(parser) -> None:
                              "else a local thread pool)")
     parser.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                         help="local threads (default: every core)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar and no log lines")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -145,7 +146,7 @@ def _run(args) -> int:
                             basis_size=args.basis, step=args.step, patch_vertices=args.chunk_vertices)
         from pipelines.compress import compress
         info = compress(args.input, args.output, settings, faces=args.faces, overwrite=args.overwrite,
-                        address=args.scheduler, workers=args.workers)
+                        address=args.scheduler, workers=args.workers, quiet=args.quiet)
         if args.json:
             print(json.dumps(info))
         else:
@@ -155,7 +156,8 @@ def _run(args) -> int:
     elif args.command == "decompress":
         from pipelines.decompress import decompress
         out = decompress(args.archive, args.output, fmt=args.format, overwrite=args.overwrite,
-                         frames=args.frames, address=args.scheduler, workers=args.workers)
+                         frames=args.frames, address=args.scheduler, workers=args.workers,
+                         quiet=args.quiet)
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices, "
               f"{out['triangles']} triangles")
     elif args.command == "ingest":

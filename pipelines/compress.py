@@ -15,11 +15,11 @@ from .scheduler import dask_map
 
 
 def compress(source_path, archive, settings: Settings = Settings(), faces=None, overwrite: bool = False,
-             address: str | None = None, workers: int | None = None) -> dict:
+             address: str | None = None, workers: int | None = None, quiet: bool = True) -> dict:
     """Compress ``source_path`` into ``archive``; returns the archive's inspect summary."""
     archive = Path(archive)
     refuse_existing(archive, overwrite)
-    with open_source(source_path, faces=faces) as source, dask_map(address, workers) as map_fn:
+    with open_source(source_path, faces=faces) as source, dask_map(address, workers, quiet) as map_fn:
         result = encode_source(source, settings, map_fn)
     write_archive(archive, result.contents, overwrite=overwrite)
     return inspect_archive(archive)

@@ -20,14 +20,14 @@ BLOCK_VALUES = 2 ** 24
 
 def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
                frames: tuple[int, int] | None = None, address: str | None = None,
-               workers: int | None = None) -> dict:
+               workers: int | None = None, quiet: bool = True) -> dict:
     """Decompress ``archive`` (or frames A..B-1) into ``output``; returns what was written."""
     output = Path(output)
     refuse_existing(output, overwrite)
     contents = read_archive(archive)
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
-    with dask_map(address, workers) as map_fn:
+    with dask_map(address, workers, quiet) as map_fn:
         quantized, faces = decoder.coefficients(contents, map_fn)
     basis, mean = decoder.stored_basis(contents)
     coefficients = quantized * h["step"]

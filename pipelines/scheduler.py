@@ -2,34 +2,88 @@
 
 ``map_fn(function, items)`` is the one hook the library's encoder and decoder take; here it
 becomes one dask task per item, gathered in item order (so results, and the archive's bytes, do
-not depend on the scheduler or on the order tasks finish in).
+not depend on the scheduler or on the order tasks finish in). Each call is one stage of a job: it
+logs a line with its time and throughput, and shows a progress bar on a terminal.
 """
 
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
+import sys
+import time
 
 import dask
 
 ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 
+#: Stage names of the library's per-item functions, for the log.
+STAGES = {
+    "gram_pass": "Gram matrix (pass 1)",
+    "geometry_task": "patch connectivity",
+    "projection_pass": "projection (pass 2)",
+    "final_pass": "quantization and error (pass 3)",
+    "blob_task": "patch coding",
+    "patch_task": "patch decoding",
+}
 
-def _mapper(scheduler, **options):
+
+def _stage_name(function) -> str:
+    base = function.func if isinstance(function, functools.partial) else function
+    name = getattr(base, "__name__", "stage")
+    return STAGES.get(name, name)
+
+
+def _vertices_in(items) -> int | None:
+    """Vertices covered when the items are (start, stop) vertex ranges."""
+    if items and all(isinstance(i, tuple) and len(i) == 2 and all(isinstance(v, int) for v in i) for i in items):
+        return sum(b - a for a, b in items)
+    return None
+
+
+class Reporter:
+    """Log lines (stderr) and, on a terminal, progress bars, one per stage; silent when quiet."""
+
+    def __init__(self, quiet: bool = False, stream=None):
+        self.quiet = quiet
+        self.stream = stream or sys.stderr
+
+    def bar(self, local: bool):
+        if self.quiet or not local or not getattr(self.stream, "isatty", lambda: False)():
+            return contextlib.nullcontext()
+        from dask.diagnostics import ProgressBar
+        return ProgressBar(out=self.stream, minimum=1.0)
+
+    def done(self, stage: str, items, seconds: float) -> None:
+        if self.quiet:
+            return
+        vertices = _vertices_in(items)
+        rate = f", {vertices / max(seconds, 1e-9) / 1e6:.2f} M vertices/s" if vertices else ""
+        print(f"coddyac: {stage}: {len(items)} tasks in {seconds:.2f} s{rate}", file=self.stream)
+
+
+def _mapper(scheduler, reporter: Reporter, local: bool, **options):
     def map_fn(function, items):
+        items = list(items)
         tasks = [dask.delayed(function, pure=False)(item) for item in items]
-        return list(dask.compute(*tasks, scheduler=scheduler, **options))
+        start = time.perf_counter()
+        with reporter.bar(local):
+            results = list(dask.compute(*tasks, scheduler=scheduler, **options))
+        reporter.done(_stage_name(function), items, time.perf_counter() - start)
+        return results
     return map_fn
 
 
 @contextlib.contextmanager
-def dask_map(address: str | None = None, workers: int | None = None):
+def dask_map(address: str | None = None, workers: int | None = None, quiet: bool = True):
     """Yield a ``map_fn`` running on the cluster at ``address`` (or DASK_SCHEDULER_ADDRESS),
     else on a local thread pool of ``workers`` threads (default: every core)."""
+    reporter = Reporter(quiet=quiet)
     address = address or os.environ.get(ADDRESS_VARIABLE) or None
     if address:
         from distributed import Client
         with Client(address, set_as_default=False) as client:
-            yield _mapper(client)
+            yield _mapper(client, reporter, local=False)
         return
-    yield _mapper("threads", num_workers=workers or os.cpu_count() or 1)
+    yield _mapper("threads", reporter, local=True, num_workers=workers or os.cpu_count() or 1)

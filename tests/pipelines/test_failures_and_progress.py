@@ -1,0 +1,67 @@
+"""Nothing lost on the way: a job killed mid-way leaves no complete-looking archive; stages log."""
+
+import io
+
+import numpy as np
+import pytest
+
+from coddyac_batch import encoder
+from coddyac_batch.sample import sample_animation
+from coddyac_batch.settings import Settings
+from pipelines import scheduler
+from pipelines.compress import compress
+
+SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
+
+
+@pytest.fixture
+def sample_npz(tmp_path):
+    path = tmp_path / "sample.npz"
+    v, f = sample_animation(8)
+    np.savez(path, vertices=v, faces=f)
+    return path
+
+
+def test_a_failure_while_coding_patches_leaves_no_archive(sample_npz, tmp_path, monkeypatch):
+    calls = []
+    real = encoder.blob_task
+
+    def failing(item):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("injected failure")
+        return real(item)
+
+    monkeypatch.setattr(encoder, "blob_task", failing)
+    with pytest.raises(RuntimeError, match="injected"):
+        compress(sample_npz, tmp_path / "out.zarr", SETTINGS, workers=2)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sample.npz"]
+    monkeypatch.setattr(encoder, "blob_task", real)
+    info = compress(sample_npz, tmp_path / "out.zarr", SETTINGS, workers=2)
+    assert info["kg"] <= 1.0
+
+
+def test_a_failure_while_writing_leaves_no_archive(sample_npz, tmp_path, monkeypatch):
+    from coddyac_batch.archive import store
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full (injected)")
+
+    monkeypatch.setattr(store, "_compact_metadata", broken)
+    with pytest.raises(OSError):
+        compress(sample_npz, tmp_path / "out.zarr", SETTINGS)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sample.npz"]
+
+
+def test_each_stage_logs_its_time_and_throughput():
+    stream = io.StringIO()
+    reporter = scheduler.Reporter(quiet=False, stream=stream)
+    map_fn = scheduler._mapper("sync", reporter, local=True)
+    assert map_fn(abs, []) == []  # an empty stage still reports
+    out = map_fn(lambda span: span[1] - span[0], [(0, 10), (10, 25)])
+    assert out == [10, 15]
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2 and "2 tasks" in lines[1] and "M vertices/s" in lines[1]
+    quiet = io.StringIO()
+    scheduler._mapper("sync", scheduler.Reporter(quiet=True, stream=quiet), local=True)(abs, [1])
+    assert quiet.getvalue() == ""
