@@ -19,7 +19,7 @@ OUT     ?= $(DEFAULT_OUT)
 ARCHIVE ?= $(DEFAULT_OUT)
 DECODED ?= out/$(NAME)-decoded.npz
 
-.PHONY: install test compress decompress inspect bench golden clean
+.PHONY: install test compress decompress inspect bench bench-scale golden clean
 
 install: $(STAMP)
 
@@ -57,6 +57,10 @@ $(BENCH_STAMP): $(STAMP)
 
 bench: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.run $(ARGS)
+
+# Large Loop-subdivided sequences out of core (several GB of scratch in /tmp; minutes).
+bench-scale: $(BENCH_STAMP)
+	$(BIN)/python -m benchmarks.scale $(ARGS)
 
 # Regenerates the golden archives of the current format version (never run by tests or CI).
 golden: $(STAMP)

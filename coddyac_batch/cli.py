@@ -71,6 +71,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--profile", choices=("default", "paper"), default="default")
     c.add_argument("--chunk-vertices", type=_positive_int, default=32768, metavar="C",
                    help="most vertices per independently coded patch (default 32768)")
+    c.add_argument("--read-vertices", type=_positive_int, default=8192, metavar="R",
+                   help="vertices each task reads at a time (default 8192; memory grows with it)")
     c.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output")
@@ -93,8 +95,8 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("store", help="the store directory to create (NAME.zarr)")
     g.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
-    g.add_argument("--chunk-vertices", type=_positive_int, default=32768, metavar="N",
-                   help="vertices per chunk (every frame of a vertex in one chunk; default 32768)")
+    g.add_argument("--chunk-vertices", type=_positive_int, default=8192, metavar="N",
+                   help="vertices per chunk (every frame of a vertex in one chunk; default 8192)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing store")
 
     i = sub.add_parser("inspect", help="describe an archive or a trajectory store")
@@ -143,7 +145,8 @@ def _run(args) -> int:
 
     if args.command == "compress":
         settings = Settings(profile=args.profile, target_kg=args.target_kg,
-                            basis_size=args.basis, step=args.step, patch_vertices=args.chunk_vertices)
+                            basis_size=args.basis, step=args.step, patch_vertices=args.chunk_vertices,
+                            chunk_vertices=args.read_vertices)
         from pipelines.compress import compress
         info = compress(args.input, args.output, settings, faces=args.faces, overwrite=args.overwrite,
                         address=args.scheduler, workers=args.workers, quiet=args.quiet)

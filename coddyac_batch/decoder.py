@@ -70,12 +70,16 @@ def _coefficients_v2(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.
     spans = patch_spans(contents.streams["patch_index"], h["patches"], len(blob), _where(contents))
     items = [(blob[o:o + length], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}")
              for p, (o, length) in enumerate(spans)]
-    for (*_, what), patch in zip(items, map_fn(patch_task, items)):
+    del blob
+    patches = map_fn(patch_task, items)
+    del items
+    for p, patch in enumerate(patches):
         if seen[patch.owned].any():
-            raise CorruptArchiveError(f"{what}: owns a vertex another patch owns")
+            raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
         seen[patch.owned] = True
         quantized[patch.owned] = patch.quantized
         faces.append(patch.faces)
+        patches[p] = None  # release each patch once placed
     if not seen.all():
         raise CorruptArchiveError(f"{_where(contents)}: vertex {int(np.argmin(seen))} belongs to no patch")
     return quantized, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)

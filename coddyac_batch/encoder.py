@@ -41,7 +41,11 @@ MAX_BASIS = 256
 #: bounded however many vertices there are.
 CANDIDATE_VALUES = 2 ** 26
 #: Patches coded to measure the rate while choosing N and q: about this many vertices.
-RATE_SAMPLE_VERTICES = 200_000
+RATE_SAMPLE_VERTICES = 100_000
+#: Vertices whose coefficients estimate the quantization error while choosing N and q.
+ERROR_SAMPLE_VERTICES = 65_536
+#: Vertices per float64 sub-block inside a chunk task.
+SUB_BLOCK = 4096
 
 
 @dataclass
@@ -69,23 +73,45 @@ def _serial_map(function, items):
 # Per-chunk passes. Module-level functions of picklable arguments, so that a distributed
 # scheduler can ship them; each reads its own chunk from the source.
 
+def _sub_blocks(block: np.ndarray):
+    """Views of at most SUB_BLOCK vertices: float64 temporaries stay small whatever the chunk."""
+    for start in range(0, block.shape[1], SUB_BLOCK):
+        yield start, block[:, start:start + SUB_BLOCK]
+
+
 def gram_pass(source, span):
     """Pass 1 of a chunk: its partial Gram matrix and its first-frame positions."""
     block = source.read(*span)
-    return gram_chunk(block), block[0].astype(np.float64)
+    partial = gram_combine(gram_chunk(sub) for _, sub in _sub_blocks(block))
+    return partial, block[0].astype(np.float64)
 
 
-def projection_pass(source, span, basis, mean):
-    """Pass 2 of a chunk: float32 coefficients in the unrounded basis (for choosing N and q)."""
-    return project(source.read(*span), basis, mean).astype(np.float32)
+def projection_pass(source, item, basis, mean):
+    """Pass 2 of a chunk: float32 coefficients, in the unrounded basis, of the vertices ``rows``
+    (chunk-relative, sorted) that the choice of N and q samples; ``item`` is (span, rows)."""
+    span, rows = item
+    if len(rows) == 0:
+        return np.zeros((0, basis.shape[1]), np.float32)
+    block = source.read(*span)[:, rows]
+    return np.concatenate([project(sub, basis, mean).astype(np.float32) for _, sub in _sub_blocks(block)])
 
 
 def final_pass(source, span, basis, mean, step):
     """Pass 3 of a chunk: refitted, quantized coefficients and the error they leave."""
     block = source.read(*span)
-    quantized = _quantize(project(block, basis, mean), step)
-    decoded = reconstruct(quantized * step, basis, mean)
-    return quantized, metrics.error_chunk(block, decoded)
+    quantized, errors = [], []
+    for _, sub in _sub_blocks(block):
+        q = _quantize(project(sub, basis, mean), step)
+        errors.append(metrics.error_chunk(sub, reconstruct(q * step, basis, mean)))
+        quantized.append(q)
+    return _compact(np.concatenate(quantized)), metrics.error_combine(errors)
+
+
+def _compact(quantized: np.ndarray) -> np.ndarray:
+    """int32 when the values fit (they almost always do): half the memory for V x N."""
+    if quantized.size == 0 or np.abs(quantized).max() < 2 ** 31 - 1:
+        return quantized.astype(np.int32)
+    return quantized
 
 
 def geometry_task(item):
@@ -94,8 +120,9 @@ def geometry_task(item):
 
 
 def blob_task(item):
-    geometry, quantized_owned = item
-    return geometry.blob(quantized_owned)
+    """A patch's bytes; its connectivity is rebuilt here, so no task holds every patch's."""
+    faces, owned, predictor, quantized_owned = item
+    return patch_geometry(faces, owned, predictor).blob(quantized_owned.astype(np.int64))
 
 
 def _quantize(coefficients: np.ndarray, step: float) -> np.ndarray:
@@ -178,12 +205,23 @@ def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Setting
     return encode_source(ArraySource(vertices, faces), settings)
 
 
-def _rate_sample(geometries, n_vertices: int) -> list:
+def _largest_useful_basis(eig, budget: float, rows: int) -> int:
+    """Past the size where truncation leaves under 2% of the error budget, more basis vectors
+    cannot pay for themselves: consider a few beyond it, no more (at most MAX_BASIS)."""
+    tails = np.concatenate([np.cumsum(eig.values[::-1])[::-1], [0.0]])
+    enough = int(np.argmax(tails <= 0.02 * budget))
+    return max(1, min(rows, MAX_BASIS, enough + 8))
+
+
+def _rate_sample(n_patches: int, n_vertices: int) -> list[int]:
     """Evenly spaced patches holding about RATE_SAMPLE_VERTICES vertices (all when fewer)."""
-    if n_vertices <= RATE_SAMPLE_VERTICES:
-        return list(geometries)
     stride = max(1, round(n_vertices / RATE_SAMPLE_VERTICES))
-    return list(geometries[::stride])
+    return list(range(0, n_patches, stride))
+
+
+def _chunk_rows(sampled: np.ndarray, spans) -> list[np.ndarray]:
+    """The sampled vertices of every chunk, chunk-relative."""
+    return [np.flatnonzero(sampled[a:b]) for a, b in spans]
 
 
 def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -> EncodeResult:
@@ -223,33 +261,48 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
 
     parts = partition(rest, faces, settings.patch_vertices)
-    geometries = map_fn(geometry_task, [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
-                                        for p in range(parts.n_patches)])
+    patch_items = [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
+                   for p in range(parts.n_patches)]
+    rate_patches = _rate_sample(parts.n_patches, n_vertices)
+    geometries = map_fn(geometry_task, [patch_items[p] for p in rate_patches])
 
-    # Pass 2: coefficients in the unrounded basis, enough of them to choose N.
-    n_max = settings.basis_size or max(1, min(rows, MAX_BASIS, CANDIDATE_VALUES // max(n_vertices, 1)))
-    full = np.concatenate(map_fn(functools.partial(projection_pass, source, basis=eig.basis(n_max), mean=mean64),
-                                 spans))
+    # Pass 2: coefficients of a sample of vertices (every k-th one for the error, the rate
+    # patches' for the bits) in the unrounded basis, enough of them to choose N.
+    stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
+    sampled = np.zeros(n_vertices, dtype=bool)
+    sampled[::stride] = True
+    for g in geometries:
+        sampled[g.owned] = True
+    sample_ids = np.flatnonzero(sampled)
+    error_rows = np.searchsorted(sample_ids, np.arange(0, n_vertices, stride))
+    n_max = settings.basis_size or _largest_useful_basis(eig, budget, rows)
+    pass2 = functools.partial(projection_pass, source, basis=eig.basis(n_max), mean=mean64)
+    full = np.concatenate(map_fn(pass2, list(zip(spans, _chunk_rows(sampled, spans)))))
+    # The error sample stands for all vertices: scale energies by its share of them.
+    share = len(error_rows) / n_vertices
+    # Column-major float64: choosing N slices columns, and each slice is then used as it is.
+    error_sample = np.asfortranarray(full[error_rows], dtype=np.float64)
     # Rounding the basis costs bits per basis value (3F per vector), rounding coefficients per
     # vertex (V per vector): at the rate optimum their errors stand in the ratio 3F : V.
     basis_share = rows / (rows + n_vertices) if profile.basis_codec == "quantized" else 0.0
-    sample = _rate_sample(geometries, n_vertices)
-    sampled = sum(len(g.owned) for g in sample)
+    coded_in_sample = sum(len(g.owned) for g in geometries)
 
     def stored_for(n: int, step: float) -> StoredBasis:
-        basis_budget = quantization_error(full[:, :n], step) * rows / n_vertices
+        basis_budget = quantization_error(error_sample[:, :n], step) / share * rows / n_vertices
         return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices, basis_budget)
 
     def measure_bits(n: int, step: float) -> int:
         coded = 0
-        for g in sample:
-            coded += len(g.residual_stream(_quantize(full[g.owned, :n].astype(np.float64), step)))
-        return round(8 * coded * n_vertices / sampled) + stored_for(n, step).bits
+        for g in geometries:
+            local = np.searchsorted(sample_ids, g.owned)
+            coded += len(g.residual_stream(_quantize(full[local, :n].astype(np.float64), step)))
+        return round(8 * coded * n_vertices / coded_in_sample) + stored_for(n, step).bits
 
-    n, step = choose_basis_and_step(eig.values, full, budget, measure_bits,
+    n, step = choose_basis_and_step(eig.values * share, error_sample, budget * share, measure_bits,
                                     basis_size=settings.basis_size, step=settings.step,
                                     coefficient_share=1.0 - basis_share)
-    full = np.ascontiguousarray(full[:, :n])  # only the chosen coefficients size the basis steps
+    error_sample = error_sample[:, :n].copy(order="F")  # only the chosen size sets basis steps
+    del full, geometries
 
     # Pass 3: refit to the stored basis, quantize, measure the error; tighten if it missed.
     auto_step = settings.step is None
@@ -259,12 +312,13 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
                          spans)
         quantized = np.concatenate([q for q, _ in results])
         error = metrics.error_aggregate(metrics.error_combine(e for _, e in results))
+        del results
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
         if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
             break
         step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
-    blobs = map_fn(blob_task, [(g, quantized[g.owned]) for g in geometries])
+    blobs = map_fn(blob_task, [(f, owned, predictor, quantized[owned]) for f, owned, predictor in patch_items])
 
     header = {
         "format_version": FORMAT_VERSION,

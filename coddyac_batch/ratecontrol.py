@@ -25,8 +25,8 @@ def quantization_error(coefficients: np.ndarray, step: float) -> float:
     return float(np.sum((c - step * np.round(c / step)) ** 2))
 
 
-def step_for_budget(coefficients: np.ndarray, budget: float, iterations: int = 14) -> float:
-    """Largest step (to within a few percent) whose quantization error stays within ``budget``.
+def step_for_budget(coefficients: np.ndarray, budget: float, iterations: int = 8) -> float:
+    """Largest step (to within about 5%) whose quantization error stays within ``budget``.
 
     Parameters
     ----------
@@ -90,24 +90,48 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
         # An N too small for the target still gets a step: one that adds 5% to its truncation error.
         room = room if room > 0 else 0.05 * max(truncation(n), 1e-300)
         return basis_size, step_for_budget(coefficients[:, :n], coefficient_share * room)
-    candidates = [n for n in range(1, n_max + 1) if truncation(n) < budget]
-    if not candidates:
-        candidates = [n_max]
-    best = None
+    candidates = [n for n in range(1, n_max + 1) if truncation(n) < budget] or [n_max]
+    tried: dict[int, tuple[int, float]] = {}
+
+    def evaluate(n: int):
+        if n not in tried:
+            if step is not None:
+                if truncation(n) + quantization_error(coefficients[:, :n], step) / coefficient_share > budget \
+                        and n != candidates[-1]:
+                    tried[n] = (None, step)
+                    return
+                q = step
+            else:
+                q = step_for_budget(coefficients[:, :n], coefficient_share * (budget - truncation(n)))
+            tried[n] = (measure_bits(n, q), q)
+
+    def best() -> int:
+        feasible = [n for n, (bits, _) in tried.items() if bits is not None]
+        return min(feasible, key=lambda n: (tried[n][0], n)) if feasible else candidates[-1]
+
+    # Coarse: every `stride`-th size until `patience` of them bring nothing; then halve the
+    # stride around the best size found so far. The rate is close to unimodal in N, so this finds
+    # its minimum with a logarithmic number of evaluations.
+    stride = max(1, len(candidates) // 16)
     stale = 0
-    for n in candidates:
-        if step is not None:
-            if truncation(n) + quantization_error(coefficients[:, :n], step) / coefficient_share > budget \
-                    and n != candidates[-1]:
-                continue
-            q = step
-        else:
-            q = step_for_budget(coefficients[:, :n], coefficient_share * (budget - truncation(n)))
-        bits = measure_bits(n, q)
-        if best is None or bits < best[0]:
-            best, stale = (bits, n, q), 0
-        else:
-            stale += 1
-            if stale >= patience:
-                break
-    return best[1], best[2]
+    for n in candidates[::stride]:
+        before = best() if tried else None
+        evaluate(n)
+        stale = 0 if before is None or best() != before else stale + 1
+        if stale >= patience:
+            break
+    lo, hi = candidates[0], candidates[-1]
+    while stride > 1:
+        stride = max(1, stride // 2)
+        centre = best()
+        for n in (centre - stride, centre + stride):
+            if lo <= n <= hi:
+                evaluate(n)
+    centre = best()
+    for n in (centre - 1, centre + 1):
+        if lo <= n <= hi:
+            evaluate(n)
+    n = best()
+    if tried.get(n, (None,))[0] is None:
+        evaluate(n)
+    return n, tried[n][1]

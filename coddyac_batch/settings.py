@@ -43,7 +43,8 @@ class Settings:
     target_kg : float -- upper bound on the achieved KG error when basis/step are chosen
     basis_size : int | None -- N, or None to choose it
     step : float | None -- quantization step q in coordinate units, or None to choose it
-    chunk_vertices : int -- vertices per chunk of the Gram reduction and the projection
+    chunk_vertices : int -- vertices each task reads (the Gram reduction and projection chunks);
+        the same value gives the same archive bytes whatever the scheduler
     patch_vertices : int -- most vertices per independently coded patch of the archive
     """
 
@@ -51,7 +52,7 @@ class Settings:
     target_kg: float = 0.5
     basis_size: int | None = None
     step: float | None = None
-    chunk_vertices: int = 65536
+    chunk_vertices: int = 8192
     patch_vertices: int = 32768
 
     def __post_init__(self):

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from coddyac_batch import decoder
 from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
@@ -30,7 +32,10 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     with dask_map(address, workers, quiet) as map_fn:
         quantized, faces = decoder.coefficients(contents, map_fn)
     basis, mean = decoder.stored_basis(contents)
-    coefficients = quantized * h["step"]
+    # float32 coefficients: half the memory, and their rounding (1e-7 relative) is far below the
+    # quantization step the archive chose.
+    coefficients = (quantized * h["step"]).astype(np.float32)
+    del quantized
     n_vertices = h["vertices"]
     sink = open_sink(output, stop - start, n_vertices, faces, fmt=fmt, overwrite=overwrite)
     try:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from coddyac_batch.io import open_source, write_store
 
 
-def ingest(source_path, store_path, faces=None, chunk_vertices: int = 32768, overwrite: bool = False) -> dict:
+def ingest(source_path, store_path, faces=None, chunk_vertices: int = 8192, overwrite: bool = False) -> dict:
     """Write ``source_path`` as a trajectory store; returns its shape."""
     with open_source(source_path, faces=faces) as source:
         write_store(store_path, source, chunk_vertices=chunk_vertices, overwrite=overwrite)

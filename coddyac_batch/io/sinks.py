@@ -382,7 +382,7 @@ def open_sink(
     overwrite : bool
         Replace an existing output (only once the new one is complete).
     chunk_vertices : int, optional
-        Store outputs only: vertices per chunk (default 32768).
+        Store outputs only: vertices per chunk (default 8192).
     source : str
         Store outputs only: the ``source`` recorded in the store's attributes.
 

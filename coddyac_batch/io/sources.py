@@ -49,8 +49,9 @@ __all__ = [
 ]
 
 #: Block size (vertices) of the sources without a natural chunking of their own, and the default
-#: ``chunk_vertices`` of the trajectory store: 32768 vertices x 200 frames x 12 bytes = 75 MiB.
-DEFAULT_CHUNK_VERTICES = 32768
+#: ``chunk_vertices`` of the trajectory store: 8192 vertices x 200 frames x 12 bytes = 19 MiB, so a
+#: task holding a chunk and its float64 work stays near 100 MB.
+DEFAULT_CHUNK_VERTICES = 8192
 
 _KINDS = (
     "expected a .pc2 or .mdd point cache, a .npz file, a trajectory store (a zarr directory) or "

@@ -88,7 +88,7 @@ def test_every_kind_holds_the_animation(inputs, kind):
     assert (src.n_frames, src.n_vertices, src.n_faces) == (F, V, 60)
     np.testing.assert_array_equal(src.faces, anim.faces)
     assert src.faces.dtype == np.int64
-    assert src.chunk_vertices == (32 if kind == "store" else 32768)
+    assert src.chunk_vertices == (32 if kind == "store" else 8192)
     block = src.read(0, V)
     assert block.flags.c_contiguous
     _bits_equal(anim.vertices, block)

@@ -1,0 +1,138 @@
+"""``make bench-scale``: compress and decompress Loop-subdivided sequences out of core, measuring
+peak resident memory and time with /usr/bin/time -v, beside the bare two-pass PCA of the same
+data (Gram + projection in numpy over the same chunks), and the speedup from 1 to 2 workers.
+Results are appended to BENCHMARKS.md (section "Scale").
+
+    python -m benchmarks.scale [--cases NAME:LEVELS:FRAMES ...] [--scratch DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .common import DATA, REPO, machine, today
+
+DEFAULT_CASES = ("dance:2:200", "elephant_gallop:1:200", "elephant_gallop:2:200")
+SECTION = "## Scale (out of core)"
+
+
+def _timed(cmd: list[str]) -> dict:
+    """Run ``cmd`` under /usr/bin/time -v: wall seconds and peak resident set (MB)."""
+    proc = subprocess.run(["/usr/bin/time", "-v", *cmd], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
+    rss = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", proc.stderr).group(1))
+    wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)", proc.stderr).group(1)
+    seconds = sum(float(x) * 60 ** i for i, x in enumerate(reversed(wall.split(":"))))
+    return {"seconds": seconds, "peak_rss_mb": rss / 1024, "stdout": proc.stdout}
+
+
+BARE_PCA = r'''
+import sys, numpy as np
+from coddyac_batch.io import StoreSource
+from coddyac_batch.pca import trajectories
+store, n = sys.argv[1], int(sys.argv[2])
+with StoreSource(store) as s:
+    spans = [(a, min(s.n_vertices, a + 65536)) for a in range(0, s.n_vertices, 65536)]
+    gram = 0
+    for a, b in spans:
+        x = trajectories(s.read(a, b)); gram = gram + x @ x.T
+    w, v = np.linalg.eigh(gram); basis = v[:, ::-1][:, :n]
+    total = 0.0
+    for a, b in spans:
+        total += float(np.abs(basis.T @ trajectories(s.read(a, b))).sum())
+print(total)
+'''
+
+
+def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
+    bin_dir = Path(sys.executable).parent
+    store = scratch / f"{name}-L{levels}-F{frames}.zarr"
+    if not store.exists():
+        subprocess.run([sys.executable, "-m", "coddyac_batch.tools.loop_subdivide", str(DATA / name / f"{name}.npz"),
+                        str(store), "--levels", str(levels), "--frames", str(frames), "--chunk-vertices", "8192"], check=True,
+                       capture_output=True)
+    archive = scratch / f"{name}-L{levels}.coddyac.zarr"
+    coddyac = str(bin_dir / "coddyac")
+    row = {"case": f"{name} x{4 ** levels} (Loop {levels})"}
+    info = json.loads(subprocess.run([coddyac, "inspect", str(store), "--json"], capture_output=True,
+                                     text=True, check=True).stdout)
+    row.update(vertices=info["vertices"], frames=info["frames"], store_gb=info["bytes"] / 1e9)
+    two = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--json", "--workers", "2"])
+    summary = json.loads(two["stdout"])
+    one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1"])
+    bare = _timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
+    out = scratch / f"{name}-L{levels}.decoded.zarr"
+    dec = _timed([coddyac, "decompress", str(archive), str(out), "--overwrite", "--quiet"])
+    shutil.rmtree(out, ignore_errors=True)
+    vf = row["vertices"] * row["frames"]
+    row.update(
+        bpvf=summary["bpvf"], kg=summary["kg"], basis_size=summary["basis_size"], patches=summary["patches"],
+        ghost_vertices=summary["ghost_vertices"],
+        compress_s=two["seconds"], compress_rss_mb=two["peak_rss_mb"],
+        compress_1_worker_s=one["seconds"], speedup_1_to_2=one["seconds"] / two["seconds"],
+        bare_pca_s=bare["seconds"], ratio_to_bare_pca=two["seconds"] / bare["seconds"],
+        decompress_s=dec["seconds"], decompress_rss_mb=dec["peak_rss_mb"],
+        decompress_vf_per_s=vf / dec["seconds"],
+    )
+    return row
+
+
+def render(rows: list[dict]) -> str:
+    lines = [SECTION, "",
+             f"Measured on {today()} on {machine()}, with `make bench-scale` (`/usr/bin/time -v`; "
+             "peak resident set of the whole process). Inputs are trajectory stores made by "
+             "`coddyac_batch.tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
+             "its real frames); default profile, --target-kg 0.5, 32768-vertex patches, 2 workers "
+             "unless noted. \"bare PCA\" is the Gram matrix and the projection in numpy over the same "
+             "chunks, the least any trajectory-PCA coder must do.", "",
+             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress s | decompress peak MB | decompress M vf/s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {r['vertices']} x {r['frames']} | {r['store_gb']:.2f} | {r['basis_size']} | "
+                     f"{r['patches']} | {r['ghost_vertices']} | {r['bpvf']:.3f} | {r['kg']:.3f} | {r['compress_s']:.1f} | "
+                     f"{r['compress_rss_mb']:.0f} | {r['bare_pca_s']:.1f} | {r['ratio_to_bare_pca']:.2f} | "
+                     f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} | {r['decompress_s']:.1f} | "
+                     f"{r['decompress_rss_mb']:.0f} | {r['decompress_vf_per_s'] / 1e6:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_section(text: str) -> None:
+    path = REPO / "BENCHMARKS.md"
+    body = path.read_text() if path.exists() else "# Benchmarks\n"
+    if SECTION in body:
+        body = body[:body.index(SECTION)].rstrip() + "\n"
+    path.write_text(body.rstrip() + "\n\n" + text)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.scale")
+    parser.add_argument("--cases", nargs="*", default=list(DEFAULT_CASES), metavar="NAME:LEVELS:FRAMES")
+    parser.add_argument("--scratch", default="/tmp/coddyac-scale")
+    parser.add_argument("--keep", action="store_true", help="keep the generated stores")
+    args = parser.parse_args(argv)
+    scratch = Path(args.scratch)
+    scratch.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for case in args.cases:
+        name, levels, frames = case.split(":")
+        start = time.perf_counter()
+        rows.append(run_case(name, int(levels), int(frames), scratch))
+        print(json.dumps(rows[-1]), f"({time.perf_counter() - start:.0f} s)", flush=True)
+    if not args.keep:
+        shutil.rmtree(scratch, ignore_errors=True)
+    text = render(rows)
+    write_section(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
