@@ -28,11 +28,11 @@ from coddyac_batch.io.sources import (
     VertexSource,
     iter_chunks,
     open_source,
+    stat_input,
 )
 from coddyac_batch.io.pc2 import PC2Info, PC2Source, PC2Writer, read_pc2_header, write_pc2
 from coddyac_batch.io.mdd import MDDInfo, MDDSource, MDDWriter, read_mdd_header, write_mdd
 from coddyac_batch.io.store import StoreSource, StoreWriter, write_store
-from coddyac_batch.validate import _one_line
 
 __all__ = [
     "Animation",
@@ -89,13 +89,7 @@ def read_animation(path: str | os.PathLike) -> Animation:
     InputError
         ``path`` does not exist, is of an unknown kind (naming it), or its reader rejects it.
     """
-    source = os.fspath(path)
-    try:
-        mode = os.stat(source).st_mode
-    except FileNotFoundError:
-        raise InputError(f"{source}: no such file or directory") from None
-    except OSError as exc:
-        raise InputError(f"{source}: cannot access: {_one_line(exc.strerror or exc)}") from None
+    source, mode = stat_input(path)
     if stat.S_ISDIR(mode):
         return read_frames(source)
     suffix = Path(source).suffix.lower()

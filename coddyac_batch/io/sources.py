@@ -292,6 +292,17 @@ def load_faces_mesh(mesh, n_points: int, cache: str) -> np.ndarray:
     return validate_faces(faces, n_points, name)
 
 
+def stat_input(path) -> tuple[str, int]:
+    """(path as str, st_mode) of an input, or a one-line InputError naming it."""
+    name = os.fspath(path)
+    try:
+        return name, os.stat(name).st_mode
+    except FileNotFoundError:
+        raise InputError(f"{name}: no such file or directory") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot access: {_one_line(exc.strerror or exc)}") from None
+
+
 def open_source(path: str | os.PathLike, faces=None) -> VertexSource:
     """Open any supported input as a :class:`VertexSource`, choosing the reader from the path.
 
@@ -318,13 +329,7 @@ def open_source(path: str | os.PathLike, faces=None) -> VertexSource:
         Missing or unknown input (naming it), ``faces`` missing for a point cache or given for
         another kind, or any error of the kind's reader (one line, naming the file and field).
     """
-    name = os.fspath(path)
-    try:
-        mode = os.stat(name).st_mode
-    except FileNotFoundError:
-        raise InputError(f"{name}: no such file or directory") from None
-    except OSError as exc:
-        raise InputError(f"{name}: cannot access: {_one_line(exc.strerror or exc)}") from None
+    name, mode = stat_input(path)
     suffix = Path(name).suffix.lower()
     if stat.S_ISDIR(mode):
         if os.path.exists(os.path.join(name, "zarr.json")) or suffix == ".zarr":

@@ -45,3 +45,24 @@ def assert_same_animation(a: Animation, b: Animation) -> None:
     assert b.vertices.dtype == np.float32 and b.faces.dtype == np.int64
     np.testing.assert_array_equal(a.vertices.view(np.uint32), b.vertices.view(np.uint32))
     np.testing.assert_array_equal(a.faces, b.faces)
+
+
+def bits_equal(a, b):
+    """Float32 arrays equal bit for bit (NaN patterns, -0 and subnormals included)."""
+    assert a.shape == b.shape and b.dtype == np.float32
+    np.testing.assert_array_equal(np.asarray(a, np.float32).view(np.uint32), b.view(np.uint32))
+
+
+def input_error(call, path, *fragments, separator: str = ": ") -> str:
+    """The one-line InputError ``call()`` raises, starting with ``path`` and naming ``fragments``."""
+    import os
+    import pytest
+    from coddyac_batch.errors import InputError
+    with pytest.raises(InputError) as info:
+        call()
+    msg = str(info.value)
+    assert "\n" not in msg, msg
+    assert msg.startswith(f"{os.fspath(path)}{separator}"), msg
+    for fragment in fragments:
+        assert fragment in msg, msg
+    return msg

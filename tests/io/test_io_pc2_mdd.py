@@ -9,6 +9,7 @@ import tracemalloc
 
 import numpy as np
 import pytest
+from _io_helpers import bits_equal, input_error
 from _io_helpers import messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
@@ -28,20 +29,8 @@ from coddyac_batch.io import (
 FACES = np.array([[0, 1, 2], [1, 2, 3]], dtype=np.int64)
 
 
-def _bits_equal(a, b):
-    assert a.shape == b.shape and b.dtype == np.float32
-    np.testing.assert_array_equal(np.asarray(a, np.float32).view(np.uint32), b.view(np.uint32))
-
-
-def _error(call, path, *fragments) -> str:
-    with pytest.raises(InputError) as info:
-        call()
-    msg = str(info.value)
-    assert "\n" not in msg, msg
-    assert msg.startswith(f"{os.fspath(path)}: "), msg
-    for fragment in fragments:
-        assert fragment in msg, msg
-    return msg
+_bits_equal = bits_equal
+_error = input_error
 
 
 def _pc2_bytes(v, *, magic=b"POINTCACHE2\x00", version=1, points=None, samples=None,

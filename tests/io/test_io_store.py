@@ -10,6 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
+from _io_helpers import bits_equal, input_error
 import zarr
 from _io_helpers import messy_animation
 from hypothesis import given, settings
@@ -35,20 +36,9 @@ def _animation(frames=5, vertices=203, seed=0) -> Animation:
     return Animation(v, faces, "<test animation>")
 
 
-def _bits_equal(a, b):
-    assert a.shape == b.shape and b.dtype == np.float32
-    np.testing.assert_array_equal(np.asarray(a, np.float32).view(np.uint32), b.view(np.uint32))
-
-
+_bits_equal = bits_equal
 def _error(call, path, *fragments) -> str:
-    with pytest.raises(InputError) as info:
-        call()
-    msg = str(info.value)
-    assert "\n" not in msg, msg
-    assert msg.startswith(f"{os.fspath(path)}"), msg
-    for fragment in fragments:
-        assert fragment in msg, msg
-    return msg
+    return input_error(call, path, *fragments, separator="")
 
 
 def test_layout_matches_the_specification(tmp_path):
