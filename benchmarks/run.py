@@ -113,7 +113,14 @@ def main(argv=None) -> int:
     results["peers"] = peers.run("dance")
     if results["peers"]:
         results["peers"]["coddyac"] = _coddyac_points("dance", (0.16, 0.3, 0.63, 1.75))
-    (REPO / "BENCHMARKS.md").write_text(render(results))
+    path = REPO / "BENCHMARKS.md"
+    text = render(results)
+    # The out-of-core section comes from `make bench-scale` (far longer to run): keep it.
+    from .scale import SECTION
+    old = path.read_text() if path.exists() else ""
+    if SECTION in old:
+        text = text.rstrip() + "\n\n" + old[old.index(SECTION):]
+    path.write_text(text)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2, default=float))
     print(render(results))

@@ -21,6 +21,8 @@ from .common import DATA, REPO, machine, today
 
 DEFAULT_CASES = ("dance:2:200", "elephant_gallop:1:200", "elephant_gallop:2:200")
 SECTION = "## Scale (out of core)"
+#: Largest input also compressed as a single patch, to measure what cutting into patches costs.
+ONE_PATCH_LIMIT = 700_000
 
 
 def _timed(cmd: list[str]) -> dict:
@@ -69,6 +71,12 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     summary = json.loads(two["stdout"])
     one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1"])
     bare = _timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
+    if row["vertices"] <= ONE_PATCH_LIMIT:
+        single = scratch / f"{name}-L{levels}.one-patch.zarr"
+        one_patch = _timed([coddyac, "compress", str(store), str(single), "--overwrite", "--quiet", "--json",
+                            "--chunk-vertices", str(10 ** 9)])
+        row["one_patch_bpvf"] = json.loads(one_patch["stdout"])["bpvf"]
+        shutil.rmtree(single, ignore_errors=True)
     out = scratch / f"{name}-L{levels}.decoded.zarr"
     dec = _timed([coddyac, "decompress", str(archive), str(out), "--overwrite", "--quiet"])
     shutil.rmtree(out, ignore_errors=True)
@@ -85,6 +93,12 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     return row
 
 
+def one_patch(row: dict) -> str:
+    if "one_patch_bpvf" not in row:
+        return "-"
+    return f"{row['one_patch_bpvf']:.3f} ({100 * (row['bpvf'] / row['one_patch_bpvf'] - 1):+.1f}%)"
+
+
 def render(rows: list[dict]) -> str:
     lines = [SECTION, "",
              f"Measured on {today()} on {machine()}, with `make bench-scale` (`/usr/bin/time -v`; "
@@ -93,11 +107,11 @@ def render(rows: list[dict]) -> str:
              "its real frames); default profile, --target-kg 0.5, 32768-vertex patches, 2 workers "
              "unless noted. \"bare PCA\" is the Gram matrix and the projection in numpy over the same "
              "chunks, the least any trajectory-PCA coder must do.", "",
-             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress s | decompress peak MB | decompress M vf/s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress s | decompress peak MB | decompress M vf/s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['vertices']} x {r['frames']} | {r['store_gb']:.2f} | {r['basis_size']} | "
-                     f"{r['patches']} | {r['ghost_vertices']} | {r['bpvf']:.3f} | {r['kg']:.3f} | {r['compress_s']:.1f} | "
+                     f"{r['patches']} | {r['ghost_vertices']} | {r['bpvf']:.3f} | {one_patch(r)} | {r['kg']:.3f} | {r['compress_s']:.1f} | "
                      f"{r['compress_rss_mb']:.0f} | {r['bare_pca_s']:.1f} | {r['ratio_to_bare_pca']:.2f} | "
                      f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} | {r['decompress_s']:.1f} | "
                      f"{r['decompress_rss_mb']:.0f} | {r['decompress_vf_per_s'] / 1e6:.1f} |")
