@@ -1,16 +1,14 @@
 """Writing and reading archives (zarr v3 groups on local disk).
 
-The writer fills a hidden temporary sibling directory and renames it into place at the end, so an
-interrupted run never leaves an archive that opens as complete. Every array carries a CRC32C
+The writer fills a hidden temporary sibling directory and renames it into place at the end
+(:mod:`coddyac_batch.atomic`), so an interrupted run never leaves an archive that opens as
+complete, and a rerun removes what a killed one left. Every array carries a CRC32C
 codec; the header attribute carries a CRC32C of its own canonical JSON.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,6 +17,7 @@ import numpy as np
 import zarr
 from zarr.codecs import Crc32cCodec
 
+from ..atomic import atomic_directory
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
 from .blob import patch_spans, unpack_blob
@@ -80,8 +79,7 @@ def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> P
     target = Path(path)
     if target.exists() and not overwrite:
         raise OutputExistsError(f"{target}: output exists (use --overwrite to replace it)")
-    tmp = target.with_name(f".{target.name}.tmp-{uuid.uuid4().hex[:8]}")
-    try:
+    with atomic_directory(target, overwrite=overwrite) as tmp:
         group = zarr.open_group(str(tmp), mode="w")
         names = [name for name in STREAM_NAMES if name in contents.streams]
         blob = b"".join(contents.streams[name] for name in names)
@@ -97,12 +95,6 @@ def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> P
         header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
         group.attrs[HEADER_KEY] = dict(header, checksum=_header_checksum(header))
         _compact_metadata(tmp)
-        if target.exists():
-            shutil.rmtree(target) if target.is_dir() else target.unlink()
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            shutil.rmtree(tmp, ignore_errors=True)
     return target
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.io._atomic import atomic_directory
+from coddyac_batch.atomic import atomic_directory
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.validate import (
     _one_line,

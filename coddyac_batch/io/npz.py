@@ -14,7 +14,7 @@ import zlib
 import numpy as np
 
 from coddyac_batch.errors import InputError
-from coddyac_batch.io._atomic import atomic_file
+from coddyac_batch.atomic import atomic_file
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.validate import _one_line, validate_animation
 

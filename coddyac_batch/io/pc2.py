@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from coddyac_batch.errors import InputError
-from coddyac_batch.io._atomic import atomic_file
+from coddyac_batch.atomic import atomic_file
 from coddyac_batch.io.sinks import Sink, _Staging
 from coddyac_batch.io.sources import DEFAULT_CHUNK_VERTICES, VertexSource, load_faces_mesh
 from coddyac_batch.validate import _one_line

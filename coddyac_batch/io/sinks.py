@@ -2,7 +2,7 @@
 
 A sink is opened with the shape of the animation (and its faces), receives blocks, and is then
 either closed (the output is renamed into place, complete) or aborted (the temporary is removed).
-Every sink builds its output under a hidden temporary sibling name (:mod:`._atomic`), so an
+Every sink builds its output under a hidden temporary sibling name (:mod:`coddyac_batch.atomic`), so an
 interrupted decompression never leaves a complete-looking output. :func:`open_sink` picks the kind
 from the output path:
 
@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import OutputExistsError
-from coddyac_batch.io._atomic import _prepare, atomic_directory
+from coddyac_batch.atomic import _prepare, atomic_directory
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.frames import (
     FRAME_FORMATS,

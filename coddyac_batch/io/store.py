@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.io._atomic import atomic_directory
+from coddyac_batch.atomic import atomic_directory
 from coddyac_batch.io.sinks import Sink, _Staging, check_faces
 from coddyac_batch.io.sources import (
     DEFAULT_CHUNK_VERTICES,

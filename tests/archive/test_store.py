@@ -90,3 +90,18 @@ def test_header_tampering_and_versions(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(FormatError, match="not a coddyac archive"):
         read_archive(tmp_path / "empty")
+
+
+def test_a_killed_writers_temporary_is_removed_by_the_next_write(tmp_path):
+    import subprocess
+    import sys
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()
+    stale = tmp_path / f".a.zarr.{dead}-0123456789ab.tmp"
+    (stale / "streams").mkdir(parents=True)
+    live = tmp_path / f".a.zarr.{os.getpid()}-ba9876543210.tmp"
+    live.mkdir()
+    write_archive(tmp_path / "a.zarr", _contents())
+    assert not stale.exists(), "a dead writer's temporary must be cleaned up"
+    assert live.exists(), "a live writer's temporary must be left alone"
+    read_archive(tmp_path / "a.zarr")

@@ -1,10 +1,11 @@
 """Write-to-temporary-then-rename helpers shared by the writers.
 
 An output is only ever seen under its final name once it is complete: files and directories are
-built under a hidden temporary sibling name (``.NAME.XXXX.tmp``, same directory, hence same file
-system, so the rename is atomic) and renamed into place at the end.  A write that fails or is
-interrupted removes its temporary; one killed outright leaves only a hidden ``*.tmp`` entry, which
-no reader takes for an output.
+built under a hidden temporary sibling name (``.NAME.PID-XXXX.tmp``, same directory, hence same
+file system, so the rename is atomic) and renamed into place at the end.  A write that fails or
+is interrupted removes its temporary; one killed outright leaves only a hidden ``*.tmp`` entry,
+which no reader takes for an output, and which the next write of the same output removes once
+the process that made it (the PID in its name) is gone: a rerun starts cleanly.
 """
 
 from __future__ import annotations
@@ -18,17 +19,53 @@ from pathlib import Path
 
 from coddyac_batch.errors import OutputExistsError
 
-__all__ = ["atomic_file", "atomic_directory"]
+__all__ = ["atomic_file", "atomic_directory", "remove_stale_temporaries"]
 
 
 def _prepare(path: Path, overwrite: bool) -> None:
     if os.path.lexists(path) and not overwrite:
         raise OutputExistsError(f"{path}: output exists (pass overwrite=True to replace it)")
     path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
 
 
 def _temporary_name(path: Path, suffix: str) -> Path:
-    return path.parent / f".{path.name}.{secrets.token_hex(6)}{suffix}"
+    return path.parent / f".{path.name}.{os.getpid()}-{secrets.token_hex(6)}{suffix}"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove the temporaries of ``path`` left by writers that were killed; returns them."""
+    path = Path(path)
+    removed = []
+    prefix = f".{path.name}."
+    try:
+        entries = list(path.parent.iterdir())
+    except OSError:
+        return removed
+    for entry in entries:
+        name = entry.name
+        if not (name.startswith(prefix) and name.endswith((".tmp", ".old"))):
+            continue
+        pid_text = name[len(prefix):].split("-", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                entry.unlink()
+        removed.append(entry)
+    return removed
 
 
 def _make_temporary_file(path: Path) -> tuple[int, Path]:
