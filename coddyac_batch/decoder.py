@@ -63,7 +63,8 @@ def _coefficients_v2(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.
     """Quantized coefficients (V, N) and faces of a version-2 archive, patch by patch."""
     h = contents.header
     n_vertices, n = h["vertices"], h["basis_size"]
-    quantized = np.empty((n_vertices, n), dtype=np.int64)
+    # int32 unless some value needs more: V x N is the decoder's largest array.
+    quantized = np.empty((n_vertices, n), dtype=np.int32)
     seen = np.zeros(n_vertices, dtype=bool)
     faces = []
     blob = contents.streams["patches"]
@@ -77,6 +78,8 @@ def _coefficients_v2(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.
         if seen[patch.owned].any():
             raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
         seen[patch.owned] = True
+        if quantized.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
+            quantized = quantized.astype(np.int64)
         quantized[patch.owned] = patch.quantized
         faces.append(patch.faces)
         patches[p] = None  # release each patch once placed

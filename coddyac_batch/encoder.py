@@ -44,6 +44,8 @@ CANDIDATE_VALUES = 2 ** 26
 RATE_SAMPLE_VERTICES = 100_000
 #: Vertices whose coefficients estimate the quantization error while choosing N and q.
 ERROR_SAMPLE_VERTICES = 65_536
+#: Vertices whose coefficients are handed to the patch coding tasks at a time.
+BLOB_GROUP_VERTICES = 262_144
 #: Vertices per float64 sub-block inside a chunk task.
 SUB_BLOCK = 4096
 
@@ -219,6 +221,19 @@ def _rate_sample(n_patches: int, n_vertices: int) -> list[int]:
     return list(range(0, n_patches, stride))
 
 
+def _groups(patch_items, vertices: int):
+    """Consecutive runs of patches owning about ``vertices`` vertices each."""
+    group, count = [], 0
+    for item in patch_items:
+        group.append(item)
+        count += len(item[1])
+        if count >= vertices:
+            yield group
+            group, count = [], 0
+    if group:
+        yield group
+
+
 def _chunk_rows(sampled: np.ndarray, spans) -> list[np.ndarray]:
     """The sampled vertices of every chunk, chunk-relative."""
     return [np.flatnonzero(sampled[a:b]) for a, b in spans]
@@ -318,7 +333,10 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
             break
         step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
-    blobs = map_fn(blob_task, [(f, owned, predictor, quantized[owned]) for f, owned, predictor in patch_items])
+    # Patches are coded in groups, so that only a group's coefficients are copied out at a time.
+    blobs = []
+    for group in _groups(patch_items, BLOB_GROUP_VERTICES):
+        blobs += map_fn(blob_task, [(f, owned, predictor, quantized[owned]) for f, owned, predictor in group])
 
     header = {
         "format_version": FORMAT_VERSION,

@@ -34,7 +34,9 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     basis, mean = decoder.stored_basis(contents)
     # float32 coefficients: half the memory, and their rounding (1e-7 relative) is far below the
     # quantization step the archive chose.
-    coefficients = (quantized * h["step"]).astype(np.float32)
+    coefficients = np.empty(quantized.shape, dtype=np.float32)
+    for a in range(0, len(quantized), 65536):
+        coefficients[a:a + 65536] = quantized[a:a + 65536] * h["step"]
     del quantized
     n_vertices = h["vertices"]
     sink = open_sink(output, stop - start, n_vertices, faces, fmt=fmt, overwrite=overwrite)
