@@ -65,6 +65,14 @@ def render(results: dict) -> str:
             lines.append(f"| {r['N']} | {r['encoded_values']} | {r['entropy_bits_per_value']:.4f} | {r['basis_values']} | "
                          f"{r['paper_total_kbit']:.1f} | {r['paper_bpvf']:.3f} | {r['archive_bpvf']:.3f} | {r['mse']:.3g} | "
                          f"{r['default_N']} | {r['default_mse']:.3g} | {r['default_bpvf']:.3f} |")
+        lines += ["",
+                  "Reading this beside the paper's table (human jump, GUIDE.md section 1): the paper's "
+                  "accounting charges 64 N x 3F bits of basis over V x F vertex-frames, i.e. 192 N / V bpvf, "
+                  "whatever the frame count. Dance has 7061 vertices against the jump's 15830, so its basis "
+                  "alone costs 0.49 bpvf at N = 18 (the jump's: 0.22), and its coded values are spread over "
+                  "100 frames instead of 200. The part that measures the coder, the entropy per coded "
+                  "value, is in the paper's range (its 2.01 at N = 18 down to 1.78 at N = 30). The jump "
+                  "sequence is not among the data here, so its rows are not reproduced."]
     per = results["peers"]
     if per:
         lines += ["", f"## Against what users pick instead: {per['name']}, {per['frames']} frames x {per['vertices']} vertices", "",

@@ -106,7 +106,9 @@ def render(rows: list[dict]) -> str:
              "`coddyac_batch.tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
              "its real frames); default profile, --target-kg 0.5, 32768-vertex patches, 2 workers "
              "unless noted. \"bare PCA\" is the Gram matrix and the projection in numpy over the same "
-             "chunks, the least any trajectory-PCA coder must do.", "",
+             "chunks, the least any trajectory-PCA coder must do. Targets set for this path: peak "
+             "memory at most 1.5 GB at 1M vertices x 200 frames, growing at most 1.25x from 250k to 1M; "
+             "compress at most 2x the bare PCA; the rate with 32768-vertex patches within 3% of one patch.", "",
              "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress s | decompress peak MB | decompress M vf/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:

@@ -317,7 +317,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
                                     basis_size=settings.basis_size, step=settings.step,
                                     coefficient_share=1.0 - basis_share)
     error_sample = error_sample[:, :n].copy(order="F")  # only the chosen size sets basis steps
-    del full, geometries
+    full = geometries = None  # release the sample before pass 3 (measure_bits is done with them)
 
     # Pass 3: refit to the stored basis, quantize, measure the error; tighten if it missed.
     auto_step = settings.step is None
