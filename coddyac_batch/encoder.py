@@ -44,6 +44,8 @@ CANDIDATE_VALUES = 2 ** 26
 RATE_SAMPLE_VERTICES = 100_000
 #: Vertices whose coefficients estimate the quantization error while choosing N and q.
 ERROR_SAMPLE_VERTICES = 65_536
+#: Consecutive read chunks one Gram task sums (bounds the partial results held at once).
+GRAM_RUN = 16
 #: Vertices whose coefficients are handed to the patch coding tasks at a time.
 BLOB_GROUP_VERTICES = 262_144
 #: Vertices per float64 sub-block inside a chunk task.
@@ -81,11 +83,18 @@ def _sub_blocks(block: np.ndarray):
         yield start, block[:, start:start + SUB_BLOCK]
 
 
-def gram_pass(source, span):
-    """Pass 1 of a chunk: its partial Gram matrix and its first-frame positions."""
-    block = source.read(*span)
-    partial = gram_combine(gram_chunk(sub) for _, sub in _sub_blocks(block))
-    return partial, block[0].astype(np.float64)
+def gram_pass(source, spans):
+    """Pass 1 of a run of chunks: their partial Gram matrix and their first-frame positions.
+
+    A task takes GRAM_RUN consecutive chunks, so that only a few (3F x 3F) partial results are
+    held at once however many chunks there are."""
+    partials, firsts = [], []
+    for span in spans:
+        block = source.read(*span)
+        partials.extend(gram_chunk(sub) for _, sub in _sub_blocks(block))
+        firsts.append(block[0].astype(np.float64))
+        partials = [gram_combine(partials)]
+    return partials[0], np.concatenate(firsts)
 
 
 def projection_pass(source, item, basis, mean):
@@ -133,6 +142,27 @@ def _quantize(coefficients: np.ndarray, step: float) -> np.ndarray:
         raise InputError(f"step {step:g} is too small for coefficients of magnitude "
                          f"{np.abs(coefficients).max():g} (more than 2^40 steps)")
     return q.astype(np.int64)
+
+
+class ChunkedRows:
+    """Rows of a (V, N) array kept as the per-chunk pieces the tasks returned (no V x N copy)."""
+
+    def __init__(self, spans, pieces):
+        self.starts = np.array([a for a, _ in spans], dtype=np.int64)
+        self.pieces = pieces
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        """The rows ``rows`` (sorted global ids), gathered from the pieces."""
+        dtype = np.result_type(*self.pieces)
+        out = np.empty((len(rows),) + self.pieces[0].shape[1:], dtype=dtype)
+        which = np.searchsorted(self.starts, rows, side="right") - 1
+        # rows are sorted, so each chunk's rows form one run
+        bounds = np.concatenate([[0], np.flatnonzero(np.diff(which)) + 1, [len(rows)]])
+        for lo, hi in zip(bounds[:-1], bounds[1:]):
+            if hi > lo:
+                chunk = which[lo]
+                out[lo:hi] = self.pieces[chunk][rows[lo:hi] - self.starts[chunk]]
+        return out
 
 
 class ArraySource:
@@ -262,10 +292,11 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
     spans = _chunks(n_vertices, settings.chunk_vertices)
 
     # Pass 1: the Gram matrix, and the first frame for cutting patches.
-    firsts = map_fn(functools.partial(gram_pass, source), spans)
+    runs = [spans[i:i + GRAM_RUN] for i in range(0, len(spans), GRAM_RUN)]
+    firsts = map_fn(functools.partial(gram_pass, source), runs)
     part = gram_combine(g for g, _ in firsts)
     rest = np.concatenate([r for _, r in firsts])
-    del firsts
+    firsts = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
     mean = mean64 if profile.subtract_mean else None
@@ -325,9 +356,9 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         stored = stored_for(n, step)
         results = map_fn(functools.partial(final_pass, source, basis=stored.basis, mean=stored.mean, step=step),
                          spans)
-        quantized = np.concatenate([q for q, _ in results])
+        quantized = ChunkedRows(spans, [q for q, _ in results])
         error = metrics.error_aggregate(metrics.error_combine(e for _, e in results))
-        del results
+        results = None
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
         if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
@@ -336,7 +367,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
     # Patches are coded in groups, so that only a group's coefficients are copied out at a time.
     blobs = []
     for group in _groups(patch_items, BLOB_GROUP_VERTICES):
-        blobs += map_fn(blob_task, [(f, owned, predictor, quantized[owned]) for f, owned, predictor in group])
+        blobs += map_fn(blob_task, [(f, owned, predictor, quantized.take(owned)) for f, owned, predictor in group])
 
     header = {
         "format_version": FORMAT_VERSION,
