@@ -21,6 +21,8 @@ from .common import DATA, REPO, machine, today
 
 DEFAULT_CASES = ("dance:2:200", "elephant_gallop:1:200", "elephant_gallop:2:200")
 SECTION = "## Scale (out of core)"
+#: Patch size of the measured runs (the size the targets are stated for; the CLI default is larger).
+PATCH_VERTICES = 32768
 #: Largest input also compressed as a single patch, to measure what cutting into patches costs.
 ONE_PATCH_LIMIT = 700_000
 
@@ -67,9 +69,11 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     info = json.loads(subprocess.run([coddyac, "inspect", str(store), "--json"], capture_output=True,
                                      text=True, check=True).stdout)
     row.update(vertices=info["vertices"], frames=info["frames"], store_gb=info["bytes"] / 1e9)
-    two = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--json", "--workers", "2"])
+    patches = ["--chunk-vertices", str(PATCH_VERTICES)]
+    two = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--json", "--workers", "2",
+                  *patches])
     summary = json.loads(two["stdout"])
-    one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1"])
+    one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1", *patches])
     bare = _timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
     if row["vertices"] <= ONE_PATCH_LIMIT:
         single = scratch / f"{name}-L{levels}.one-patch.zarr"

@@ -69,8 +69,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--step", type=_positive_float, default=None, metavar="Q",
                    help="quantization step of the coefficient residuals, in coordinate units")
     c.add_argument("--profile", choices=("default", "paper"), default="default")
-    c.add_argument("--chunk-vertices", type=_positive_int, default=32768, metavar="C",
-                   help="most vertices per independently coded patch (default 32768)")
+    c.add_argument("--chunk-vertices", type=_positive_int, default=65536, metavar="C",
+                   help="most vertices per independently coded patch (default 65536)")
     c.add_argument("--read-vertices", type=_positive_int, default=8192, metavar="R",
                    help="vertices each task reads at a time (default 8192; memory grows with it)")
     c.add_argument("--faces", default=None, metavar="MESH",

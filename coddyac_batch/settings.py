@@ -53,7 +53,7 @@ class Settings:
     basis_size: int | None = None
     step: float | None = None
     chunk_vertices: int = 8192
-    patch_vertices: int = 32768
+    patch_vertices: int = 65536
 
     def __post_init__(self):
         if self.profile not in PROFILES:
