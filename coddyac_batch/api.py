@@ -28,11 +28,11 @@ def compress_file(source, archive, settings: Settings = Settings(), overwrite: b
     return inspect_archive(archive)
 
 
-def inspect_archive(archive) -> dict:
+def inspect_archive(archive, storage_options: dict | None = None) -> dict:
     """What an archive holds and what it cost, from its header and its stored sizes."""
-    contents = read_archive(archive)
+    contents = read_archive(archive, storage_options)
     h = contents.header
-    bits = stored_bits(archive)
+    bits = stored_bits(archive, storage_options)
     vertex_frames = max(h["vertices"] * h["frames"], 1)
     return {
         "path": str(archive),
@@ -69,9 +69,12 @@ def inspect_store(path) -> dict:
                 "bits_per_vertex_frame": 8 * on_disk / max(store.n_vertices * store.n_frames, 1)}
 
 
-def inspect_path(path) -> dict:
+def inspect_path(path, storage_options: dict | None = None) -> dict:
     """:func:`inspect_store` for a trajectory store, else :func:`inspect_archive`."""
     from .io.store import STORE_ATTRIBUTE
+    from .remote import is_url
+    if is_url(path):
+        return inspect_archive(path, storage_options)
     meta = Path(path) / "zarr.json"
     try:
         is_store = STORE_ATTRIBUTE in (json.loads(meta.read_text()).get("attributes") or {})

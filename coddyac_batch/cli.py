@@ -51,6 +51,23 @@ def _cluster_options(parser) -> None:
     parser.add_argument("--workers", type=_positive_int, default=None, metavar="N",
                         help="local threads (default: every core)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar and no log lines")
+    _storage_option(parser)
+
+
+def _storage_option(parser) -> None:
+    parser.add_argument("--storage-option", action="append", default=[], metavar="KEY=VALUE",
+                        type=_key_value, help="fsspec option for URL inputs and outputs (repeatable), "
+                                              "e.g. endpoint_url=http://127.0.0.1:9000")
+
+
+def _key_value(text: str) -> tuple[str, object]:
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except ValueError:
+        return key, value
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -98,10 +115,12 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--chunk-vertices", type=_positive_int, default=8192, metavar="N",
                    help="vertices per chunk (every frame of a vertex in one chunk; default 8192)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing store")
+    _storage_option(g)
 
     i = sub.add_parser("inspect", help="describe an archive or a trajectory store")
     i.add_argument("archive", help="an archive, or a store made by 'coddyac ingest'")
     i.add_argument("--json", action="store_true", help="print one JSON object")
+    _storage_option(i)
 
     s = sub.add_parser("sample", help="write the built-in sample animation (.npz)")
     s.add_argument("output")
@@ -149,7 +168,8 @@ def _run(args) -> int:
                             chunk_vertices=args.read_vertices)
         from pipelines.compress import compress
         info = compress(args.input, args.output, settings, faces=args.faces, overwrite=args.overwrite,
-                        address=args.scheduler, workers=args.workers, quiet=args.quiet)
+                        address=args.scheduler, workers=args.workers, quiet=args.quiet,
+                        storage_options=dict(args.storage_option) or None)
         if args.json:
             print(json.dumps(info))
         else:
@@ -160,17 +180,17 @@ def _run(args) -> int:
         from pipelines.decompress import decompress
         out = decompress(args.archive, args.output, fmt=args.format, overwrite=args.overwrite,
                          frames=args.frames, address=args.scheduler, workers=args.workers,
-                         quiet=args.quiet)
+                         quiet=args.quiet, storage_options=dict(args.storage_option) or None)
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices, "
               f"{out['triangles']} triangles")
     elif args.command == "ingest":
         from pipelines.ingest import ingest
         out = ingest(args.input, args.store, faces=args.faces, chunk_vertices=args.chunk_vertices,
-                     overwrite=args.overwrite)
+                     overwrite=args.overwrite, storage_options=dict(args.storage_option) or None)
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices in chunks of "
               f"{out['chunk_vertices']}, {out['triangles']} triangles")
     elif args.command == "inspect":
-        info = api.inspect_path(args.archive)
+        info = api.inspect_path(args.archive, dict(args.storage_option) or None)
         if args.json:
             print(json.dumps(info))
         elif info.get("kind") == "trajectory store":

@@ -8,18 +8,32 @@ from pathlib import Path
 from coddyac_batch.api import inspect_archive, refuse_existing
 from coddyac_batch.archive import write_archive
 from coddyac_batch.encoder import encode_source
+from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import open_source
+from coddyac_batch.remote import LocalStaging, exists, is_url, upload_directory
 from coddyac_batch.settings import Settings
 
 from .scheduler import dask_map
 
 
 def compress(source_path, archive, settings: Settings = Settings(), faces=None, overwrite: bool = False,
-             address: str | None = None, workers: int | None = None, quiet: bool = True) -> dict:
-    """Compress ``source_path`` into ``archive``; returns the archive's inspect summary."""
-    archive = Path(archive)
-    refuse_existing(archive, overwrite)
-    with open_source(source_path, faces=faces) as source, dask_map(address, workers, quiet) as map_fn:
+             address: str | None = None, workers: int | None = None, quiet: bool = True,
+             storage_options: dict | None = None) -> dict:
+    """Compress ``source_path`` into ``archive`` (either may be an fsspec URL, opened with
+    ``storage_options``); returns the archive's inspect summary."""
+    remote = is_url(archive)
+    if not remote:
+        archive = Path(archive)
+        refuse_existing(archive, overwrite)
+    elif exists(archive, storage_options) and not overwrite:
+        raise OutputExistsError(f"{archive}: output exists (use --overwrite to replace it)")
+    with open_source(source_path, faces=faces, storage_options=storage_options) as source, \
+            dask_map(address, workers, quiet) as map_fn:
         result = encode_source(source, settings, map_fn)
-    write_archive(archive, result.contents, overwrite=overwrite)
-    return inspect_archive(archive)
+    if not remote:
+        write_archive(archive, result.contents, overwrite=overwrite)
+        return inspect_archive(archive)
+    with LocalStaging() as local:
+        write_archive(local, result.contents)
+        upload_directory(local, archive, storage_options, overwrite=overwrite)
+    return inspect_archive(archive, storage_options)

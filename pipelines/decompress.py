@@ -22,11 +22,12 @@ BLOCK_VALUES = 2 ** 24
 
 def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
                frames: tuple[int, int] | None = None, address: str | None = None,
-               workers: int | None = None, quiet: bool = True) -> dict:
-    """Decompress ``archive`` (or frames A..B-1) into ``output``; returns what was written."""
+               workers: int | None = None, quiet: bool = True, storage_options: dict | None = None) -> dict:
+    """Decompress ``archive`` (a path or an fsspec URL) or frames A..B-1 of it into ``output`` (a
+    local path); returns what was written."""
     output = Path(output)
     refuse_existing(output, overwrite)
-    contents = read_archive(archive)
+    contents = read_archive(archive, storage_options)
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
     with dask_map(address, workers, quiet) as map_fn:

@@ -1,14 +1,22 @@
 """The ingest job: any input into a chunked zarr trajectory store (docs/format/store.md), chunk
-by chunk, so that later jobs read it by vertex ranges."""
+by chunk, so that later jobs read it by vertex ranges. The store may be an fsspec URL: it is then
+written locally and uploaded, its completion flag (in the root zarr.json) last."""
 
 from __future__ import annotations
 
 from coddyac_batch.io import open_source, write_store
+from coddyac_batch.remote import LocalStaging, is_url, upload_directory
 
 
-def ingest(source_path, store_path, faces=None, chunk_vertices: int = 8192, overwrite: bool = False) -> dict:
+def ingest(source_path, store_path, faces=None, chunk_vertices: int = 8192, overwrite: bool = False,
+           storage_options: dict | None = None) -> dict:
     """Write ``source_path`` as a trajectory store; returns its shape."""
-    with open_source(source_path, faces=faces) as source:
-        write_store(store_path, source, chunk_vertices=chunk_vertices, overwrite=overwrite)
+    with open_source(source_path, faces=faces, storage_options=storage_options) as source:
+        if is_url(store_path):
+            with LocalStaging() as local:
+                write_store(local, source, chunk_vertices=chunk_vertices)
+                upload_directory(local, str(store_path), storage_options, overwrite=overwrite)
+        else:
+            write_store(store_path, source, chunk_vertices=chunk_vertices, overwrite=overwrite)
         return {"path": str(store_path), "frames": source.n_frames, "vertices": source.n_vertices,
                 "triangles": source.n_faces, "chunk_vertices": chunk_vertices}

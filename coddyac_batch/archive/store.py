@@ -18,6 +18,7 @@ import zarr
 from zarr.codecs import Crc32cCodec
 
 from ..atomic import atomic_directory
+from ..remote import filesystem, is_url, sizes
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
 from .blob import patch_spans, unpack_blob
@@ -98,13 +99,20 @@ def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> P
     return target
 
 
-def _open_group(path: Path):
-    if not path.exists():
-        raise FormatError(f"{path}: no such archive")
-    if not (path / "zarr.json").is_file():
-        raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
+def _open_group(path, storage_options=None):
+    if is_url(path):
+        fs, root = filesystem(str(path), storage_options)
+        if not fs.exists(root):
+            raise FormatError(f"{path}: no such archive")
+        if not fs.exists(f"{root}/zarr.json"):
+            raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
+    else:
+        if not path.exists():
+            raise FormatError(f"{path}: no such archive")
+        if not (path / "zarr.json").is_file():
+            raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
     try:
-        return zarr.open_group(str(path), mode="r")
+        return zarr.open_group(str(path), mode="r", storage_options=storage_options if is_url(path) else None)
     except Exception as exc:  # zarr raises several types for unreadable metadata
         raise CorruptArchiveError(f"{path}/zarr.json: unreadable group metadata ({exc})") from None
 
@@ -160,15 +168,20 @@ def _read_array(path: Path, group, name: str) -> np.ndarray:
         raise CorruptArchiveError(f"{path}: array '{name}' is corrupt ({exc})") from None
 
 
-def read_archive(path) -> ArchiveContents:
-    """Read and check an archive (every checksum, every part present).
+def _location(path):
+    return str(path) if is_url(path) else Path(path)
+
+
+def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
+    """Read and check an archive (every checksum, every part present); ``path`` may be an fsspec
+    URL, opened with ``storage_options``.
 
     Raises
     ------
     FormatError and its subclasses, naming the part at fault.
     """
-    root = Path(path)
-    group = _open_group(root)
+    root = _location(path)
+    group = _open_group(root, storage_options)
     header = _read_header(root, group)
     blob = _read_array(root, group, "streams")
     if blob.dtype != np.uint8 or blob.ndim != 1:
@@ -202,13 +215,16 @@ def read_archive(path) -> ArchiveContents:
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root))
 
 
-def stored_bits(path) -> dict:
+def stored_bits(path, storage_options: dict | None = None) -> dict:
     """Bits on disk of each part: basis, mean, residuals, connectivity, order (including which
     vertices each patch owns and its ghosts) and other (metadata, checksums, patch headers), the
     total, and the number of ghost vertices (what cutting into patches costs)."""
-    root = Path(path)
-    total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
-    group = _open_group(root)
+    root = _location(path)
+    if is_url(root):
+        total = sum(sizes(root, storage_options).values())
+    else:
+        total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+    group = _open_group(root, storage_options)
     header = _read_header(root, group)
 
     def chunk_payload(name):
@@ -220,7 +236,7 @@ def stored_bits(path) -> dict:
     parts["mean"] += 8 * chunk_payload("mean")
     ghosts = 0
     if header["format_version"] >= 2:
-        contents = read_archive(root)
+        contents = read_archive(root, storage_options)
         blob = contents.streams["patches"]
         for offset, length in patch_spans(contents.streams["patch_index"], header["patches"], len(blob), str(root)):
             fields, _ = unpack_blob(blob[offset:offset + length], str(root))

@@ -303,7 +303,7 @@ def stat_input(path) -> tuple[str, int]:
         raise InputError(f"{name}: cannot access: {_one_line(exc.strerror or exc)}") from None
 
 
-def open_source(path: str | os.PathLike, faces=None) -> VertexSource:
+def open_source(path: str | os.PathLike, faces=None, storage_options: dict | None = None) -> VertexSource:
     """Open any supported input as a :class:`VertexSource`, choosing the reader from the path.
 
     Parameters
@@ -329,6 +329,13 @@ def open_source(path: str | os.PathLike, faces=None) -> VertexSource:
         Missing or unknown input (naming it), ``faces`` missing for a point cache or given for
         another kind, or any error of the kind's reader (one line, naming the file and field).
     """
+    from ..remote import is_url
+    if is_url(path):
+        # Only trajectory stores are read through fsspec: they are the chunked, streamable kind.
+        from .store import StoreSource
+        if faces is not None:
+            raise InputError(f"{path}: --faces is for point caches, a trajectory store has its faces")
+        return StoreSource(path, storage_options)
     name, mode = stat_input(path)
     suffix = Path(name).suffix.lower()
     if stat.S_ISDIR(mode):

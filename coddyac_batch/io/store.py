@@ -303,15 +303,24 @@ class StoreSource(VertexSource):
         header; one line naming the store and the attribute or array.
     """
 
-    def __init__(self, path) -> None:
+    def __init__(self, path, storage_options: dict | None = None) -> None:
         import zarr
 
-        root = Path(os.fspath(path))
+        from ..remote import filesystem, is_url
+
+        remote = is_url(path)
+        root = os.fspath(path) if remote else Path(os.fspath(path))
         self.source = str(root)
-        if not (root / "zarr.json").is_file():
+        self.storage_options = storage_options if remote else None
+        if remote:
+            fs, inner = filesystem(str(root), storage_options)
+            present = fs.exists(f"{inner}/zarr.json")
+        else:
+            present = (root / "zarr.json").is_file()
+        if not present:
             raise InputError(f"{root}: not a trajectory store (no zarr.json)")
         try:
-            group = zarr.open_group(str(root), mode="r")
+            group = zarr.open_group(str(root), mode="r", storage_options=self.storage_options)
             header = group.attrs.get(STORE_ATTRIBUTE)
         except Exception as exc:  # noqa: BLE001 - zarr raises many kinds for bad metadata
             raise InputError(
@@ -393,7 +402,8 @@ class StoreSource(VertexSource):
         if self._vertices is None:
             import zarr
 
-            self._vertices = zarr.open_array(self.source, path="vertices", mode="r")
+            self._vertices = zarr.open_array(self.source, path="vertices", mode="r",
+                                             storage_options=self.storage_options)
         return self._vertices
 
     def _read(self, start: int, stop: int) -> np.ndarray:
