@@ -13,6 +13,7 @@ from coddyac_batch.io import open_source
 from coddyac_batch.remote import LocalStaging, exists, is_url, upload_directory
 from coddyac_batch.settings import Settings
 
+from .resume import finish, input_fingerprint, resumable, work_directory
 from .scheduler import dask_map
 
 
@@ -27,11 +28,17 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
         refuse_existing(archive, overwrite)
     elif exists(archive, storage_options) and not overwrite:
         raise OutputExistsError(f"{archive}: output exists (use --overwrite to replace it)")
+    # Finished tasks are kept beside a local output until the job succeeds: a rerun of a killed
+    # job resumes them.
+    workdir = None if remote else work_directory(archive)
     with open_source(source_path, faces=faces, storage_options=storage_options) as source, \
             dask_map(address, workers, quiet) as map_fn:
+        if workdir is not None:
+            map_fn = resumable(map_fn, input_fingerprint(source_path), workdir)
         result = encode_source(source, settings, map_fn)
     if not remote:
         write_archive(archive, result.contents, overwrite=overwrite)
+        finish(workdir)
         return inspect_archive(archive)
     with LocalStaging() as local:
         write_archive(local, result.contents)

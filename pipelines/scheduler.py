@@ -31,12 +31,14 @@ STAGES = {
 
 def _stage_name(function) -> str:
     base = function.func if isinstance(function, functools.partial) else function
-    name = getattr(base, "__name__", "stage")
+    name = getattr(base, "__name__", None) or getattr(function, "__name__", "stage")
     return STAGES.get(name, name)
 
 
 def _vertices_in(items) -> int | None:
-    """Vertices covered when the items are (start, stop) vertex ranges."""
+    """Vertices covered when the items are (start, stop) vertex ranges (or, from a resumable
+    job, (result path, range) pairs)."""
+    items = [i[1] if isinstance(i, tuple) and len(i) == 2 and isinstance(i[0], str) else i for i in items]
     if items and all(isinstance(i, tuple) and len(i) == 2 and all(isinstance(v, int) for v in i) for i in items):
         return sum(b - a for a, b in items)
     return None

@@ -35,10 +35,12 @@ def test_a_failure_while_coding_patches_leaves_no_archive(sample_npz, tmp_path, 
     monkeypatch.setattr(encoder, "blob_task", failing)
     with pytest.raises(RuntimeError, match="injected"):
         compress(sample_npz, tmp_path / "out.zarr", SETTINGS, workers=2)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["sample.npz"]
+    # No archive; only the hidden work directory a rerun resumes from.
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.zarr.work", "sample.npz"]
     monkeypatch.setattr(encoder, "blob_task", real)
     info = compress(sample_npz, tmp_path / "out.zarr", SETTINGS, workers=2)
     assert info["kg"] <= 1.0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.zarr", "sample.npz"]
 
 
 def test_a_failure_while_writing_leaves_no_archive(sample_npz, tmp_path, monkeypatch):
@@ -50,7 +52,8 @@ def test_a_failure_while_writing_leaves_no_archive(sample_npz, tmp_path, monkeyp
     monkeypatch.setattr(store, "_compact_metadata", broken)
     with pytest.raises(OSError):
         compress(sample_npz, tmp_path / "out.zarr", SETTINGS)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["sample.npz"]
+    # No archive and no temporary; the hidden work directory keeps the finished tasks.
+    assert sorted(p.name for p in tmp_path.iterdir()) == [".out.zarr.work", "sample.npz"]
 
 
 def test_each_stage_logs_its_time_and_throughput():
