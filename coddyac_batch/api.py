@@ -32,7 +32,7 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
     """What an archive holds and what it cost, from its header and its stored sizes."""
     contents = read_archive(archive, storage_options)
     h = contents.header
-    bits = stored_bits(archive, storage_options)
+    bits = stored_bits(archive, storage_options, contents)
     vertex_frames = max(h["vertices"] * h["frames"], 1)
     return {
         "path": str(archive),

@@ -215,7 +215,7 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root))
 
 
-def stored_bits(path, storage_options: dict | None = None) -> dict:
+def stored_bits(path, storage_options: dict | None = None, contents: ArchiveContents | None = None) -> dict:
     """Bits on disk of each part: basis, mean, residuals, connectivity, order (including which
     vertices each patch owns and its ghosts) and other (metadata, checksums, patch headers), the
     total, and the number of ghost vertices (what cutting into patches costs)."""
@@ -236,7 +236,8 @@ def stored_bits(path, storage_options: dict | None = None) -> dict:
     parts["mean"] += 8 * chunk_payload("mean")
     ghosts = 0
     if header["format_version"] >= 2:
-        contents = read_archive(root, storage_options)
+        # The caller may already have read (and checked) the archive: do not read it twice.
+        contents = contents if contents is not None else read_archive(root, storage_options)
         blob = contents.streams["patches"]
         for offset, length in patch_spans(contents.streams["patch_index"], header["patches"], len(blob), str(root)):
             fields, _ = unpack_blob(blob[offset:offset + length], str(root))
