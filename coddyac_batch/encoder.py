@@ -337,10 +337,12 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         basis_budget = quantization_error(error_sample[:, :n], step) / share * rows / n_vertices
         return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices, basis_budget)
 
+    # Rows of `full` holding each sampled patch's vertices, found once for every (N, q) tried.
+    sample_rows = [np.searchsorted(sample_ids, g.owned) for g in geometries]
+
     def measure_bits(n: int, step: float) -> int:
         coded = 0
-        for g in geometries:
-            local = np.searchsorted(sample_ids, g.owned)
+        for g, local in zip(geometries, sample_rows):
             coded += len(g.residual_stream(_quantize(full[local, :n].astype(np.float64), step)))
         return round(8 * coded * n_vertices / coded_in_sample) + stored_for(n, step).bits
 
