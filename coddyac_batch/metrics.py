@@ -21,7 +21,9 @@ the size of the mesh's extent rather than of its distance from the origin.
 
 The pieces follow the dask chunk / combine / aggregate pattern: :func:`error_chunk`,
 :func:`error_combine`, :func:`error_aggregate`, with :class:`ErrorAccumulator` as the stateful
-wrapper that :func:`error_report` and the out-of-core pipeline use.
+wrapper that :func:`error_report` and the out-of-core pipeline use.  :func:`error_chunk` is a
+numba kernel (``_metrics_kernels.py``) that reads the chunk in place, in any dtype and strides;
+:func:`_error_chunk_reference` is its numpy twin, kept for the tests.
 """
 
 from __future__ import annotations
@@ -30,6 +32,8 @@ import math
 from collections.abc import Iterable
 
 import numpy as np
+
+from ._metrics_kernels import error_chunk_kernel
 
 __all__ = [
     "DEFAULT_CHUNK_VERTICES",
@@ -43,8 +47,8 @@ __all__ = [
     "mse",
 ]
 
-#: Vertices per chunk. Each chunk holds two float64 (F, chunk, 3) temporaries, i.e.
-#: ``48 * F * chunk`` bytes: about 160 MB at 200 frames.
+#: Vertices per chunk read at once by :func:`error_report` (from a memory map or zarr array, a
+#: chunk is what is held in memory; the kernel itself allocates only (F, 3) arrays).
 DEFAULT_CHUNK_VERTICES = 16384
 
 
@@ -65,7 +69,8 @@ def error_chunk(original_chunk, decoded_chunk) -> dict:
     Parameters
     ----------
     original_chunk, decoded_chunk : (F, v, 3) array_like of real numbers
-        The same vertices (all frames) of the original and decoded animation.
+        The same vertices (all frames) of the original and decoded animation.  Any real dtype and
+        any strides; the inputs are read in place (no float64 copies) and never modified.
 
     Returns
     -------
@@ -75,7 +80,49 @@ def error_chunk(original_chunk, decoded_chunk) -> dict:
         per-frame reference point), ``mean`` ((F, 3) float64, per-frame mean of the original
         chunk minus ``shift``), ``m2`` ((F, 3) float64, per-frame sum of squared deviations of
         the original chunk from its mean).
+
+    Notes
+    -----
+    Computed by a numba kernel (``_metrics_kernels.error_chunk_kernel``) in float64 scalars;
+    :func:`_error_chunk_reference` is the numpy formulation it is tested against (equal up to
+    the summation order of ``sse``; ``max_sq`` bit-identical).
     """
+    original_chunk = np.asarray(original_chunk)
+    decoded_chunk = np.asarray(decoded_chunk)
+    n_frames, n = _check_pair(original_chunk, decoded_chunk, "error_chunk")
+    if n == 0:
+        return _empty_partial(n_frames)
+    a = _kernel_operand(original_chunk)
+    d = _kernel_operand(decoded_chunk)
+    shift = np.empty((n_frames, 3))
+    mean = np.empty((n_frames, 3))
+    m2 = np.empty((n_frames, 3))
+    sse, max_sq = error_chunk_kernel(a, d, shift, mean, m2)
+    return {
+        "n": n,
+        "sse": float(sse),
+        "max_sq": float(max_sq),
+        "shift": shift,
+        "mean": mean,
+        "m2": m2,
+    }
+
+
+def _kernel_operand(x: np.ndarray) -> np.ndarray:
+    """``x`` as a native float32 or float64 array, converted only where needed (exactly where the
+    float64 the reference uses would be exact too)."""
+    dt = x.dtype
+    if dt.kind == "f" and dt.itemsize in (4, 8):
+        return x if dt.isnative else x.astype(dt.newbyteorder("="))
+    if dt.kind == "b" or dt == np.float16 or (dt.kind in "iu" and dt.itemsize <= 2):
+        return x.astype(np.float32)  # exact: at most 16 significant bits
+    # Wider integers, long double, objects...: what the reference does.
+    return np.asarray(x, dtype=np.float64)
+
+
+def _error_chunk_reference(original_chunk, decoded_chunk) -> dict:
+    """Pure-numpy twin of :func:`error_chunk` (slow: two float64 copies of the chunk); the
+    tests compare the kernel against it."""
     if not hasattr(original_chunk, "shape"):
         original_chunk = np.asarray(original_chunk)
     if not hasattr(decoded_chunk, "shape"):

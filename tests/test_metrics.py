@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 from coddyac_batch.metrics import (
     ErrorAccumulator,
+    _error_chunk_reference,
     error_aggregate,
     error_chunk,
     error_combine,
@@ -213,3 +214,143 @@ def test_real_data_set():
     assert got["kg"] == pytest.approx(want["kg"], rel=1e-9)
     assert got["mse"] == pytest.approx(want["mse"], rel=1e-12)
     assert got["max_error"] == pytest.approx(want["max_error"], rel=1e-15)
+
+
+# ----------------------------------------------------------------------------- kernel vs reference
+# error_chunk runs a numba kernel; _error_chunk_reference is the numpy formulation it replaced.
+
+KERNEL_DTYPES = [np.float16, np.float32, np.float64, ">f8", "<f4", np.int16, np.int32, np.int64,
+                 np.uint8, np.bool_, np.longdouble]
+
+
+def _layout(x: np.ndarray, how: str) -> np.ndarray:
+    if how == "contiguous":
+        return x
+    if how == "strided":  # every other vertex of a twice as long array
+        big = np.repeat(x, 2, axis=1)
+        return big[:, ::2]
+    if how == "fortran":
+        return np.asfortranarray(x)
+    if how == "readonly":
+        y = x.copy()
+        y.setflags(write=False)
+        return y
+    if how == "reversed":
+        return x[::-1, ::-1, ::-1].copy()[::-1, ::-1, ::-1]
+    raise AssertionError(how)
+
+
+@st.composite
+def kernel_pairs(draw):
+    frames = draw(st.integers(1, 5))
+    vertices = draw(st.integers(0, 50))
+    seed = draw(st.integers(0, 2**32 - 1))
+    scale = draw(st.sampled_from([1e-3, 1.0, 1e3]))
+    offset = draw(st.sampled_from([0.0, -1.0, 1e3, 1e7]))
+    noise = draw(st.sampled_from([0.0, 1e-6, 1e-2, 1.0]))
+    dtypes = [np.dtype(draw(st.sampled_from(KERNEL_DTYPES))) for _ in range(2)]
+    layouts = [draw(st.sampled_from(["contiguous", "strided", "fortran", "readonly", "reversed"]))
+               for _ in range(2)]
+    rng = np.random.default_rng(seed)
+    a = rng.standard_normal((frames, vertices, 3)) * scale + offset
+    d = a + rng.standard_normal(a.shape) * noise * scale
+    out = []
+    for x, dt, how in zip((a, d), dtypes, layouts):
+        if dt.kind in "iu":
+            info = np.iinfo(dt)
+            x = np.clip(np.rint(x), info.min, info.max)
+        elif dt.kind == "b":
+            x = x > offset
+        elif dt == np.float16:
+            x = np.clip(x, -6e4, 6e4)  # finite in float16
+        out.append(_layout(x.astype(dt), how))
+    return out[0], out[1]
+
+
+def _assert_partials_close(got: dict, want: dict, original) -> None:
+    assert set(got) == set(want)
+    assert got["n"] == want["n"]
+    assert got["max_sq"] == want["max_sq"]  # identical per-vertex values: bit-identical max
+    assert got["sse"] == pytest.approx(want["sse"], rel=1e-12, abs=0)
+    for key in ("shift", "mean", "m2"):
+        assert got[key].dtype == np.float64 and got[key].shape == want[key].shape
+    np.testing.assert_array_equal(got["shift"], want["shift"])
+    if want["n"] == 0:
+        np.testing.assert_array_equal(got["mean"], want["mean"])
+        np.testing.assert_array_equal(got["m2"], want["m2"])
+        return
+    rel = np.asarray(original, dtype=np.float64) - want["shift"][:, None, :]
+    extent = np.abs(rel).max(axis=1)  # (F, 3): the scale the per-frame rounding is relative to
+    # Means relative to the frame's extent (a mean can be ~0 while the vertices spread widely).
+    assert np.all(np.abs(got["mean"] - want["mean"]) <= 1e-13 * extent)
+    np.testing.assert_allclose(got["m2"], want["m2"], rtol=1e-9,
+                               atol=1e-14 * want["n"] * float((extent**2).max()))
+
+
+@SETTINGS
+@given(kernel_pairs())
+def test_kernel_matches_reference(pair):
+    a, d = pair
+    a0, d0 = a.copy(), d.copy()
+    got = error_chunk(a, d)
+    want = _error_chunk_reference(a, d)
+    _assert_partials_close(got, want, a)
+    np.testing.assert_array_equal(a, a0)  # inputs are read in place, never modified
+    np.testing.assert_array_equal(d, d0)
+
+
+@SETTINGS
+@given(animation_pairs(), st.integers(1, 45))
+def test_kernel_chunks_combine_like_reference(pair, chunk):
+    a, d = pair
+    cuts = range(0, a.shape[1], chunk)
+    got = error_combine(error_chunk(a[:, s:s + chunk], d[:, s:s + chunk]) for s in cuts)
+    want = error_combine(_error_chunk_reference(a[:, s:s + chunk], d[:, s:s + chunk]) for s in cuts)
+    _assert_partials_close(got, want, a)
+
+
+def test_kernel_far_from_origin_m2():
+    # m2 of a mesh 1e7 away from the origin, against the exact value (integers on a float64 grid).
+    rng = np.random.default_rng(5)
+    base = rng.integers(-1000, 1000, size=(3, 4096, 3)).astype(np.float64)
+    exact = ((base - base.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
+    got = error_chunk(base + 1e7, base + 1e7)
+    np.testing.assert_allclose(got["m2"], exact, rtol=1e-13)
+    assert got["sse"] == 0.0 and got["max_sq"] == 0.0
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("where", ["original", "decoded", "first_vertex"])
+def test_kernel_non_finite_like_reference(bad, where):
+    rng = np.random.default_rng(3)
+    a = rng.standard_normal((3, 6, 3)).astype(np.float32)
+    d = a.astype(np.float64) + 1e-3
+    if where == "original":
+        a[1, 4, 2] = bad
+    elif where == "decoded":
+        d[2, 1, 0] = bad
+    else:
+        a[0, 0, 1] = bad
+    got = error_chunk(a, d)
+    with np.errstate(invalid="ignore"):  # inf - inf in the reference's float64 temporaries
+        want = _error_chunk_reference(a, d)
+    for key in ("sse", "max_sq"):
+        assert got[key] == want[key] or (math.isnan(got[key]) and math.isnan(want[key])), key
+    for key in ("shift", "mean", "m2"):
+        np.testing.assert_allclose(got[key], want[key], rtol=1e-12, equal_nan=True)
+
+
+def test_kernel_empty_and_zarr_like():
+    got = error_chunk(np.zeros((4, 0, 3), np.float32), np.zeros((4, 0, 3)))
+    assert got["n"] == 0 and got["max_sq"] == -math.inf and got["m2"].shape == (4, 3)
+
+    class ArrayLike:  # .shape and __array__ only, as a zarr array
+        def __init__(self, x):
+            self._x, self.shape = x, x.shape
+
+        def __array__(self, dtype=None, copy=None):
+            return self._x if dtype is None else self._x.astype(dtype)
+
+    a = np.random.default_rng(4).standard_normal((2, 5, 3))
+    got, want = error_chunk(ArrayLike(a), ArrayLike(a + 1)), _error_chunk_reference(a, a + 1)
+    _assert_partials_close(got, want, a)
