@@ -1,14 +1,37 @@
-"""Spatially coherent vertex chunks ("patches") that can be coded on their own.
+"""Compact, connected vertex chunks ("patches") that can be coded on their own.
 
-Two cuts are tried: runs of consecutive vertex ids (free to describe, and spatially coherent when
-the input numbers its vertices coherently, as scanners and subdivision do), and runs along a
-Morton (Z-order) curve of the rest positions (frame 0), coherent whatever the numbering but costing
-about ``log2(patches)`` bits per vertex to say which vertex is where. The one with the lower
-estimated cost wins. Neighbouring vertices mostly land in the same patch, so most triangles have
-all three corners in one patch. Each triangle is assigned to one patch, the one
-holding most of its corners (ties: the lowest patch number); its corners owned by other patches
-are that patch's *ghost* vertices: they take part in its connectivity but their coefficients are
-coded (once) by their owner, so a patch never needs another patch to decode.
+Each patch is EdgeBreaker-coded without the others, so every patch border costs bits: the ids of
+its ghost vertices (below), extra connectivity symbols where the traversal meets the border, and
+predictions lost across it. Cuts along vertex ids or a space-filling curve of the positions are
+ragged; the vertices are instead cut by **recursive geodesic bisection** of the mesh graph (the
+triangle edges), which gives compact, connected patches with short, smooth borders (about
+sqrt(patch size) vertices on a surface) whatever the vertex numbering and the pose:
+
+* a vertex set that must become ``k = ceil(size / chunk_vertices)`` patches is split in two: two
+  far-apart seeds (``a`` farthest from some vertex of the set, ``b`` farthest from ``a``, in hops
+  within the set; ties: the lowest id), the vertices ordered by ``(d_a - d_b, d_a, id)`` and the
+  first ``round(size * (k // 2) / k)`` of them (halves rounded up) given to a left part of
+  ``k // 2`` patches, the rest to a right part of ``k - k // 2``; the parts are split again until
+  ``k`` is 1. Patches are numbered left to right; each holds at least one and at most
+  ``chunk_vertices`` vertices. ``d_a`` breaks the ties because ``d_a - d_b`` is constant over a
+  limb hanging off the set between the seeds: a cut falling in it then cuts it across (leaving
+  its tip apart from the rest of its side) instead of scattering it by vertex id.
+* a set that is not connected has its components (isolated vertices included) packed in the
+  order of their lowest vertex id; only the one component the cut falls inside is ordered
+  geodesically, so at most one component is cut per split.
+
+The positions are not used: the partition depends on the faces and the vertex count only, and it
+is fully deterministic. It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph,
+in time and memory linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
+
+The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the cell of
+most of its corners (three different: the lowest). Each vertex is then *owned* by the patch coding
+most of its triangles (ties: its cell if it is among them, else the lowest patch), so a vertex is
+always owned by a patch that has a triangle at it and ghosts only occur on patch borders; a vertex
+without triangles is owned by its cell. A patch's *ghost* vertices are the corners of its
+triangles owned by other patches: they take part in its connectivity but their coefficients are
+coded (once) by their owner, so a patch never needs another patch to decode. Ownership can leave
+a patch owning slightly more than ``chunk_vertices`` vertices (a few along its border).
 """
 
 from __future__ import annotations
@@ -17,30 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Bits per axis of the Morton code (3 x 21 = 63 bits fit in int64).
-MORTON_BITS = 21
-
-
-def _spread_bits(x: np.ndarray) -> np.ndarray:
-    """Insert two zero bits between the low 21 bits of each value."""
-    x = x.astype(np.uint64) & np.uint64(0x1FFFFF)
-    for shift, mask in ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F),
-                        (4, 0x10C30C30C30C30C3), (2, 0x1249249249249249)):
-        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
-    return x
-
-
-def morton_order(points: np.ndarray) -> np.ndarray:
-    """Indices sorting (V, 3) points along a Z-order curve of their bounding box (stable)."""
-    p = np.asarray(points, dtype=np.float64)
-    if len(p) == 0:
-        return np.zeros(0, dtype=np.int64)
-    lo, hi = p.min(axis=0), p.max(axis=0)
-    scale = (2 ** MORTON_BITS - 1) / np.maximum(hi - lo, 1e-300)
-    cells = np.clip(((p - lo) * scale).astype(np.int64), 0, 2 ** MORTON_BITS - 1)
-    code = _spread_bits(cells[:, 0]) | (_spread_bits(cells[:, 1]) << np.uint64(1)) \
-        | (_spread_bits(cells[:, 2]) << np.uint64(2))
-    return np.argsort(code, kind="stable").astype(np.int64)
+from . import _partition_kernels as _k
 
 
 @dataclass
@@ -71,47 +71,65 @@ class Partition:
         if len(faces) == 0:
             return 0
         corner_patch = np.repeat(self.face_patch, 3)
-        vertex = faces.ravel()
+        vertex = np.asarray(faces).ravel()
         foreign = self.owner[vertex] != corner_patch
         pairs = corner_patch[foreign] * len(self.owner) + vertex[foreign]
         return int(np.unique(pairs).size)
 
-    def estimated_bits(self, faces: np.ndarray) -> float:
-        """Rough cost of the cut: ghosts (an id, a vertex-order jump, lost predictions: about 40
-        bits each, measured on dance) plus the entropy of the owner of consecutive vertex ids."""
-        changes = np.count_nonzero(np.diff(self.owner)) + 1
-        owner_bits = changes * (np.log2(max(len(self.owner), 2)) + np.log2(max(self.n_patches, 2)))
-        return 40.0 * self.ghost_count(faces) + min(owner_bits, len(self.owner) * np.log2(self.n_patches) + 64)
-
 
 def partition(rest_positions: np.ndarray, faces: np.ndarray, chunk_vertices: int) -> Partition:
-    """Cut the vertices into patches of at most ``chunk_vertices`` and assign every face.
+    """Cut the vertices into ``ceil(V / chunk_vertices)`` patches and assign every face.
 
     Parameters
     ----------
-    rest_positions : (V, 3) float, positions in one frame (the first)
-    faces : (T, 3) int64
-    chunk_vertices : int >= 1
+    rest_positions : (V, 3) float, positions in one frame; only their count is used
+    faces : (T, 3) int, indices in ``[0, V)``
+    chunk_vertices : int >= 1, most vertices of a bisection cell
     """
     if chunk_vertices < 1:
         raise ValueError(f"chunk_vertices must be at least 1, got {chunk_vertices}")
     n = len(rest_positions)
+    f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+    if f.size and (f.min() < 0 or f.max() >= n):
+        raise ValueError(f"face indices must lie in [0, {n})")
     n_patches = max(1, -(-n // chunk_vertices))
-    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
-    by_range = np.arange(n) // chunk_vertices
     if n_patches == 1:
-        return _assign(by_range, f, 1)
-    by_morton = np.empty(n, dtype=np.int64)
-    by_morton[morton_order(rest_positions)] = np.arange(n) // chunk_vertices
-    candidates = [_assign(by_range, f, n_patches), _assign(by_morton, f, n_patches)]
-    return min(candidates, key=lambda c: c.estimated_bits(f))
+        return Partition(np.zeros(n, dtype=np.int64), np.zeros(len(f), dtype=np.int64), 1)
+    if n >= 2 ** 31 - 1:
+        raise ValueError(f"{n} vertices: at most 2**31 - 2 supported")
+    return _assign(_bisect(f, n, n_patches), f, n_patches)
 
 
-def _assign(owner: np.ndarray, faces: np.ndarray, n_patches: int) -> Partition:
-    if len(faces) == 0:
-        return Partition(owner, np.zeros(0, dtype=np.int64), n_patches)
-    corners = owner[faces]
-    a, b, c = corners[:, 0], corners[:, 1], corners[:, 2]
-    # Majority owner; without a majority (three different patches) the lowest patch number.
-    majority = np.where((a == b) | (a == c), a, np.where(b == c, b, np.minimum(np.minimum(a, b), c)))
-    return Partition(owner, majority, n_patches)
+def _adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """CSR vertex graph of the triangle edges: row starts (n + 1,) int64, neighbours int32."""
+    indptr = np.empty(n + 1, dtype=np.int64)
+    _k.adjacency_count(faces, n, indptr)
+    np.cumsum(indptr, out=indptr)
+    indices = np.empty(int(indptr[n]), dtype=np.int32)
+    used = _k.adjacency_fill(faces, n, indptr, indices)
+    indices.resize(used, refcheck=False)  # repeats (shared edges) dropped: about half the room
+    return indptr, indices
+
+
+def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG) -> np.ndarray:
+    """The bisection cell (n,) int32 of every vertex, cells 0 .. n_patches - 1 (``max_tag``:
+    see ``_partition_kernels.bisect``)."""
+    indptr, indices = _adjacency(faces, n)
+    cell, perm, stamp, dist_a, dist_b, queue, comp = (np.empty(n, dtype=np.int32) for _ in range(7))
+    keys = np.empty(n, dtype=np.int64)
+    _k.bisect(indptr, indices, n_patches, cell, perm, stamp, dist_a, dist_b, queue, comp, keys, max_tag)
+    return cell
+
+
+def _assign(cell: np.ndarray, faces: np.ndarray, n_patches: int) -> Partition:
+    """Faces to the majority cell of their corners, vertices to the patch of most of their faces."""
+    n = len(cell)
+    cell = np.ascontiguousarray(cell, dtype=np.int32)
+    face_patch = np.empty(len(faces), dtype=np.int64)
+    _k.face_majority(faces, cell, face_patch)
+    start = np.empty(n + 1, dtype=np.int64)
+    _k.incidence_count(faces, n, start)
+    np.cumsum(start, out=start)
+    owner = np.empty(n, dtype=np.int64)
+    _k.vertex_owner(faces, face_patch, cell, start, np.empty(int(start[n]), dtype=np.int32), owner)
+    return Partition(owner, face_patch, n_patches)
