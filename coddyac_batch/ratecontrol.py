@@ -18,9 +18,19 @@ from typing import Callable
 
 import numpy as np
 
+from ._ratecontrol_kernels import quantization_error_kernel
+
 
 def quantization_error(coefficients: np.ndarray, step: float) -> float:
-    """``sum (c - q round(c / q))^2`` over a (V, N) coefficient array."""
+    """``sum (c - q round(c / q))^2`` over a (V, N) coefficient array (rate control evaluates it
+    over a 65536-vertex sample for every step it tries: a kernel, not numpy temporaries)."""
+    c = np.asarray(coefficients, dtype=np.float64)
+    if c.ndim != 2:
+        c = c.reshape(len(c), -1) if c.ndim else c.reshape(1, 1)
+    return float(quantization_error_kernel(c, float(step)))
+
+
+def _quantization_error_reference(coefficients: np.ndarray, step: float) -> float:
     c = np.asarray(coefficients, dtype=np.float64)
     return float(np.sum((c - step * np.round(c / step)) ** 2))
 

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 from hypothesis import given, strategies as st
 
 from coddyac_batch.ratecontrol import choose_basis_and_step, quantization_error, step_for_budget
@@ -41,3 +42,16 @@ def test_user_fixed_values_are_kept():
     assert choose_basis_and_step(eig, coeffs, 1.0, lambda n, q: 0, basis_size=2, step=0.25) == (2, 0.25)
     n, q = choose_basis_and_step(eig, coeffs, 1.0, lambda n, q: 0, basis_size=1)
     assert n == 1 and q > 0  # N too small for the budget: still a usable step
+
+
+@given(st.integers(0, 30), st.integers(0, 6), st.floats(1e-3, 10), st.integers(0, 2 ** 16), st.booleans())
+def test_quantization_error_kernel_matches_numpy(rows, cols, step, seed, fortran):
+    from coddyac_batch.ratecontrol import _quantization_error_reference
+    rng = np.random.default_rng(seed)
+    c = rng.normal(scale=5, size=(rows, cols))
+    halves = rng.random(c.shape) < 0.2
+    c[halves] = step * (np.floor(c[halves]) + 0.5)  # ties: both must round half to even
+    if fortran:
+        c = np.asfortranarray(c)
+    got, want = quantization_error(c, step), _quantization_error_reference(c, step)
+    assert got == pytest.approx(want, rel=1e-12, abs=1e-300)

@@ -7,9 +7,9 @@ only the 3F x 3F Gram matrix ``A A^T`` is ever held, accumulated over chunks of 
 
 from .gram import GramPartial, gram_chunk, gram_combine, gram_finalize, trajectories
 from .basis import Eigenbasis, eigenbasis
-from .projection import project, reconstruct
+from .projection import Projection, project, reconstruct
 
 __all__ = [
     "GramPartial", "gram_chunk", "gram_combine", "gram_finalize", "trajectories",
-    "Eigenbasis", "eigenbasis", "project", "reconstruct",
+    "Eigenbasis", "eigenbasis", "Projection", "project", "reconstruct",
 ]

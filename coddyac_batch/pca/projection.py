@@ -6,35 +6,51 @@ import numpy as np
 
 from .gram import trajectories
 
+#: Vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
+RECONSTRUCT_BLOCK = 16384
 
-def project(vertices: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """Least-squares coefficients of a chunk of trajectories in ``basis``.
 
-    The basis as stored (e.g. rounded to float32) is not exactly orthonormal, so the coefficients
-    are refitted to it: solving the normal equations makes the reconstruction the best one the
-    decoder can produce from that basis, not from the unrounded one.
+class Projection:
+    """Least-squares coefficients in ``basis`` of trajectories minus ``mean``, for many chunks.
+
+    The basis as stored (e.g. rounded) is not exactly orthonormal, so the coefficients are
+    refitted to it: the least-squares fit makes the reconstruction the best one the decoder can
+    produce from that basis, not from the unrounded one. The fit's left inverse
+    ``(B^T B)^-1 B^T`` is computed once, so each chunk costs one matrix product.
 
     Parameters
     ----------
-    vertices : (F, v, 3) float array
     basis : (3F, N) float array, as the decoder will see it
     mean : (3F,) float array subtracted before projecting
-
-    Returns
-    -------
-    (v, N) float64 coefficients
     """
-    b = np.asarray(basis, dtype=np.float64)
-    x = trajectories(vertices) - np.asarray(mean, dtype=np.float64)[:, None]
-    if b.shape[1] == 0:
-        return np.zeros((x.shape[1], 0))
-    normal = b.T @ b
-    return np.linalg.solve(normal, b.T @ x).T
+
+    def __init__(self, basis: np.ndarray, mean: np.ndarray):
+        b = np.asarray(basis, dtype=np.float64)
+        self.n = b.shape[1]
+        self.left = np.linalg.solve(b.T @ b, b.T) if self.n else np.zeros((0, b.shape[0]))
+        self.offset = self.left @ np.asarray(mean, dtype=np.float64)
+
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        """(v, N) float64 coefficients of a (F, v, 3) chunk."""
+        z = self.left @ trajectories(vertices)
+        z -= self.offset[:, None]
+        return z.T
+
+
+def project(vertices: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients (v, N) float64 of a (F, v, 3) chunk (see :class:`Projection`)."""
+    return Projection(basis, mean)(vertices)
 
 
 def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """Trajectories from coefficients: (v, N) x basis (3F, N) + mean (3F,) -> (F, v, 3) float32."""
+    """Trajectories from coefficients: (v, N) x basis (3F, N) + mean (3F,) -> (F, v, 3) float32,
+    computed in float64 a block of vertices at a time."""
     b = np.asarray(basis, dtype=np.float64)
-    x = b @ np.asarray(coefficients, dtype=np.float64).T + np.asarray(mean, dtype=np.float64)[:, None]
+    m = np.asarray(mean, dtype=np.float64)[:, None]
     frames = b.shape[0] // 3
-    return np.ascontiguousarray(x.reshape(frames, 3, -1).transpose(0, 2, 1), dtype=np.float32)
+    out = np.empty((frames, len(coefficients), 3), dtype=np.float32)
+    for a in range(0, len(coefficients), RECONSTRUCT_BLOCK):
+        x = b @ np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64).T
+        x += m
+        out[:, a:a + RECONSTRUCT_BLOCK] = x.reshape(frames, 3, -1).transpose(0, 2, 1)
+    return out
