@@ -15,6 +15,9 @@ import sys
 import time
 
 import dask
+from threadpoolctl import threadpool_limits
+
+from coddyac_batch._memory import pin_mmap_threshold
 
 ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 
@@ -24,6 +27,7 @@ STAGES = {
     "geometry_task": "patch connectivity",
     "projection_pass": "projection (pass 2)",
     "final_pass": "quantization and error (pass 3)",
+    "final_pass_to_scratch": "quantization and error (pass 3)",
     "blob_task": "patch coding",
     "patch_task": "patch decoding",
 }
@@ -82,10 +86,18 @@ def dask_map(address: str | None = None, workers: int | None = None, quiet: bool
     """Yield a ``map_fn`` running on the cluster at ``address`` (or DASK_SCHEDULER_ADDRESS),
     else on a local thread pool of ``workers`` threads (default: every core)."""
     reporter = Reporter(quiet=quiet)
+    # Freed chunk-sized arrays must leave the resident set (see coddyac_batch._memory); cluster
+    # workers get the same with MALLOC_MMAP_THRESHOLD_=1048576 in their environment.
+    pin_mmap_threshold()
     address = address or os.environ.get(ADDRESS_VARIABLE) or None
     if address:
         from distributed import Client
         with Client(address, set_as_default=False) as client:
             yield _mapper(client, reporter, local=False)
         return
-    yield _mapper("threads", reporter, local=True, num_workers=workers or os.cpu_count() or 1)
+    cores = os.cpu_count() or 1
+    workers = workers or cores
+    # Each worker thread calls BLAS: left alone, every call would start a thread per core, and
+    # the workers' threads would fight over the cores (measured: pass 3 25 % slower).
+    with threadpool_limits(max(1, cores // workers), user_api="blas"):
+        yield _mapper("threads", reporter, local=True, num_workers=workers)
