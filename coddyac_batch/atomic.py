@@ -19,7 +19,7 @@ from pathlib import Path
 
 from coddyac_batch.errors import OutputExistsError
 
-__all__ = ["atomic_file", "atomic_directory", "remove_stale_temporaries"]
+__all__ = ["atomic_file", "atomic_directory", "publish_directory", "remove_stale_temporaries"]
 
 
 def _prepare(path: Path, overwrite: bool) -> None:
@@ -135,11 +135,8 @@ def atomic_file(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator
 
 @contextlib.contextmanager
 def atomic_directory(path: str | os.PathLike, *, overwrite: bool = False) -> Iterator[Path]:
-    """Yield a temporary directory that becomes ``path`` when the block ends without error.
-
-    With ``overwrite``, an existing ``path`` is renamed aside just before the new directory is
-    renamed in, and deleted after: ``path`` is the old output, briefly absent, or the new one,
-    never a partial one. Should the second rename fail, the old output is put back.
+    """Yield a temporary directory that becomes ``path`` when the block ends without error
+    (:func:`publish_directory`).
 
     Raises
     ------
@@ -151,20 +148,36 @@ def atomic_directory(path: str | os.PathLike, *, overwrite: bool = False) -> Ite
     tmp = _make_temporary_directory(path, ".tmp")
     try:
         yield tmp
-        old = None
-        if os.path.lexists(path):
-            if not overwrite:
-                raise OutputExistsError(f"{path}: output appeared while it was being written")
-            old = _temporary_name(path, ".old")
-            os.rename(path, old)
-        try:
-            os.rename(tmp, path)
-        except BaseException:
-            if old is not None:
-                os.rename(old, path)
-            raise
+        publish_directory(tmp, path, overwrite=overwrite)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def publish_directory(built: str | os.PathLike, path: str | os.PathLike, *, overwrite: bool = False) -> None:
+    """Rename the finished directory ``built`` (on the same file system) to ``path``.
+
+    With ``overwrite``, an existing ``path`` is renamed aside just before the new directory is
+    renamed in, and deleted after: ``path`` is the old output, briefly absent, or the new one,
+    never a partial one. Should the second rename fail, the old output is put back.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false.
+    """
+    built, path = Path(built), Path(path)
+    old = None
+    if os.path.lexists(path):
+        if not overwrite:
+            raise OutputExistsError(f"{path}: output appeared while it was being written")
+        old = _temporary_name(path, ".old")
+        os.rename(path, old)
+    try:
+        os.rename(built, path)
+    except BaseException:
+        if old is not None:
+            os.rename(old, path)
         raise
     _fsync_dir(path.parent)
     if old is not None:

@@ -1,5 +1,5 @@
 """The CoDDyaC decoder: connectivity first, then the coefficients at each new vertex, then
-trajectories = basis x coefficients (+ mean). Reads format versions 1 and 2."""
+trajectories = basis x coefficients (+ mean). Reads format versions 1, 2 and 3."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from . import connectivity, entropy
 from .archive import ArchiveContents
 from .archive.blob import patch_spans
 from .errors import CorruptArchiveError, FormatError
-from .patches import decode_patch
+from .patches import decode_patch, decode_patch_v2
 from .pca import reconstruct
 from .pca.storage import decode_columns
 from .predict import coding_slots, coefficients_from_residuals, plan_for
@@ -54,38 +54,60 @@ def _serial_map(function, items):
 
 
 def patch_task(item):
-    """Decode one patch blob (a module-level function, so distributed schedulers can ship it)."""
-    blob, n_vertices, n, predictor, what = item
-    return decode_patch(blob, n_vertices, n, predictor, what)
+    """Decode one patch (a module-level function, so distributed schedulers can ship it). The
+    item names its blob: the bytes, or (archive patches, p) for the task to read them itself."""
+    ref, version, n_vertices, n, predictor, what = item
+    blob = ref if isinstance(ref, bytes) else ref[0].read(ref[1])
+    decode = decode_patch if version >= 3 else decode_patch_v2
+    return decode(blob, n_vertices, n, predictor, what)
 
 
-def _coefficients_v2(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.ndarray, np.ndarray]:
-    """Quantized coefficients (V, N) and faces of a version-2 archive, patch by patch."""
+def _blob_refs(contents: ArchiveContents) -> list:
+    """What each patch task gets to find its blob."""
+    h = contents.header
+    if h["format_version"] == 2:
+        blob = contents.streams["patches"]
+        spans = patch_spans(contents.streams["patch_index"], h["patches"], len(blob), _where(contents))
+        return [blob[o:o + length] for o, length in spans]
+    patches = contents.patches
+    if isinstance(patches, list):
+        return patches
+    return [(patches, p) for p in range(len(patches))]
+
+
+#: Patch blobs decoded at a time (about this many vertices' results held at once).
+DECODE_GROUP_VERTICES = 262_144
+
+
+def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients (V, N) and faces of a patched (version 2 or 3) archive, decoded in groups of
+    patches so that only one group's results are held besides the (V, N) array: quantized
+    integers (int32 unless some value needs more), or with ``scaled`` float32 values times the
+    step."""
     h = contents.header
     n_vertices, n = h["vertices"], h["basis_size"]
-    # int32 unless some value needs more: V x N is the decoder's largest array.
-    quantized = np.empty((n_vertices, n), dtype=np.int32)
+    coefficients = np.empty((n_vertices, n), dtype=np.float32 if scaled else np.int32)
     seen = np.zeros(n_vertices, dtype=bool)
     faces = []
-    blob = contents.streams["patches"]
-    spans = patch_spans(contents.streams["patch_index"], h["patches"], len(blob), _where(contents))
-    items = [(blob[o:o + length], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}")
-             for p, (o, length) in enumerate(spans)]
-    del blob
-    patches = map_fn(patch_task, items)
-    del items
-    for p, patch in enumerate(patches):
-        if seen[patch.owned].any():
-            raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
-        seen[patch.owned] = True
-        if quantized.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
-            quantized = quantized.astype(np.int64)
-        quantized[patch.owned] = patch.quantized
-        faces.append(patch.faces)
-        patches[p] = None  # release each patch once placed
+    items = [(ref, h["format_version"], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}")
+             for p, ref in enumerate(_blob_refs(contents))]
+    per_group = max(1, DECODE_GROUP_VERTICES // max(h["chunk_vertices"], 1))
+    for first in range(0, len(items), per_group):
+        for p, patch in enumerate(map_fn(patch_task, items[first:first + per_group]), start=first):
+            if seen[patch.owned].any():
+                raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
+            seen[patch.owned] = True
+            if scaled:
+                coefficients[patch.owned] = patch.quantized * h["step"]
+            else:
+                if coefficients.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
+                    coefficients = coefficients.astype(np.int64)
+                coefficients[patch.owned] = patch.quantized
+            faces.append(patch.faces.astype(np.int32) if n_vertices < 2 ** 31 else patch.faces)
+        items[first:first + per_group] = [None] * len(items[first:first + per_group])
     if not seen.all():
         raise CorruptArchiveError(f"{_where(contents)}: vertex {int(np.argmin(seen))} belongs to no patch")
-    return quantized, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
+    return coefficients, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
 
 
 def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, int]:
@@ -98,15 +120,19 @@ def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, in
     return start, stop
 
 
-def coefficients(contents: ArchiveContents, map_fn=_serial_map) -> tuple[np.ndarray, np.ndarray]:
-    """Quantized coefficients (V, N) int64 in original vertex order, and the faces (T, 3).
+def coefficients(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Coefficients (V, N) in original vertex order, and the faces (T, 3).
 
-    ``map_fn(function, items)`` runs the per-patch decoding (serially by default)."""
+    Quantized integers, or with ``scaled`` float32 values (quantized x step: what the trajectories
+    are rebuilt from; their rounding, 1e-7 relative, is far below the step). ``map_fn(function,
+    items)`` runs the per-patch decoding (serially by default)."""
     h = contents.header
     if h["format_version"] == 1:
         quantized, faces = _coefficients_v1(contents)
+        if scaled:
+            quantized = (quantized * h["step"]).astype(np.float32)
     else:
-        quantized, faces = _coefficients_v2(contents, map_fn)
+        quantized, faces = _coefficients_patched(contents, map_fn, scaled)
     if len(faces) != h["triangles"]:
         raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
                                   f"header says {h['triangles']}")

@@ -25,12 +25,14 @@ from . import metrics
 from .archive import FORMAT_VERSION, ArchiveContents
 from .archive.blob import patch_index
 from .errors import InputError
-from .pca import eigenbasis, gram_chunk, gram_combine, gram_finalize, project, reconstruct
+from .pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
 from .pca.gram import centered_energy
 from .pca.storage import column_steps, encode_columns
 from .partition import partition
 from .patches import patch_geometry
 from .ratecontrol import choose_basis_and_step, quantization_error
+from .remote import remove_location
+from .scratch import CoefficientScratch, ScratchRows
 from .settings import PROFILES, Settings
 
 #: Largest |quantized coefficient| allowed, far inside int64 so predictor sums never overflow.
@@ -44,8 +46,10 @@ CANDIDATE_VALUES = 2 ** 26
 RATE_SAMPLE_VERTICES = 100_000
 #: Vertices whose coefficients estimate the quantization error while choosing N and q.
 ERROR_SAMPLE_VERTICES = 65_536
-#: Consecutive read chunks one Gram task sums (bounds the partial results held at once).
+#: Consecutive read chunks one Gram task sums at most (bounds the partial results held at once).
 GRAM_RUN = 16
+#: Gram tasks made at least (when there are that many chunks), so that workers share them evenly.
+GRAM_MIN_TASKS = 8
 #: Vertices whose coefficients are handed to the patch coding tasks at a time.
 BLOB_GROUP_VERTICES = 262_144
 #: Vertices per float64 sub-block inside a chunk task.
@@ -83,6 +87,14 @@ def _sub_blocks(block: np.ndarray):
         yield start, block[:, start:start + SUB_BLOCK]
 
 
+def _gram_runs(spans):
+    """Consecutive runs of at most GRAM_RUN chunks, as even as possible and at least
+    GRAM_MIN_TASKS of them (when there are that many chunks), so no worker waits on a long one."""
+    n_runs = min(len(spans), max(-(-len(spans) // GRAM_RUN), GRAM_MIN_TASKS))
+    bounds = np.linspace(0, len(spans), n_runs + 1).round().astype(int)
+    return [spans[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
+
 def gram_pass(source, spans):
     """Pass 1 of a run of chunks: their partial Gram matrix and their first-frame positions.
 
@@ -104,18 +116,28 @@ def projection_pass(source, item, basis, mean):
     if len(rows) == 0:
         return np.zeros((0, basis.shape[1]), np.float32)
     block = source.read(*span)[:, rows]
-    return np.concatenate([project(sub, basis, mean).astype(np.float32) for _, sub in _sub_blocks(block)])
+    projection = Projection(basis, mean)
+    return np.concatenate([projection(sub).astype(np.float32) for _, sub in _sub_blocks(block)])
 
 
 def final_pass(source, span, basis, mean, step):
     """Pass 3 of a chunk: refitted, quantized coefficients and the error they leave."""
     block = source.read(*span)
+    projection = Projection(basis, mean)
     quantized, errors = [], []
     for _, sub in _sub_blocks(block):
-        q = _quantize(project(sub, basis, mean), step)
+        q = _quantize(projection(sub), step)
         errors.append(metrics.error_chunk(sub, reconstruct(q * step, basis, mean)))
         quantized.append(q)
     return _compact(np.concatenate(quantized)), metrics.error_combine(errors)
+
+
+def final_pass_to_scratch(source, item, basis, mean, step, scratch, n_patches):
+    """Pass 3 of a chunk, its coefficients written to the scratch: ``item`` is (chunk number,
+    span, owning patch of each of its vertices); returns (rows per patch, error)."""
+    chunk, span, owner = item
+    quantized, error = final_pass(source, span, basis, mean, step)
+    return scratch.write(chunk, owner, quantized, n_patches), error
 
 
 def _compact(quantized: np.ndarray) -> np.ndarray:
@@ -131,9 +153,18 @@ def geometry_task(item):
 
 
 def blob_task(item):
-    """A patch's bytes; its connectivity is rebuilt here, so no task holds every patch's."""
-    faces, owned, predictor, quantized_owned = item
-    return patch_geometry(faces, owned, predictor).blob(quantized_owned.astype(np.int64))
+    """Code one patch: its connectivity is rebuilt here, so no task holds every patch's. Returns
+    the blob, or, given a writer, writes it into the archive itself and returns its length.
+
+    ``item`` is (p, faces, owned, predictor, quantized, writer): ``owned`` the patch's vertices
+    in increasing id, ``quantized`` their coefficient rows in that order (or a ScratchRows to
+    load them from)."""
+    p, faces, owned, predictor, quantized, writer = item
+    if isinstance(quantized, ScratchRows):
+        quantized = quantized.load()
+    geometry = patch_geometry(faces, owned, predictor)
+    blob = geometry.blob(quantized[np.searchsorted(owned, geometry.owned)])
+    return blob if writer is None else writer(p, blob)
 
 
 def _quantize(coefficients: np.ndarray, step: float) -> np.ndarray:
@@ -251,12 +282,13 @@ def _rate_sample(n_patches: int, n_vertices: int) -> list[int]:
     return list(range(0, n_patches, stride))
 
 
-def _groups(patch_items, vertices: int):
-    """Consecutive runs of patches owning about ``vertices`` vertices each."""
+def _groups(sizes, vertices: int):
+    """Consecutive runs of patch numbers owning about ``vertices`` vertices each (``sizes``: the
+    vertices each patch owns)."""
     group, count = [], 0
-    for item in patch_items:
-        group.append(item)
-        count += len(item[1])
+    for p, size in enumerate(sizes):
+        group.append(p)
+        count += size
         if count >= vertices:
             yield group
             group, count = [], 0
@@ -269,7 +301,7 @@ def _chunk_rows(sampled: np.ndarray, spans) -> list[np.ndarray]:
     return [np.flatnonzero(sampled[a:b]) for a, b in spans]
 
 
-def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -> EncodeResult:
+def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, builder=None) -> EncodeResult:
     """Compress an animation read by vertex ranges.
 
     Parameters
@@ -279,6 +311,9 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
     settings : Settings
     map_fn : callable (function, list) -> list of results in order; runs the per-chunk and
         per-patch steps (serially by default)
+    builder : ArchiveBuilder or None; given one, the patch tasks write their blobs into it and
+        the contents hold none (``builder.finish(contents)`` completes the archive); without
+        one, the contents hold the blobs
 
     Returns
     -------
@@ -292,7 +327,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
     spans = _chunks(n_vertices, settings.chunk_vertices)
 
     # Pass 1: the Gram matrix, and the first frame for cutting patches.
-    runs = [spans[i:i + GRAM_RUN] for i in range(0, len(spans), GRAM_RUN)]
+    runs = _gram_runs(spans)
     firsts = map_fn(functools.partial(gram_pass, source), runs)
     part = gram_combine(g for g, _ in firsts)
     rest = np.concatenate([r for _, r in firsts])
@@ -337,28 +372,38 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         basis_budget = quantization_error(error_sample[:, :n], step) / share * rows / n_vertices
         return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices, basis_budget)
 
-    # Rows of `full` holding each sampled patch's vertices, found once for every (N, q) tried.
-    sample_rows = [np.searchsorted(sample_ids, g.owned) for g in geometries]
+    # Each sampled patch's coefficients (in its coding order), gathered once for every (N, q) tried.
+    sample_rows = [np.asfortranarray(full[np.searchsorted(sample_ids, g.owned)], dtype=np.float64)
+                   for g in geometries]
 
     def measure_bits(n: int, step: float) -> int:
         coded = 0
-        for g, local in zip(geometries, sample_rows):
-            coded += len(g.residual_stream(_quantize(full[local, :n].astype(np.float64), step)))
+        for g, rows_of_patch in zip(geometries, sample_rows):
+            coded += len(g.residual_stream(_quantize(rows_of_patch[:, :n], step)))
         return round(8 * coded * n_vertices / coded_in_sample) + stored_for(n, step).bits
 
     n, step = choose_basis_and_step(eig.values * share, error_sample, budget * share, measure_bits,
                                     basis_size=settings.basis_size, step=settings.step,
                                     coefficient_share=1.0 - basis_share)
     error_sample = error_sample[:, :n].copy(order="F")  # only the chosen size sets basis steps
-    full = geometries = None  # release the sample before pass 3 (measure_bits is done with them)
+    full = geometries = sample_rows = None  # release the sample before pass 3 (measure_bits is done)
 
     # Pass 3: refit to the stored basis, quantize, measure the error; tighten if it missed.
+    # With a builder, the coefficients go to a scratch beside the archive instead of to this
+    # process (one per attempt, so a resumed job never mixes two steps' values).
     auto_step = settings.step is None
-    for _ in range(8):
+    for attempt in range(8):
         stored = stored_for(n, step)
-        results = map_fn(functools.partial(final_pass, source, basis=stored.basis, mean=stored.mean, step=step),
-                         spans)
-        quantized = ChunkedRows(spans, [q for q, _ in results])
+        pass3 = dict(basis=stored.basis, mean=stored.mean, step=step)
+        if builder is None:
+            results = map_fn(functools.partial(final_pass, source, **pass3), spans)
+            quantized = ChunkedRows(spans, [q for q, _ in results])
+        else:
+            scratch = CoefficientScratch(f"{builder.root}/scratch/{attempt}", builder.storage_options)
+            items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
+            results = map_fn(functools.partial(final_pass_to_scratch, source, scratch=scratch,
+                                               n_patches=parts.n_patches, **pass3), items)
+            counts = np.stack([c for c, _ in results])
         error = metrics.error_aggregate(metrics.error_combine(e for _, e in results))
         results = None
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
@@ -366,11 +411,22 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
             break
         step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
-    # Patches are coded in groups, so that only a group's coefficients are copied out at a time.
-    blobs = []
-    for group in _groups(patch_items, BLOB_GROUP_VERTICES):
-        blobs += map_fn(blob_task, [(f, owned, predictor, quantized.take(owned)) for f, owned, predictor in group])
 
+    def rows_of(p):
+        owned = patch_items[p][1]
+        return quantized.take(owned) if builder is None else ScratchRows(scratch, p, counts, n)
+
+    # In memory, patches are coded in groups, so that only a group's coefficients are copied out
+    # at a time; from the scratch, every task loads its own.
+    writer = builder.start(parts.n_patches) if builder is not None else None
+    group_vertices = BLOB_GROUP_VERTICES if builder is None else n_vertices
+    results = []
+    for group in _groups([len(owned) for _, owned, _ in patch_items], group_vertices):
+        results += map_fn(blob_task, [(p, *patch_items[p][:2], profile.predictor, rows_of(p), writer)
+                                      for p in group])
+    if builder is not None:
+        remove_location(f"{builder.root}/scratch", builder.storage_options)
+    lengths = results if writer is not None else [len(b) for b in results]
     header = {
         "format_version": FORMAT_VERSION,
         "profile": profile.name,
@@ -386,7 +442,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map) -
         "patches": int(parts.n_patches),
         "error": {k: float(v) for k, v in error.items()},
     }
-    streams = {"patch_index": patch_index(blobs), "patches": b"".join(blobs), **stored.streams}
+    streams = {"patch_index": patch_index(lengths), **stored.streams}
     contents = ArchiveContents(header=header, streams=streams, basis=stored.arrays.get("basis"),
-                               mean=stored.arrays.get("mean"))
+                               mean=stored.arrays.get("mean"), patches=None if writer is not None else results)
     return EncodeResult(contents, error)

@@ -1,10 +1,16 @@
 """One patch of the chunked archive: its vertices, connectivity and coefficients, coded on their
-own (encoder and decoder side by side; the blob layout is archive/blob.py, FORMAT.md section 5).
+own (encoder and decoder side by side; blob layout: archive/blob.py, FORMAT.md section 5).
 
-A patch's *local* vertices are the vertices it owns (increasing global id), then its ghosts
-(increasing global id): corners of its faces owned by other patches. Ghosts take part in the
-patch's connectivity but carry no coefficients here, so prediction treats them like the dummy
-vertices that close holes: unavailable.
+Version 3 (written): the vertex-order stream gives the *global* id of every decoded vertex, so
+one stream says both which vertices the patch holds and in which order. A patch's *local*
+vertices are its distinct ids in order of first appearance; a flag per local vertex says whether
+it is a *ghost* (a corner of this patch's faces whose coefficients another patch codes). Flags
+are coded in the context "on the border of this patch's faces": ghosts only sit there, so the
+interior costs next to nothing. Prediction treats ghosts like the dummy vertices that close
+holes: unavailable.
+
+Version 2 (read only): owned ids and ghost ids as increasing id lists, local ids = owned then
+ghosts, each in increasing global id.
 """
 
 from __future__ import annotations
@@ -17,29 +23,72 @@ from . import connectivity, entropy
 from .errors import CorruptArchiveError
 from .predict import (PredictionPlan, coding_slots, coefficients_from_residuals, plan_for,
                       residuals_from_coefficients)
-from .archive.blob import BLOB_STREAMS, pack_blob, unpack_blob
+from .archive.blob import pack_blob, unpack_blob
 
-def _ids_stream(ids: np.ndarray) -> bytes:
-    """Increasing global ids as gaps minus one (0 for consecutive ids)."""
-    gaps = np.diff(np.concatenate([[-1], ids])) - 1
-    return entropy.encode_ints(gaps, np.zeros(len(gaps), np.int32), 1)
+#: Contexts of the ghost-flag stream: interior vertex, border vertex.
+FLAG_CONTEXTS = 2
 
 
-def _ids_from_stream(data: bytes, count: int, limit: int, what: str) -> np.ndarray:
-    gaps = entropy.decode_ints(data, np.zeros(count, np.int32), 1)
-    if count and gaps.min() < 0:
-        raise CorruptArchiveError(f"{what}: vertex ids not increasing")
-    ids = np.cumsum(gaps + 1) - 1
-    if count and ids[-1] >= limit:
-        raise CorruptArchiveError(f"{what}: vertex id {ids[-1]} out of range (mesh has {limit})")
-    return ids
-
-
-def _prediction(decoded, d2o: np.ndarray, n_owned: int, predictor: str):
-    """Coding slots and predictor over the owned vertices; ghosts count as unavailable."""
-    owned_only = np.where(d2o < n_owned, d2o, -1)
-    slot_of_decoded, original_of_slot = coding_slots(owned_only, n_owned)
+def _prediction(decoded, owned_rank: np.ndarray, n_owned: int, predictor: str):
+    """Coding slots and predictor over the owned vertices (``owned_rank``: per decoded vertex, its
+    row among the owned ones, -1 for ghosts and dummies)."""
+    slot_of_decoded, original_of_slot = coding_slots(owned_rank, n_owned)
     return plan_for(predictor, decoded, slot_of_decoded, n_owned), original_of_slot
+
+
+@dataclass
+class _LocalView:
+    """What both sides derive from the connectivity and the global ids of a version-3 patch.
+
+    ids : (n_local,) int64 global id of each local vertex (order of first appearance)
+    local_of_decoded : (V',) int64 local vertex of each decoded vertex, -1 at dummies
+    faces : (t, 3) int64 faces in local ids
+    border : (n_local,) bool, vertex on an edge that only one of the patch's faces has
+    """
+
+    ids: np.ndarray
+    local_of_decoded: np.ndarray
+    faces: np.ndarray
+    border: np.ndarray
+
+
+def _local_view(decoded, global_of_decoded: np.ndarray) -> _LocalView:
+    real = np.flatnonzero(global_of_decoded >= 0)
+    ids_in_order = global_of_decoded[real]
+    distinct, first, inverse = np.unique(ids_in_order, return_index=True, return_inverse=True)
+    # Local numbering by first appearance: rank of each distinct id's first decoded position.
+    rank = np.empty(len(distinct), dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(len(distinct))
+    local_of_decoded = np.full(len(global_of_decoded), -1, dtype=np.int64)
+    local_of_decoded[real] = rank[inverse]
+    ids = np.empty(len(distinct), dtype=np.int64)
+    ids[rank] = distinct
+    faces = connectivity.restore_faces(decoded, local_of_decoded)
+    return _LocalView(ids, local_of_decoded, faces, _border_vertices(faces, len(ids)))
+
+
+def _owned_rank(local_of_decoded: np.ndarray, ghost: np.ndarray) -> np.ndarray:
+    """Row of each decoded vertex among the owned ones (local order), -1 for ghosts and dummies."""
+    rank = np.where(ghost, -1, np.cumsum(~ghost) - 1)
+    return np.where(local_of_decoded >= 0, rank[np.maximum(local_of_decoded, 0)], -1)
+
+
+def _border_vertices(faces: np.ndarray, n: int) -> np.ndarray:
+    """Vertices of edges used by exactly one face (orientation ignored)."""
+    border = np.zeros(n, dtype=bool)
+    if len(faces) == 0:
+        return border
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]]), axis=1)
+    keys = edges[:, 0] * n + edges[:, 1]
+    unique, counts = np.unique(keys, return_counts=True)
+    single = unique[counts == 1]
+    border[single // n] = True
+    border[single % n] = True
+    return border
+
+
+def _flag_stream(ghost: np.ndarray, border: np.ndarray) -> bytes:
+    return entropy.encode_ints(ghost.astype(np.int64), border.astype(np.int32), FLAG_CONTEXTS)
 
 
 @dataclass
@@ -48,28 +97,27 @@ class PatchGeometry:
 
     Attributes
     ----------
-    owned : (n_owned,) int64 global ids, increasing
-    ghosts : (n_ghost,) int64 global ids, increasing
-    fixed_streams : tuple of bytes -- owned ids, ghost ids, connectivity, order
+    owned : (n_owned,) int64 global ids of the owned vertices, in coding order (rows of the
+        coefficients ``blob`` and ``residual_stream`` take)
+    n_ghosts : int
+    fixed_streams : tuple of bytes -- connectivity, order, ghost flags
     plan : PredictionPlan over the owned vertices in coding order
-    original_of_slot : (n_owned,) int64 -- local (= owned rank) vertex of each coding slot
     """
 
     owned: np.ndarray
-    ghosts: np.ndarray
+    n_ghosts: int
     fixed_streams: tuple
     plan: PredictionPlan
-    original_of_slot: np.ndarray
 
     def residual_stream(self, quantized_owned: np.ndarray) -> bytes:
-        """Coded residuals of this patch's quantized coefficients, (n_owned, N) int64 in owned order."""
-        q = np.ascontiguousarray(quantized_owned[self.original_of_slot])
+        """Coded residuals of this patch's quantized coefficients, (n_owned, N) int64 in ``owned`` order."""
+        q = np.ascontiguousarray(quantized_owned, dtype=np.int64)
         return entropy.encode_residual_matrix(residuals_from_coefficients(q, self.plan))
 
     def blob(self, quantized_owned: np.ndarray) -> bytes:
         """The patch's bytes in the archive."""
         streams = self.fixed_streams + (self.residual_stream(quantized_owned),)
-        return pack_blob(len(self.owned), len(self.ghosts), streams)
+        return pack_blob(len(self.owned), self.n_ghosts, streams)
 
 
 def patch_geometry(faces: np.ndarray, owned: np.ndarray, predictor: str) -> PatchGeometry:
@@ -78,21 +126,24 @@ def patch_geometry(faces: np.ndarray, owned: np.ndarray, predictor: str) -> Patc
     Parameters
     ----------
     faces : (t, 3) int64, the faces coded in this patch, in global vertex ids
-    owned : (n_owned,) int64, increasing global ids of the vertices this patch owns
+    owned : (n_owned,) int64, increasing global ids of the vertices this patch owns (any of them
+        may be unreferenced by ``faces``: it is then an isolated vertex of the patch)
     predictor : "parallelogram" or "multi-parallelogram"
     """
     owned = np.asarray(owned, dtype=np.int64)
-    referenced = np.unique(faces)
-    ghosts = np.setdiff1d(referenced, owned, assume_unique=True)
-    local_ids = np.concatenate([owned, ghosts])
-    order = np.argsort(local_ids, kind="stable")
-    local_faces = order[np.searchsorted(local_ids[order], faces)] if len(faces) else faces.reshape(0, 3)
-    n_local = len(local_ids)
-    conn = connectivity.encode_connectivity(local_faces, n_local)
-    order_stream = connectivity.encode_vertex_order(conn.decoded_to_original, n_local)
-    plan, original_of_slot = _prediction(conn.decoded, conn.decoded_to_original, len(owned), predictor)
-    streams = (_ids_stream(owned), _ids_stream(ghosts), conn.stream, order_stream)
-    return PatchGeometry(owned, ghosts, streams, plan, original_of_slot)
+    local_ids = np.union1d(np.unique(faces), owned)
+    local_faces = np.searchsorted(local_ids, faces) if len(faces) else faces.reshape(0, 3)
+    conn = connectivity.encode_connectivity(local_faces, len(local_ids))
+    d2o = conn.decoded_to_original
+    global_of_decoded = np.where(d2o >= 0, local_ids[np.maximum(d2o, 0)], -1)
+    view = _local_view(conn.decoded, global_of_decoded)
+    ghost = ~np.isin(view.ids, owned, assume_unique=True)
+    plan, _ = _prediction(conn.decoded, _owned_rank(view.local_of_decoded, ghost), len(owned), predictor)
+    # The stream does not depend on the id bound; the decoder checks ids against V.
+    bound = int(local_ids[-1]) + 1 if len(local_ids) else 0
+    order_stream = connectivity.encode_vertex_order(global_of_decoded, bound)
+    streams = (conn.stream, order_stream, _flag_stream(ghost, view.border))
+    return PatchGeometry(view.ids[~ghost], int(ghost.sum()), streams, plan)
 
 
 @dataclass
@@ -105,7 +156,7 @@ class DecodedPatch:
 
 
 def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str) -> DecodedPatch:
-    """Inverse of :meth:`PatchGeometry.blob`.
+    """Inverse of :meth:`PatchGeometry.blob` (format version 3).
 
     Parameters
     ----------
@@ -115,22 +166,57 @@ def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, wha
     predictor : from the header
     what : name of the patch in error messages
     """
-    f, streams = unpack_blob(blob, what)
-    owned_s, ghost_s, conn_s, order_s, res_s = (streams[name] for name in BLOB_STREAMS)
+    f, streams = unpack_blob(blob, what, version=3)
+    if f["owned"] + f["ghosts"] > n_vertices:
+        raise CorruptArchiveError(f"{what}: more vertices than the mesh has")
+    decoded = connectivity.decode_connectivity(streams["connectivity"])
+    global_of_decoded = connectivity.decode_vertex_order(streams["order"], decoded, n_vertices, complete=False)
+    view = _local_view(decoded, global_of_decoded)
+    n_local = f["owned"] + f["ghosts"]
+    if len(view.ids) != n_local:
+        raise CorruptArchiveError(f"{what}: the vertex order names {len(view.ids)} vertices, "
+                                  f"the patch header {n_local}")
+    flags = entropy.decode_ints(streams["ghost_flags"], view.border.astype(np.int32), FLAG_CONTEXTS)
+    ghost = flags == 1
+    if np.any((flags != 0) & ~ghost) or int(ghost.sum()) != f["ghosts"]:
+        raise CorruptArchiveError(f"{what}: ghost flags do not match the patch header")
+    try:
+        plan, _ = _prediction(decoded, _owned_rank(view.local_of_decoded, ghost), f["owned"], predictor)
+    except ValueError as exc:
+        raise CorruptArchiveError(f"{what}: {exc}") from None
+    residuals = entropy.decode_residual_matrix(streams["residuals"], f["owned"], n_basis)
+    quantized = coefficients_from_residuals(residuals, plan)
+    return DecodedPatch(view.ids[~ghost], view.ids[view.faces], quantized)
+
+
+def _ids_from_stream(data: bytes, count: int, limit: int, what: str) -> np.ndarray:
+    """Version 2: increasing global ids coded as gaps minus one."""
+    gaps = entropy.decode_ints(data, np.zeros(count, np.int32), 1)
+    if count and gaps.min() < 0:
+        raise CorruptArchiveError(f"{what}: vertex ids not increasing")
+    ids = np.cumsum(gaps + 1) - 1
+    if count and ids[-1] >= limit:
+        raise CorruptArchiveError(f"{what}: vertex id {ids[-1]} out of range (mesh has {limit})")
+    return ids
+
+
+def decode_patch_v2(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str) -> DecodedPatch:
+    """A version-2 patch blob (owned and ghost id lists, order over local ids)."""
+    f, streams = unpack_blob(blob, what, version=2)
     if f["owned"] > n_vertices or f["ghosts"] > n_vertices:
         raise CorruptArchiveError(f"{what}: more vertices than the mesh has")
-    owned = _ids_from_stream(owned_s, f["owned"], n_vertices, f"{what} owned ids")
-    ghosts = _ids_from_stream(ghost_s, f["ghosts"], n_vertices, f"{what} ghost ids")
+    owned = _ids_from_stream(streams["owned"], f["owned"], n_vertices, f"{what} owned ids")
+    ghosts = _ids_from_stream(streams["ghosts"], f["ghosts"], n_vertices, f"{what} ghost ids")
     if np.intersect1d(owned, ghosts).size:
         raise CorruptArchiveError(f"{what}: a vertex is both owned and a ghost")
     n_owned, n_local = len(owned), len(owned) + len(ghosts)
-    decoded = connectivity.decode_connectivity(conn_s)
-    d2o = connectivity.decode_vertex_order(order_s, decoded, n_local)
+    decoded = connectivity.decode_connectivity(streams["connectivity"])
+    d2o = connectivity.decode_vertex_order(streams["order"], decoded, n_local)
     try:
-        plan, original_of_slot = _prediction(decoded, d2o, n_owned, predictor)
+        plan, original_of_slot = _prediction(decoded, np.where(d2o < n_owned, d2o, -1), n_owned, predictor)
     except ValueError as exc:
         raise CorruptArchiveError(f"{what}: {exc}") from None
-    residuals = entropy.decode_residual_matrix(res_s, n_owned, n_basis)
+    residuals = entropy.decode_residual_matrix(streams["residuals"], n_owned, n_basis)
     quantized = np.empty((n_owned, n_basis), dtype=np.int64)
     quantized[original_of_slot] = coefficients_from_residuals(residuals, plan)
     local_ids = np.concatenate([owned, ghosts])

@@ -1,8 +1,9 @@
 """fsspec URLs (``file://``, ``s3://`` ...) for trajectory stores and archives.
 
-Local paths keep their atomic rename. A remote archive is written locally first and then
-uploaded, every file but the group's ``zarr.json`` first: that file holds the header, so an
-interrupted upload never looks like a complete archive.
+Local paths keep their atomic rename. A remote archive is written in place by the job's tasks
+(archive/store.py), its root ``zarr.json`` (the header) last; a remote trajectory store is
+written locally first and then uploaded, every file but the group's ``zarr.json`` first. Either
+way an interrupted job never leaves something that looks complete.
 """
 
 from __future__ import annotations
@@ -28,11 +29,29 @@ def filesystem(url: str, storage_options: dict | None = None):
         raise InputError(f"{url}: cannot open this URL ({exc})") from None
 
 
+def local_form(location):
+    """``file://`` URLs as plain paths (they can be renamed into place); anything else as it is."""
+    text = os.fspath(location) if isinstance(location, (str, os.PathLike)) else location
+    if isinstance(text, str) and text.startswith("file://"):
+        return Path(text[len("file://"):])
+    return location
+
+
 def exists(location, storage_options: dict | None = None) -> bool:
     if not is_url(location):
         return Path(location).exists()
     fs, root = filesystem(os.fspath(location), storage_options)
     return fs.exists(root)
+
+
+def remove_location(location, storage_options: dict | None = None) -> None:
+    """Delete everything under a URL or local directory (nothing when it does not exist)."""
+    if not is_url(location):
+        shutil.rmtree(location, ignore_errors=True)
+        return
+    fs, root = filesystem(os.fspath(location), storage_options)
+    if fs.exists(root):
+        fs.rm(root, recursive=True)
 
 
 def sizes(url: str, storage_options: dict | None = None) -> dict[str, int]:

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from coddyac_batch import decoder
 from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
@@ -31,14 +29,8 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
     with dask_map(address, workers, quiet) as map_fn:
-        quantized, faces = decoder.coefficients(contents, map_fn)
+        coefficients, faces = decoder.coefficients(contents, map_fn, scaled=True)
     basis, mean = decoder.stored_basis(contents)
-    # float32 coefficients: half the memory, and their rounding (1e-7 relative) is far below the
-    # quantization step the archive chose.
-    coefficients = np.empty(quantized.shape, dtype=np.float32)
-    for a in range(0, len(quantized), 65536):
-        coefficients[a:a + 65536] = quantized[a:a + 65536] * h["step"]
-    del quantized
     n_vertices = h["vertices"]
     sink = open_sink(output, stop - start, n_vertices, faces, fmt=fmt, overwrite=overwrite)
     try:

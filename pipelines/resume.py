@@ -69,6 +69,21 @@ def work_directory(output) -> Path:
     return out.parent / f".{out.name}.work"
 
 
+def staging_directory(workdir: Path, fingerprint: str, settings) -> Path:
+    """Where the job's archive is built inside ``workdir``: named by the input and the settings,
+    so a rerun of the same job continues it, and a different job never mixes its patches in
+    (the others' leftovers are removed)."""
+    h = hashlib.sha256(fingerprint.encode())
+    _digest(settings, h)
+    staging = workdir / f"archive-{h.hexdigest()[:16]}.zarr"
+    if workdir.is_dir():
+        for other in workdir.glob("archive-*.zarr"):
+            if other != staging:
+                shutil.rmtree(other, ignore_errors=True)
+    staging.mkdir(parents=True, exist_ok=True)
+    return staging
+
+
 def run_and_save(function, path: str, item):
     """Run one task and keep its result at ``path`` (written whole, then renamed)."""
     value = function(item)

@@ -1,9 +1,9 @@
 """The archive: a zarr v3 group, specified in docs/FORMAT.md."""
 
 from .format import FORMAT_VERSION, READABLE_VERSIONS, STREAM_NAMES
-from .store import ArchiveContents, read_archive, write_archive, stored_bits
+from .store import ArchiveBuilder, ArchiveContents, ArchivePatches, read_archive, write_archive, stored_bits
 
 __all__ = [
     "FORMAT_VERSION", "READABLE_VERSIONS", "STREAM_NAMES",
-    "ArchiveContents", "read_archive", "write_archive", "stored_bits",
+    "ArchiveBuilder", "ArchiveContents", "ArchivePatches", "read_archive", "write_archive", "stored_bits",
 ]

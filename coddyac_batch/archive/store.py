@@ -1,9 +1,11 @@
-"""Writing and reading archives (zarr v3 groups on local disk).
+"""Writing and reading archives (zarr v3 groups, on local disk or at an fsspec URL).
 
-The writer fills a hidden temporary sibling directory and renames it into place at the end
-(:mod:`coddyac_batch.atomic`), so an interrupted run never leaves an archive that opens as
-complete, and a rerun removes what a killed one left. Every array carries a CRC32C
-codec; the header attribute carries a CRC32C of its own canonical JSON.
+An archive is built by an :class:`ArchiveBuilder`: the patch blobs first (each written by the task
+that coded it, through a picklable :class:`PatchWriter`), then the global streams and arrays, and
+the root group's ``zarr.json`` with the header last, so a partial archive never opens as
+complete. :func:`write_archive` builds a local one in a hidden temporary sibling directory and
+renames it into place (:mod:`coddyac_batch.atomic`). Every array carries a CRC32C codec; the
+header attribute carries a CRC32C of its own canonical JSON.
 """
 
 from __future__ import annotations
@@ -15,15 +17,17 @@ from pathlib import Path
 import crc32c
 import numpy as np
 import zarr
-from zarr.codecs import Crc32cCodec
+from zarr.codecs import Crc32cCodec, ZstdCodec
 
 from ..atomic import atomic_directory
 from ..remote import filesystem, is_url, sizes
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
-from .blob import patch_spans, unpack_blob
+from .blob import BLOB_COUNTS, BLOB_STREAMS, patch_lengths, patch_spans, unpack_blob
 from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_FIELDS_V2, HEADER_KEY,
-                     PREDICTORS, PROFILES, READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
+                     PATCH_CHUNK_BYTES, PATCH_ROW_BYTES, PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES,
+                     READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
+from ..varint import get_varint
 
 
 @dataclass
@@ -38,6 +42,8 @@ class ArchiveContents:
         codec is "quantized"
     basis : (3F, N) float64 or float32 array, or None when the basis is a stream
     mean : (3F,) float32 array, or None when there is no mean or it is a stream
+    patches : version 3: the patch blobs, a list of bytes (in memory), an :class:`ArchivePatches`
+        (read from an archive on demand), or None when tasks already wrote them
     """
 
     header: dict
@@ -45,6 +51,7 @@ class ArchiveContents:
     basis: np.ndarray | None = None
     mean: np.ndarray | None = None
     path: str | None = field(default=None, compare=False)
+    patches: object = field(default=None, compare=False)
 
 
 def _canonical(obj) -> bytes:
@@ -55,6 +62,10 @@ def _header_checksum(header: dict) -> str:
     return f"{crc32c.crc32c(_canonical(header)):08x}"
 
 
+#: Metadata is written without indentation: it counts in the archive's rate.
+_COMPACT = {"json_indent": None}
+
+
 def _array(group, name: str, data: np.ndarray):
     arr = group.create_array(name, shape=data.shape, dtype=data.dtype, chunks=data.shape,
                              compressors=[Crc32cCodec()], filters=None, fill_value=0)
@@ -62,15 +73,78 @@ def _array(group, name: str, data: np.ndarray):
     return arr
 
 
-def _compact_metadata(root: Path) -> None:
-    """Rewrite every zarr.json without indentation: metadata counts in the archive's rate."""
-    for meta in root.rglob("zarr.json"):
-        doc = json.loads(meta.read_text())
-        meta.write_text(json.dumps(doc, separators=(",", ":")))
+def _store_location(root, storage_options):
+    """What zarr opens for ``root`` (a local path or an fsspec URL) and the options it needs."""
+    return (str(root), storage_options) if is_url(root) else (str(root), None)
+
+
+class PatchWriter:
+    """Writes patch blobs into the 'patches' array of an archive being built. Picklable (a
+    location and options), so the task that coded a patch writes it wherever it runs."""
+
+    def __init__(self, root, storage_options: dict | None = None):
+        self.root = str(root)
+        self.storage_options = storage_options
+
+    def __call__(self, p: int, blob: bytes) -> int:
+        """Write ``blob`` as patch ``p``; returns its length (what the patch index lists)."""
+        if len(blob) > PATCH_ROW_BYTES:
+            raise FormatError(f"patch {p}: {len(blob)} bytes is more than an archive holds per patch "
+                              f"({PATCH_ROW_BYTES}); use smaller patches (--chunk-vertices)")
+        path, options = _store_location(self.root, self.storage_options)
+        arr = zarr.open_array(f"{path}/patches", mode="r+", storage_options=options)
+        if len(blob):
+            arr[p, :len(blob)] = np.frombuffer(blob, dtype=np.uint8)
+        return len(blob)
+
+
+class ArchiveBuilder:
+    """An archive under construction at ``root`` (an empty local directory or a URL prefix):
+    :meth:`start` once the patch count is known, the patches through the writer it returns,
+    then :meth:`finish`, which writes the header last."""
+
+    def __init__(self, root, storage_options: dict | None = None):
+        self.root = str(root)
+        self.storage_options = storage_options
+
+    def start(self, n_patches: int) -> PatchWriter:
+        """Create the 'patches' array (kept as it is when a resumed job already made it)."""
+        path, options = _store_location(self.root, self.storage_options)
+        try:
+            arr = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
+            if arr.shape == (n_patches, PATCH_ROW_BYTES) and arr.chunks == (1, PATCH_CHUNK_BYTES):
+                return PatchWriter(self.root, self.storage_options)
+        except Exception:  # absent (the usual case) or unreadable: made afresh below
+            pass
+        with zarr.config.set(_COMPACT):
+            zarr.create_array(f"{path}/patches", shape=(n_patches, PATCH_ROW_BYTES), dtype=np.uint8,
+                              chunks=(1, PATCH_CHUNK_BYTES), fill_value=0, filters=None,
+                              compressors=[ZstdCodec(level=PATCH_ZSTD_LEVEL), Crc32cCodec()],
+                              storage_options=options, overwrite=True)
+        return PatchWriter(self.root, self.storage_options)
+
+    def finish(self, contents: ArchiveContents) -> None:
+        """The global streams and arrays, then the group with its header."""
+        path, options = _store_location(self.root, self.storage_options)
+        with zarr.config.set(_COMPACT):
+            group = zarr.open_group(path, mode="a", storage_options=options)
+            names = [name for name in STREAM_NAMES if name in contents.streams]
+            blob = b"".join(contents.streams[name] for name in names)
+            offsets, start = {}, 0
+            for name in names:
+                offsets[name] = [start, len(contents.streams[name])]
+                start += len(contents.streams[name])
+            _array(group, "streams", np.frombuffer(blob, dtype=np.uint8))
+            if contents.basis is not None:
+                _array(group, "basis", np.ascontiguousarray(contents.basis))
+            if contents.mean is not None:
+                _array(group, "mean", np.ascontiguousarray(contents.mean, dtype=np.float32))
+            header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
+            group.attrs[HEADER_KEY] = dict(header, checksum=_header_checksum(header))
 
 
 def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> Path:
-    """Write ``contents`` as an archive directory at ``path``.
+    """Write ``contents`` (with its patch blobs in memory) as an archive directory at ``path``.
 
     Raises
     ------
@@ -81,22 +155,45 @@ def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> P
     if target.exists() and not overwrite:
         raise OutputExistsError(f"{target}: output exists (use --overwrite to replace it)")
     with atomic_directory(target, overwrite=overwrite) as tmp:
-        group = zarr.open_group(str(tmp), mode="w")
-        names = [name for name in STREAM_NAMES if name in contents.streams]
-        blob = b"".join(contents.streams[name] for name in names)
-        offsets, start = {}, 0
-        for name in names:
-            offsets[name] = [start, len(contents.streams[name])]
-            start += len(contents.streams[name])
-        _array(group, "streams", np.frombuffer(blob, dtype=np.uint8))
-        if contents.basis is not None:
-            _array(group, "basis", np.ascontiguousarray(contents.basis))
-        if contents.mean is not None:
-            _array(group, "mean", np.ascontiguousarray(contents.mean, dtype=np.float32))
-        header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
-        group.attrs[HEADER_KEY] = dict(header, checksum=_header_checksum(header))
-        _compact_metadata(tmp)
+        build(tmp, contents)
     return target
+
+
+def build(root, contents: ArchiveContents, storage_options: dict | None = None) -> None:
+    """Write a whole archive whose blobs are in memory at ``root`` (empty directory or URL)."""
+    builder = ArchiveBuilder(root, storage_options)
+    writer = builder.start(len(contents.patches))
+    for p, blob in enumerate(contents.patches):
+        writer(p, blob)
+    builder.finish(contents)
+
+
+class ArchivePatches:
+    """The patch blobs of a version-3 archive, read one at a time on demand. Picklable (a
+    location, options and the lengths), so a decoding task reads its own patch."""
+
+    def __init__(self, root, storage_options, lengths: list[int]):
+        self.root = str(root)
+        self.storage_options = storage_options
+        self.lengths = lengths
+
+    def __len__(self) -> int:
+        return len(self.lengths)
+
+    def read(self, p: int, limit: int | None = None) -> bytes:
+        """Patch ``p``'s blob (only its first ``limit`` bytes when given)."""
+        length = self.lengths[p] if limit is None else min(limit, self.lengths[p])
+        if length == 0:
+            return b""
+        path, options = _store_location(self.root, self.storage_options)
+        try:
+            arr = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
+            return arr[p, :length].tobytes()
+        except Exception as exc:
+            raise CorruptArchiveError(f"{self.root}: patch {p} is corrupt ({exc})") from None
+
+    def __getitem__(self, p: int) -> bytes:
+        return self.read(p)
 
 
 def _open_group(path, storage_options=None):
@@ -211,8 +308,44 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
             if mean.shape != (3 * frames,) or mean.dtype != np.float32:
                 raise FormatError(f"{root}: array 'mean' has shape {mean.shape} {mean.dtype}, "
                                   f"expected ({3 * frames},) float32")
+    patches = _patches(root, group, header, streams, storage_options) if header["format_version"] >= 3 else None
     header = {k: v for k, v in header.items() if k != "streams"}
-    return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root))
+    return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root),
+                           patches=patches)
+
+
+def _patches(root, group, header: dict, streams: dict, storage_options) -> ArchivePatches:
+    """The version-3 'patches' array, checked: its shape and codecs' layout, and every chunk
+    that the patch index says holds bytes present (the CRC of each is checked when read)."""
+    lengths = patch_lengths(streams["patch_index"], header["patches"], str(root))
+    try:
+        arr = group["patches"]
+    except KeyError:
+        raise IncompleteArchiveError(f"{root}: array 'patches' is missing") from None
+    except Exception as exc:
+        raise CorruptArchiveError(f"{root}/patches/zarr.json: unreadable array metadata ({exc})") from None
+    if arr.dtype != np.uint8 or arr.ndim != 2 or arr.shape[0] != header["patches"] \
+            or arr.chunks[0] != 1 or max(lengths, default=0) > arr.shape[1]:
+        raise FormatError(f"{root}: array 'patches' has shape {arr.shape} {arr.dtype} and chunks {arr.chunks}, "
+                          f"which do not hold {header['patches']} patches of up to {max(lengths, default=0)} bytes")
+    chunk = arr.chunks[1]
+    present = _chunk_keys(root, storage_options)
+    for p, length in enumerate(lengths):
+        for j in range(-(-length // chunk)):
+            if f"{p}/{j}" not in present:
+                raise IncompleteArchiveError(f"{root}: patch {p} is missing (array 'patches' chunk {p}/{j})")
+    return ArchivePatches(root, storage_options, lengths)
+
+
+def _chunk_keys(root, storage_options) -> set[str]:
+    """Keys 'p/j' of the chunks of the 'patches' array that exist."""
+    if is_url(root):
+        return {name[len("patches/c/"):] for name in sizes(str(root), storage_options)
+                if name.startswith("patches/c/")}
+    base = Path(root) / "patches" / "c"
+    if not base.is_dir():
+        return set()
+    return {f.relative_to(base).as_posix() for f in base.glob("*/*") if f.is_file()}
 
 
 def stored_bits(path, storage_options: dict | None = None, contents: ArchiveContents | None = None) -> dict:
@@ -235,18 +368,37 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
     parts["basis"] += 8 * chunk_payload("basis")
     parts["mean"] += 8 * chunk_payload("mean")
     ghosts = 0
-    if header["format_version"] >= 2:
+    version = header["format_version"]
+    if version >= 2:
         # The caller may already have read (and checked) the archive: do not read it twice.
         contents = contents if contents is not None else read_archive(root, storage_options)
-        blob = contents.streams["patches"]
-        for offset, length in patch_spans(contents.streams["patch_index"], header["patches"], len(blob), str(root)):
-            fields, _ = unpack_blob(blob[offset:offset + length], str(root))
+        for fields in _blob_headers(contents, version, str(root)):
             parts["connectivity"] += 8 * fields["connectivity_bytes"]
             # Which vertices a patch owns, and its ghosts, are vertex-identity information too.
-            parts["order"] += 8 * (fields["order_bytes"] + fields["owned_bytes"] + fields["ghost_bytes"])
-            parts["residuals"] += 8 * fields["residual_bytes"]
+            parts["order"] += 8 * sum(fields.get(f"{name}_bytes", 0) for name in ("order", "owned", "ghosts", "ghost_flags"))
+            parts["residuals"] += 8 * fields["residuals_bytes"]
             ghosts += fields["ghosts"]
     parts["other"] = 8 * total - sum(parts.values())
     parts["total"] = 8 * total
     parts["ghost_vertices"] = ghosts
     return parts
+
+
+#: A blob header is a few varints: this many bytes always hold it.
+_BLOB_HEADER_MAX = 10 * (len(BLOB_COUNTS) + max(len(v) for v in BLOB_STREAMS.values()))
+
+
+def _blob_headers(contents: ArchiveContents, version: int, what: str):
+    """The header fields of every patch blob (version 3: only each blob's first bytes are read)."""
+    if version == 2:
+        blob = contents.streams["patches"]
+        for offset, length in patch_spans(contents.streams["patch_index"], contents.header["patches"], len(blob), what):
+            yield unpack_blob(blob[offset:offset + length], what, version=2)[0]
+        return
+    patches = contents.patches
+    for p in range(len(patches)):
+        head = patches.read(p, _BLOB_HEADER_MAX) if isinstance(patches, ArchivePatches) else patches[p][:_BLOB_HEADER_MAX]
+        pos, fields = 0, {}
+        for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in BLOB_STREAMS[3]):
+            fields[name], pos = get_varint(head, pos, f"{what}: patch {p}")
+        yield fields

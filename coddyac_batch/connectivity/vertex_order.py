@@ -122,7 +122,7 @@ def encode_vertex_order(decoded_to_original, n_original) -> bytes:
     return min(streams, key=len)
 
 
-def decode_vertex_order(data, decoded, n_original) -> np.ndarray:
+def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.ndarray:
     """Decode the map written by :func:`encode_vertex_order`.
 
     Parameters
@@ -131,6 +131,10 @@ def decode_vertex_order(data, decoded, n_original) -> np.ndarray:
     decoded : DecodedConnectivity
         Gives ``V'`` and the dummy positions.
     n_original : int
+        Ids are in ``[0, n_original)``.
+    complete : bool
+        Every id in ``[0, n_original)`` must occur (a whole mesh); False for a patch, which
+        names a subset of a larger mesh's ids.
 
     Returns
     -------
@@ -149,7 +153,7 @@ def decode_vertex_order(data, decoded, n_original) -> np.ndarray:
     n_original = int(n_original)
     is_dummy = np.asarray(decoded.is_dummy, dtype=bool)
     n_real = int((~is_dummy).sum())
-    if n_original < 0 or n_original > n_real:
+    if n_original < 0 or (complete and n_original > n_real):
         raise CorruptArchiveError(
             f"{_WHAT}: {n_original} original vertices for {n_real} decoded non-dummy vertices"
         )
@@ -183,7 +187,7 @@ def decode_vertex_order(data, decoded, n_original) -> np.ndarray:
     K._order_undelta(int(mode), delta, choice, ids)
     if n_real and (ids.min() < 0 or ids.max() >= n_original):
         raise CorruptArchiveError(f"{_WHAT}: vertex id out of [0, {n_original})")
-    if np.bincount(ids, minlength=n_original).min(initial=1) < 1:
+    if complete and np.bincount(ids, minlength=n_original).min(initial=1) < 1:
         raise CorruptArchiveError(f"{_WHAT}: an original vertex id is missing")
     out = np.full(is_dummy.size, -1, dtype=np.int64)
     out[~is_dummy] = ids

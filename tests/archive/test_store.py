@@ -14,19 +14,21 @@ def _contents():
               "step": 0.5, "basis_codec": "float32", "predictor": "multi-parallelogram",
               "mean": True, "chunk_vertices": 32768, "patches": 1,
               "error": {"kg": 0.1, "mse": 0.01, "max_error": 0.2}}
-    # One patch blob: header varints (3 owned, 0 ghosts, stream lengths 1, 0, 3, 0, 10), streams.
-    blob = bytes([3, 0, 1, 0, 3, 0, 10]) + b"\x00" + b"\x01\x02\x03" + b"\xff" * 10
-    streams = {"patch_index": bytes([len(blob)]), "patches": blob}
+    # One patch blob: header varints (3 owned, 0 ghosts, stream lengths 3, 1, 0, 10), streams.
+    blob = bytes([3, 0, 3, 1, 0, 10]) + b"\x01\x02\x03" + b"\x00" + b"\xff" * 10
+    streams = {"patch_index": bytes([len(blob)])}
     basis = np.arange(12, dtype=np.float32).reshape(6, 2)
-    return ArchiveContents(header=header, streams=streams, basis=basis, mean=np.ones(6, np.float32))
+    return ArchiveContents(header=header, streams=streams, basis=basis, mean=np.ones(6, np.float32),
+                           patches=[blob])
 
 
 def test_round_trip_and_sizes(tmp_path):
     path = write_archive(tmp_path / "a.zarr", _contents())
     back = read_archive(path)
     assert back.streams == _contents().streams
+    assert back.patches[0] == _contents().patches[0]
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == 2
+    assert back.header["format_version"] == 3
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total
@@ -36,8 +38,9 @@ def test_round_trip_and_sizes(tmp_path):
     # plain zarr sees the arrays and the header
     import zarr
     g = zarr.open_group(str(path), mode="r")
-    assert set(g.array_keys()) == {"streams", "basis", "mean"}
-    assert g.attrs["coddyac"]["format_version"] == 2
+    assert set(g.array_keys()) == {"streams", "basis", "mean", "patches"}
+    assert g["patches"][0, :len(_contents().patches[0])].tobytes() == _contents().patches[0]
+    assert g.attrs["coddyac"]["format_version"] == 3
 
 
 def test_existing_output_is_refused_and_no_temp_is_left(tmp_path):
@@ -70,6 +73,21 @@ def test_missing_chunk_or_array_is_incomplete(tmp_path):
     import shutil
     shutil.rmtree(path / "mean")
     with pytest.raises(IncompleteArchiveError, match="mean"):
+        read_archive(path)
+
+
+def test_missing_or_corrupt_patch_is_named(tmp_path):
+    path = write_archive(tmp_path / "a.zarr", _contents())
+    _flip(path / "patches" / "c" / "0" / "0", 5)
+    with pytest.raises(CorruptArchiveError, match="patch 0"):
+        read_archive(path).patches.read(0)
+    path = write_archive(tmp_path / "b.zarr", _contents())
+    os.remove(path / "patches" / "c" / "0" / "0")
+    with pytest.raises(IncompleteArchiveError, match="patch 0"):
+        read_archive(path)
+    import shutil
+    shutil.rmtree(path / "patches")
+    with pytest.raises(IncompleteArchiveError, match="patches"):
         read_archive(path)
 
 

@@ -16,7 +16,19 @@ def test_chunked_rows_gather_like_indexing(n, chunk, data):
 
 
 def test_groups_keep_order_and_cover_everything():
-    items = [(None, np.arange(k), None) for k in (5, 1, 7, 2, 2, 9)]
-    groups = list(_groups(items, 8))
-    assert [x for g in groups for x in g] == items
-    assert all(sum(len(i[1]) for i in g[:-1]) < 8 for g in groups)
+    sizes = [5, 1, 7, 2, 2, 9]
+    groups = list(_groups(sizes, 8))
+    assert [p for g in groups for p in g] == list(range(len(sizes)))
+    assert all(sum(sizes[p] for p in g[:-1]) < 8 for g in groups)
+
+
+@given(st.integers(0, 200))
+def test_gram_runs_are_even_consecutive_and_bounded(n_chunks):
+    from coddyac_batch.encoder import GRAM_MIN_TASKS, GRAM_RUN, _gram_runs
+    spans = _chunks(n_chunks * 10, 10)
+    runs = _gram_runs(spans)
+    assert [s for r in runs for s in r] == spans
+    sizes = [len(r) for r in runs]
+    assert all(0 < k <= GRAM_RUN for k in sizes)
+    assert max(sizes, default=0) - min(sizes, default=0) <= 1
+    assert len(runs) >= min(n_chunks, GRAM_MIN_TASKS)

@@ -49,7 +49,7 @@ def test_a_failure_while_writing_leaves_no_archive(sample_npz, tmp_path, monkeyp
     def broken(*args, **kwargs):
         raise OSError("disk full (injected)")
 
-    monkeypatch.setattr(store, "_compact_metadata", broken)
+    monkeypatch.setattr(store, "_array", broken)
     with pytest.raises(OSError):
         compress(sample_npz, tmp_path / "out.zarr", SETTINGS)
     # No archive and no temporary; the hidden work directory keeps the finished tasks.
