@@ -21,7 +21,8 @@ Both coders keep the boundary of the decoded region as *active loops*: cyclic do
 lists of vertex occurrences (a vertex can occur on several loops, or twice on one).  Occurrence
 ``u`` stands for the loop edge ``u -> next(u)``; the triangle still to be decoded beyond that
 edge holds the half-edge ``u -> next(u)``, so the gate is ``(left, right) = (u, next(u))``.
-The kernels never raise: they return a status code from ``_constants``.
+The kernels never raise: they return a status code from ``_constants``. They release the GIL
+(``nogil=True``), so that worker threads code several patches at once.
 """
 
 import numpy as np
@@ -58,7 +59,7 @@ def _pv(c):
 
 
 # ----------------------------------------------------------------------------- grouping
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _bucket_sort(lo, key, n_lo, order, skey, start):
     """Stable order of items by ``(lo, key)``: counting sort on ``lo``, then each bucket by key.
 
@@ -104,7 +105,7 @@ def _bucket_sort(lo, key, n_lo, order, skey, start):
                 skey[s + j] = sk[idx[j]]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _extra_face_mask(faces, n_v, extra):
     """Mark faces with a repeated index, or with the vertex set of an earlier face.
 
@@ -137,7 +138,7 @@ def _extra_face_mask(faces, n_v, extra):
                 extra[order[i]] = 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pair_edges(faces, n_v, mate, same):
     """Pair the corners of faces sharing an undirected edge with exactly one other face.
 
@@ -192,7 +193,7 @@ def _pair_edges(faces, n_v, mate, same):
             i = j
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _glue(mate, same, flip, co):
     """Opposite corners of the oriented faces: glue each pair that agrees after the flips.
 
@@ -226,7 +227,7 @@ def _glue(mate, same, flip, co):
         co[rm] = rc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _fan_labels(co, labels):
     """Label the corners of each vertex fan (corners joined across glued edges).
 
@@ -282,7 +283,7 @@ def _fan_labels(co, labels):
 
 
 # ----------------------------------------------------------------------------- orientation
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _orient_bfs(mate, same, flip, comp):
     """Propagate face orientation over manifold edges, breadth first.
 
@@ -337,7 +338,7 @@ def _orient_bfs(mate, same, flip, comp):
 
 
 # ----------------------------------------------------------------------------- offsets
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _op_delta(op):
     # Change of the total number of loop edges caused by one op.
     if op == OP_L or op == OP_R:
@@ -347,7 +348,7 @@ def _op_delta(op):
     return 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _derive_offsets(ops, ints, derived):
     """Split offsets implied by the CLERS string itself (Rossignac's observation).
 
@@ -416,7 +417,7 @@ def _derive_offsets(ops, ints, derived):
 
 
 # ----------------------------------------------------------------------------- encoder
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _eb_encode(cv, co, n_real, vdummy, ops, op_a, op_b, tri_corner, faces, dec_vertex, triples):
     """EdgeBreaker traversal of a closed oriented manifold corner table.
 
@@ -771,7 +772,7 @@ def _eb_encode(cv, co, n_real, vdummy, ops, op_a, op_b, tri_corner, faces, dec_v
 
 
 # ----------------------------------------------------------------------------- decoder
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _eb_decode(ops, derived, ints, n_comp, faces, triples, is_dummy):
     """Rebuild the traversed triangles from the CLERS string (forward, with active loops).
 
@@ -1019,7 +1020,7 @@ def _eb_decode(ops, derived, ints, n_comp, faces, triples, is_dummy):
 
 
 # ----------------------------------------------------------------------------- vertex order
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _order_undelta(mode, delta, choice, out):
     """Original ids from coded differences (inverse of ``vertex_order._differences``).
 

@@ -1,10 +1,11 @@
-"""numba kernels of the integer predictor (private: see predict.codec for the wrappers)."""
+"""numba kernels of the integer predictor (private: see predict.codec for the wrappers). They
+release the GIL, so that worker threads predict several patches at once."""
 
 import numpy as np
 from numba import njit
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _predict_row(q, s, ptr, refs, weights, den, out):
     n = q.shape[1]
     for k in range(n):
@@ -21,7 +22,7 @@ def _predict_row(q, s, ptr, refs, weights, den, out):
             out[k] = (out[k] + half) // d
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _residuals(q, ptr, refs, weights, den, residuals):
     """residuals[s] = q[s] - prediction(s); q is fully known (encoder). Returns 0."""
     pred = np.empty(q.shape[1], dtype=np.int64)
@@ -32,7 +33,7 @@ def _residuals(q, ptr, refs, weights, den, residuals):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _reconstruct(residuals, ptr, refs, weights, den, q):
     """q[s] = residuals[s] + prediction(s) in coding order (decoder). Returns 0."""
     pred = np.empty(q.shape[1], dtype=np.int64)

@@ -75,28 +75,17 @@ def _first_decoded_of_slot(slot_of_decoded: np.ndarray, n_slots: int) -> np.ndar
     return firsts
 
 
-def _fallback_terms(slot: int, triple_slots: np.ndarray) -> tuple[list[int], list[int], int]:
-    """Predictor of a vertex with no complete parallelogram: gate midpoint, one gate vertex, or the
-    previously coded vertex (delta), whichever is available."""
-    a, b, _ = triple_slots
-    if a >= 0 and b >= 0:
-        return [a, b], [1, 1], 2
-    if a >= 0:
-        return [a], [1], 1
-    if slot > 0:
-        return [slot - 1], [1], 1
-    return [], [], 1
-
-
 def _triple_slots(triples: np.ndarray, slot_of_decoded: np.ndarray) -> np.ndarray:
     t = np.asarray(triples, dtype=np.int64)
-    out = np.where(t >= 0, slot_of_decoded[np.clip(t, 0, None)], -1)
-    return out
+    return np.where(t >= 0, slot_of_decoded[np.clip(t, 0, None)], -1)
 
 
 def single_parallelogram_plan(prediction_triples: np.ndarray, slot_of_decoded: np.ndarray,
                               n_slots: int) -> PredictionPlan:
     """The paper's predictor: one parallelogram ``a + b - o`` across the gate of the C operation.
+
+    A vertex with no complete parallelogram falls back to the gate midpoint, one gate vertex, or
+    the previously coded vertex (delta), whichever is available; the first has no terms (0).
 
     Parameters
     ----------
@@ -105,23 +94,27 @@ def single_parallelogram_plan(prediction_triples: np.ndarray, slot_of_decoded: n
     n_slots : int
     """
     firsts = _first_decoded_of_slot(slot_of_decoded, n_slots)
-    triples = _triple_slots(prediction_triples[firsts], slot_of_decoded)
-    ptr = [0]
-    refs: list[int] = []
-    weights: list[int] = []
-    den = np.ones(n_slots, dtype=np.int64)
-    for s in range(n_slots):
-        a, b, o = triples[s]
-        if a >= 0 and b >= 0 and o >= 0:
-            refs += [a, b, o]
-            weights += [1, 1, -1]
-        else:
-            r, w, den[s] = _fallback_terms(s, triples[s])
-            refs += r
-            weights += w
-        ptr.append(len(refs))
-    return PredictionPlan(np.asarray(ptr, np.int64), np.asarray(refs, np.int64),
-                          np.asarray(weights, np.int64), den)
+    triples = _triple_slots(prediction_triples[firsts], slot_of_decoded).reshape(n_slots, 3)
+    a, b, o = triples[:, 0], triples[:, 1], triples[:, 2]
+    slot = np.arange(n_slots, dtype=np.int64)
+    full = (a >= 0) & (b >= 0) & (o >= 0)
+    midpoint = ~full & (a >= 0) & (b >= 0)
+    one_gate = ~full & ~midpoint & (a >= 0)
+    delta = ~full & ~midpoint & ~one_gate & (slot > 0)
+    # Each slot's terms as three candidates (ref, weight), unused ones masked out.
+    refs3 = np.stack([np.where(full | midpoint | one_gate, a, slot - 1), b, o], axis=1)
+    weights3 = np.zeros((n_slots, 3), dtype=np.int64)
+    weights3[full] = (1, 1, -1)
+    weights3[midpoint, :2] = 1
+    weights3[one_gate | delta, 0] = 1
+    used = np.zeros((n_slots, 3), dtype=bool)
+    used[full] = True
+    used[midpoint, :2] = True
+    used[one_gate | delta, 0] = True
+    ptr = np.zeros(n_slots + 1, dtype=np.int64)
+    ptr[1:] = np.cumsum(used.sum(axis=1))
+    den = np.where(midpoint, 2, 1).astype(np.int64)
+    return PredictionPlan(ptr, refs3[used].astype(np.int64), weights3[used], den)
 
 
 def multi_parallelogram_plan(traversal_faces: np.ndarray, prediction_triples: np.ndarray,
