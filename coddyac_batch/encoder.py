@@ -32,7 +32,7 @@ from .partition import partition
 from .patches import patch_geometry
 from .ratecontrol import choose_basis_and_step, quantization_error
 from .remote import remove_location
-from .scratch import CoefficientScratch, ScratchRows
+from .scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
 
 #: Largest |quantized coefficient| allowed, far inside int64 so predictor sums never overflow.
@@ -87,35 +87,38 @@ def _sub_blocks(block: np.ndarray):
         yield start, block[:, start:start + SUB_BLOCK]
 
 
-def _gram_runs(spans):
+def _gram_runs(chunks):
     """Consecutive runs of at most GRAM_RUN chunks, as even as possible and at least
     GRAM_MIN_TASKS of them (when there are that many chunks), so no worker waits on a long one."""
-    n_runs = min(len(spans), max(-(-len(spans) // GRAM_RUN), GRAM_MIN_TASKS))
-    bounds = np.linspace(0, len(spans), n_runs + 1).round().astype(int)
-    return [spans[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+    n_runs = min(len(chunks), max(-(-len(chunks) // GRAM_RUN), GRAM_MIN_TASKS))
+    bounds = np.linspace(0, len(chunks), n_runs + 1).round().astype(int)
+    return [chunks[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
 
 
-def gram_pass(source, spans):
-    """Pass 1 of a run of chunks: their partial Gram matrix and their first-frame positions.
+def gram_pass(source, items, samples=None):
+    """Pass 1 of a run of chunks: their partial Gram matrix, and the trajectories of their
+    vertices that the choice of N and q samples.
 
-    A task takes GRAM_RUN consecutive chunks, so that only a few (3F x 3F) partial results are
-    held at once however many chunks there are."""
-    partials, firsts = [], []
-    for span in spans:
+    ``items`` are (chunk number, span, sampled rows of the chunk). The sampled trajectories come
+    back as (F, k, 3) arrays, or, given a :class:`TrajectoryScratch`, are written there and come
+    back as chunk numbers. A task takes a run of chunks, so that only a few (3F x 3F) partial
+    results are held at once however many chunks there are."""
+    partials, kept = [], []
+    for chunk, span, rows in items:
         block = source.read(*span)
         partials.extend(gram_chunk(sub) for _, sub in _sub_blocks(block))
-        firsts.append(block[0].astype(np.float64))
         partials = [gram_combine(partials)]
-    return partials[0], np.concatenate(firsts)
+        picked = np.ascontiguousarray(block[:, rows])
+        kept.append(picked if samples is None else samples.write(chunk, picked))
+    return partials[0], kept
 
 
-def projection_pass(source, item, basis, mean):
-    """Pass 2 of a chunk: float32 coefficients, in the unrounded basis, of the vertices ``rows``
-    (chunk-relative, sorted) that the choice of N and q samples; ``item`` is (span, rows)."""
-    span, rows = item
-    if len(rows) == 0:
+def projection_pass(item, basis, mean, samples=None):
+    """Pass 2 of a chunk: float32 coefficients, in the unrounded basis, of its sampled vertices
+    (``item``: what :func:`gram_pass` kept for it)."""
+    block = item if samples is None else samples.read(item)
+    if block.shape[1] == 0:
         return np.zeros((0, basis.shape[1]), np.float32)
-    block = source.read(*span)[:, rows]
     projection = Projection(basis, mean)
     return np.concatenate([projection(sub).astype(np.float32) for _, sub in _sub_blocks(block)])
 
@@ -326,12 +329,31 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
         raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
     spans = _chunks(n_vertices, settings.chunk_vertices)
 
-    # Pass 1: the Gram matrix, and the first frame for cutting patches.
-    runs = _gram_runs(spans)
-    firsts = map_fn(functools.partial(gram_pass, source), runs)
-    part = gram_combine(g for g, _ in firsts)
-    rest = np.concatenate([r for _, r in firsts])
-    firsts = None
+    # The patches, and so the sample that chooses N and q, depend on the connectivity only: they
+    # are known before any trajectory is read, and pass 1 keeps the sample's trajectories on the
+    # way (beside the archive when there is one), so that pass 2 reads only them.
+    parts = partition(n_vertices, faces, settings.patch_vertices)
+    patch_items = [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
+                   for p in range(parts.n_patches)]
+    rate_patches = _rate_sample(parts.n_patches, n_vertices)
+    geometries = map_fn(geometry_task, [patch_items[p] for p in rate_patches])
+    # The sample: every k-th vertex for the error, the rate patches' vertices for the bits.
+    stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
+    sampled = np.zeros(n_vertices, dtype=bool)
+    sampled[::stride] = True
+    for g in geometries:
+        sampled[g.owned] = True
+    sample_ids = np.flatnonzero(sampled)
+    error_rows = np.searchsorted(sample_ids, np.arange(0, n_vertices, stride))
+    samples = None if builder is None else \
+        TrajectoryScratch(f"{builder.root}/scratch/sample", builder.storage_options)
+
+    # Pass 1: the Gram matrix, and the sampled trajectories.
+    items = list(zip(range(len(spans)), spans, _chunk_rows(sampled, spans)))
+    results = map_fn(functools.partial(gram_pass, source, samples=samples), _gram_runs(items))
+    part = gram_combine(g for g, _ in results)
+    kept = [k for _, run in results for k in run]
+    results = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
     mean = mean64 if profile.subtract_mean else None
@@ -341,24 +363,11 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
         # A sequence that never leaves its centroids: any error is infinite KG; aim for tiny.
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
 
-    parts = partition(rest, faces, settings.patch_vertices)
-    patch_items = [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
-                   for p in range(parts.n_patches)]
-    rate_patches = _rate_sample(parts.n_patches, n_vertices)
-    geometries = map_fn(geometry_task, [patch_items[p] for p in rate_patches])
-
-    # Pass 2: coefficients of a sample of vertices (every k-th one for the error, the rate
-    # patches' for the bits) in the unrounded basis, enough of them to choose N.
-    stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
-    sampled = np.zeros(n_vertices, dtype=bool)
-    sampled[::stride] = True
-    for g in geometries:
-        sampled[g.owned] = True
-    sample_ids = np.flatnonzero(sampled)
-    error_rows = np.searchsorted(sample_ids, np.arange(0, n_vertices, stride))
+    # Pass 2: the sample's coefficients in the unrounded basis, enough of them to choose N.
     n_max = settings.basis_size or _largest_useful_basis(eig, budget, rows)
-    pass2 = functools.partial(projection_pass, source, basis=eig.basis(n_max), mean=mean64)
-    full = np.concatenate(map_fn(pass2, list(zip(spans, _chunk_rows(sampled, spans)))))
+    pass2 = functools.partial(projection_pass, basis=eig.basis(n_max), mean=mean64, samples=samples)
+    full = np.concatenate(map_fn(pass2, kept))
+    kept = None
     # The error sample stands for all vertices: scale energies by its share of them.
     share = len(error_rows) / n_vertices
     # Column-major float64: choosing N slices columns, and each slice is then used as it is.

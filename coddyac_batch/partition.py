@@ -77,18 +77,19 @@ class Partition:
         return int(np.unique(pairs).size)
 
 
-def partition(rest_positions: np.ndarray, faces: np.ndarray, chunk_vertices: int) -> Partition:
-    """Cut the vertices into ``ceil(V / chunk_vertices)`` patches and assign every face.
+def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> Partition:
+    """Cut the vertices into ``ceil(V / chunk_vertices)`` patches and assign every face. Only the
+    connectivity is used, so the cut is known before any trajectory is read.
 
     Parameters
     ----------
-    rest_positions : (V, 3) float, positions in one frame; only their count is used
+    n_vertices : V
     faces : (T, 3) int, indices in ``[0, V)``
     chunk_vertices : int >= 1, most vertices of a bisection cell
     """
     if chunk_vertices < 1:
         raise ValueError(f"chunk_vertices must be at least 1, got {chunk_vertices}")
-    n = len(rest_positions)
+    n = int(n_vertices)
     f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
     if f.size and (f.min() < 0 or f.max() >= n):
         raise ValueError(f"face indices must lie in [0, {n})")

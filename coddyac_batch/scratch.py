@@ -1,5 +1,9 @@
-"""Quantized coefficients kept on disk between the encoder's last pass and the patch coding, so
-that no process holds the V x N coefficients of a large mesh.
+"""What the encoder's tasks hand to later tasks through the disk, so that no process holds
+something the size of the mesh: the sampled trajectories (pass 1 to pass 2) and the quantized
+coefficients (pass 3 to the patch coding).
+
+Trajectories: pass 1 reads every chunk anyway, and writes the few sampled vertices of each as
+an array of their own; pass 2 then reads those instead of the whole input again.
 
 Each last-pass task writes the coefficients of its vertex chunk as its own zarr array, its rows
 sorted by owning patch (then by vertex id), and returns how many rows each patch got. A patch
@@ -18,6 +22,30 @@ from .remote import is_url
 
 #: Rows per stored chunk: a patch's run within one vertex chunk is often only a few hundred rows.
 SCRATCH_ROWS = 256
+
+
+class TrajectoryScratch:
+    """The sampled trajectories of every vertex chunk, one zarr array each (uncompressed: they are
+    read back once, soon). Picklable: a location and options."""
+
+    def __init__(self, root, storage_options: dict | None = None):
+        self.root = str(root)
+        self.storage_options = storage_options if is_url(self.root) else None
+
+    def write(self, chunk: int, block: np.ndarray) -> int:
+        """Store the (F, k, 3) trajectories of chunk ``chunk``; returns ``chunk`` (the reference
+        :meth:`read` takes)."""
+        arr = zarr.create_array(f"{self.root}/{chunk}", shape=block.shape, dtype=block.dtype,
+                                chunks=tuple(max(s, 1) for s in block.shape), fill_value=0,
+                                compressors=None, filters=None, overwrite=True,
+                                storage_options=self.storage_options)
+        if block.size:
+            arr[...] = block
+        return chunk
+
+    def read(self, chunk: int) -> np.ndarray:
+        arr = zarr.open_array(f"{self.root}/{chunk}", mode="r", storage_options=self.storage_options)
+        return arr[...]
 
 
 class CoefficientScratch:

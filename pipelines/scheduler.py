@@ -39,13 +39,23 @@ def _stage_name(function) -> str:
     return STAGES.get(name, name)
 
 
-def _vertices_in(items) -> int | None:
-    """Vertices covered when the items are (start, stop) vertex ranges (or, from a resumable
-    job, (result path, range) pairs)."""
-    items = [i[1] if isinstance(i, tuple) and len(i) == 2 and isinstance(i[0], str) else i for i in items]
-    if items and all(isinstance(i, tuple) and len(i) == 2 and all(isinstance(v, int) for v in i) for i in items):
-        return sum(b - a for a, b in items)
+def _vertex_count(item) -> int | None:
+    """Vertices an item covers: a (start, stop) range, or a task item holding one second (the
+    encoder's (chunk, span, ...) and a resumable job's (result path, item)), or a list of them."""
+    if isinstance(item, list):
+        counts = [_vertex_count(i) for i in item]
+        return sum(counts) if counts and None not in counts else None
+    if isinstance(item, tuple) and len(item) == 2 and all(isinstance(v, int) for v in item):
+        return item[1] - item[0]
+    if isinstance(item, tuple) and len(item) >= 2 and isinstance(item[1], (tuple, list)):
+        return _vertex_count(item[1])
     return None
+
+
+def _vertices_in(items) -> int | None:
+    """Vertices the items of a stage cover, when they say (else None: no throughput)."""
+    counts = [_vertex_count(i) for i in items]
+    return sum(counts) if counts and None not in counts else None
 
 
 class Reporter:

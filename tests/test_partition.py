@@ -128,10 +128,6 @@ def n_components(a: sp.csr_matrix, ids: np.ndarray) -> int:
     return csgraph.connected_components(a[ids][:, ids], directed=False)[0]
 
 
-def rest(n: int) -> np.ndarray:
-    return np.zeros((n, 3))
-
-
 # ----------------------------------------------------------------------------- kernels
 @st.composite
 def random_graphs(draw):
@@ -207,7 +203,7 @@ def test_stamps_cleared_when_tags_run_out():
 @given(meshes(), st.integers(1, 40))
 def test_partition_invariants(mesh, chunk):
     faces, n = mesh
-    part = partition(rest(n), faces, chunk)
+    part = partition(n, faces, chunk)
     n_patches = max(1, -(-n // chunk))
     assert part.n_patches == n_patches
     assert part.owner.dtype == np.int64 and part.owner.shape == (n,)
@@ -237,29 +233,29 @@ def test_partition_invariants(mesh, chunk):
 
 
 @given(meshes(), st.integers(1, 40))
-def test_partition_is_deterministic_and_ignores_positions(mesh, chunk):
+def test_partition_is_deterministic(mesh, chunk):
     faces, n = mesh
-    a = partition(rest(n), faces, chunk)
-    b = partition(np.random.default_rng(0).normal(size=(n, 3)), faces.copy(), chunk)
+    a = partition(n, faces, chunk)
+    b = partition(n, faces.copy(), chunk)
     assert np.array_equal(a.owner, b.owner) and np.array_equal(a.face_patch, b.face_patch)
 
 
 # ----------------------------------------------------------------------------- edge cases
 def test_no_faces():
-    part = partition(rest(10), np.zeros((0, 3), np.int64), 3)
+    part = partition(10, np.zeros((0, 3), np.int64), 3)
     assert part.n_patches == 4 and part.face_patch.shape == (0,)
     assert np.array_equal(part.owner, [0, 0, 0, 1, 1, 2, 2, 2, 3, 3])  # halves rounded up
     assert part.ghost_count(np.zeros((0, 3), np.int64)) == 0
 
 
 def test_no_vertices():
-    part = partition(rest(0), np.zeros((0, 3), np.int64), 5)
+    part = partition(0, np.zeros((0, 3), np.int64), 5)
     assert part.n_patches == 1 and part.owner.shape == (0,)
 
 
 def test_one_patch():
     faces, n = grid(6, 6)
-    part = partition(rest(n), faces, n)
+    part = partition(n, faces, n)
     assert part.n_patches == 1
     assert not part.owner.any() and not part.face_patch.any()
     assert part.ghost_count(faces) == 0
@@ -267,7 +263,7 @@ def test_one_patch():
 
 def test_one_vertex_per_patch():
     faces, n = grid(3, 4)
-    part = partition(rest(n), faces, 1)
+    part = partition(n, faces, 1)
     assert part.n_patches == n
     cell = _bisect(faces, n, n)
     assert np.array_equal(np.sort(cell), np.arange(n))
@@ -279,7 +275,7 @@ def test_isolated_vertices_are_packed_by_id():
     # 3 isolated vertices before and after an octahedron; chunk 3: two cells of isolated ones.
     f, _ = octahedron()
     faces = f + 3
-    part = partition(rest(12), faces, 3)
+    part = partition(12, faces, 3)
     assert part.n_patches == 4
     assert part.owner[:3].tolist() == [0, 0, 0] and part.owner[9:].tolist() == [3, 3, 3]
     assert set(part.owner[3:9].tolist()) <= {1, 2}
@@ -287,14 +283,14 @@ def test_isolated_vertices_are_packed_by_id():
 
 def test_whole_components_are_not_cut_when_sizes_allow():
     faces, n = concat(*[octahedron()] * 50)
-    part = partition(rest(n), faces, 30)
+    part = partition(n, faces, 30)
     assert part.n_patches == 10 and part.ghost_count(faces) == 0
     assert np.array_equal(part.owner, np.arange(n) // 30)
 
 
 def test_components_are_packed_whatever_the_numbering():
     faces, n = shuffle_vertices(*concat(*[octahedron()] * 40), np.random.default_rng(5))
-    part = partition(rest(n), faces, 24)
+    part = partition(n, faces, 24)
     # Each cut falls in at most one octahedron: 10 patches, at most 9 octahedra cut.
     inv = np.empty(n, np.int64)
     inv[faces.ravel()] = np.repeat(np.arange(len(faces)) // 8, 3)  # octahedron of each vertex
@@ -309,7 +305,7 @@ def test_grid_halves_are_connected_with_a_short_border(nx, ny, shuffle):
     faces, n = grid(nx, ny)
     if shuffle:
         faces, n = shuffle_vertices(faces, n, np.random.default_rng(1))
-    part = partition(rest(n), faces, -(-n // 2))
+    part = partition(n, faces, -(-n // 2))
     assert part.n_patches == 2
     a = graph(faces, n)
     for p in range(2):
@@ -321,7 +317,7 @@ def test_grid_halves_are_connected_with_a_short_border(nx, ny, shuffle):
 def test_grid_patches_are_connected_and_compact():
     faces, n = shuffle_vertices(*grid(64, 64), np.random.default_rng(2))
     chunk = 512
-    part = partition(rest(n), faces, chunk)
+    part = partition(n, faces, chunk)
     a = graph(faces, n)
     cell = _bisect(faces, n, part.n_patches)
     for p in range(part.n_patches):
@@ -350,7 +346,7 @@ def test_a_limb_is_cut_across_not_by_id(halves):
     # first cut falls in it. Cut by id, its vertices would be scattered over both halves.
     faces, n = limb_mesh(np.random.default_rng(4))
     a = graph(faces, n)
-    part = partition(rest(n), faces, -(-n // halves))
+    part = partition(n, faces, -(-n // halves))
     cell = _bisect(faces, n, part.n_patches)
     pieces = [n_components(a, np.flatnonzero(cell == p)) for p in range(part.n_patches)]
     assert max(pieces) <= 2
@@ -360,16 +356,16 @@ def test_a_limb_is_cut_across_not_by_id(halves):
 def test_bad_arguments():
     faces, n = grid(2, 2)
     with pytest.raises(ValueError):
-        partition(rest(n), faces, 0)
+        partition(n, faces, 0)
     with pytest.raises(ValueError):
-        partition(rest(n - 1), faces, 2)
+        partition(n - 1, faces, 2)
     with pytest.raises(ValueError):
-        partition(rest(n), faces - 1, 2)
+        partition(n, faces - 1, 2)
 
 
 def test_partition_api():
     faces, n = grid(5, 5)
-    part = partition(rest(n), faces, 10)
+    part = partition(n, faces, 10)
     assert isinstance(part, Partition)
     for p in range(part.n_patches):
         assert np.array_equal(part.owned(p), np.flatnonzero(part.owner == p))

@@ -14,8 +14,7 @@ from coddyac_batch.testing.compare import same_oriented_faces
 def _patched(faces, n, chunk, seed):
     """Every patch's (faces, owned) and a random quantized coefficient matrix of the mesh."""
     rng = np.random.default_rng(seed)
-    rest = rng.normal(size=(n, 3))
-    parts = partition(rest, faces, chunk)
+    parts = partition(n, faces, chunk)
     quantized = rng.integers(-50, 50, size=(n, 3))
     return parts, [(faces[parts.patch_faces(faces, p)], parts.owned(p)) for p in range(parts.n_patches)], quantized
 
