@@ -137,10 +137,10 @@ def final_pass(source, span, basis, mean, step):
 
 def final_pass_to_scratch(source, item, basis, mean, step, scratch, n_patches):
     """Pass 3 of a chunk, its coefficients written to the scratch: ``item`` is (chunk number,
-    span, owning patch of each of its vertices); returns (rows per patch, error)."""
+    span, owning patch of each of its vertices); returns (rows per patch, bytes per value, error)."""
     chunk, span, owner = item
     quantized, error = final_pass(source, span, basis, mean, step)
-    return scratch.write(chunk, owner, quantized, n_patches), error
+    return (*scratch.write(chunk, owner, quantized, n_patches), error)
 
 
 def _compact(quantized: np.ndarray) -> np.ndarray:
@@ -412,8 +412,9 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
             items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
             results = map_fn(functools.partial(final_pass_to_scratch, source, scratch=scratch,
                                                n_patches=parts.n_patches, **pass3), items)
-            counts = np.stack([c for c, _ in results])
-        error = metrics.error_aggregate(metrics.error_combine(e for _, e in results))
+            counts = np.stack([r[0] for r in results])
+            itemsizes = np.array([r[1] for r in results], dtype=np.int64)
+        error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))
         results = None
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
@@ -423,7 +424,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
 
     def rows_of(p):
         owned = patch_items[p][1]
-        return quantized.take(owned) if builder is None else ScratchRows(scratch, p, counts, n)
+        return quantized.take(owned) if builder is None else ScratchRows(scratch, p, counts, itemsizes, n)
 
     # In memory, patches are coded in groups, so that only a group's coefficients are copied out
     # at a time; from the scratch, every task loads its own.

@@ -5,23 +5,20 @@ coefficients (pass 3 to the patch coding).
 Trajectories: pass 1 reads every chunk anyway, and writes the few sampled vertices of each as
 an array of their own; pass 2 then reads those instead of the whole input again.
 
-Each last-pass task writes the coefficients of its vertex chunk as its own zarr array, its rows
-sorted by owning patch (then by vertex id), and returns how many rows each patch got. A patch
-task then reads, from every chunk's array, just its own run of rows: together they are its owned
-vertices in increasing id. Tasks never write the same array, so they need no coordination; the
-arrays are cut into small row chunks so that reading one patch's run reads little else.
+Coefficients: each last-pass task writes those of its vertex chunk as a file of its own, its
+rows sorted by owning patch (then by vertex id), and returns how many rows each patch got. A
+patch task then reads, from every chunk's file, just its own run of rows: together they are its
+owned vertices in increasing id. Tasks never write the same file, so they need no coordination.
 """
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import zarr
-from zarr.codecs import ZstdCodec
 
-from .remote import is_url
-
-#: Rows per stored chunk: a patch's run within one vertex chunk is often only a few hundred rows.
-SCRATCH_ROWS = 256
+from .remote import filesystem, is_url
 
 
 class TrajectoryScratch:
@@ -49,48 +46,56 @@ class TrajectoryScratch:
 
 
 class CoefficientScratch:
-    """Per-chunk coefficient arrays under ``root`` (a local directory or a URL prefix). Picklable:
-    a location and options."""
+    """Per-chunk coefficient files under ``root`` (a local directory or a URL prefix): raw rows,
+    C order, native integers, so that a patch task reads its run of each with one seek and one
+    read (a zarr array per chunk would cost an open and a metadata parse per chunk and patch).
+    Picklable: a location and options."""
 
     def __init__(self, root, storage_options: dict | None = None):
         self.root = str(root)
         self.storage_options = storage_options if is_url(self.root) else None
 
-    def _path(self, chunk: int) -> str:
-        return f"{self.root}/{chunk}"
+    def _open(self, chunk: int, mode: str):
+        path = f"{self.root}/{chunk}.bin"
+        if is_url(self.root):
+            fs, inner = filesystem(path, self.storage_options)
+            return fs.open(inner, mode)
+        if "w" in mode:
+            os.makedirs(self.root, exist_ok=True)
+        return open(path, mode)
 
-    def write(self, chunk: int, owner: np.ndarray, quantized: np.ndarray, n_patches: int) -> np.ndarray:
+    def write(self, chunk: int, owner: np.ndarray, quantized: np.ndarray, n_patches: int) -> tuple[np.ndarray, int]:
         """Store the (v, N) coefficients of vertex chunk ``chunk`` (``owner``: patch of each of its
-        v vertices); returns the rows each patch got, (n_patches,) int64."""
+        v vertices); returns the rows each patch got, (n_patches,) int64, and the bytes per value."""
         order = np.argsort(owner, kind="stable")
         rows = np.ascontiguousarray(quantized[order])
-        arr = zarr.create_array(self._path(chunk), shape=rows.shape, dtype=rows.dtype,
-                                chunks=(SCRATCH_ROWS, max(rows.shape[1], 1)), fill_value=0,
-                                compressors=[ZstdCodec(level=1)], filters=None, overwrite=True,
-                                storage_options=self.storage_options)
-        if rows.size:
-            arr[...] = rows
-        return np.bincount(owner, minlength=n_patches).astype(np.int64)
+        with self._open(chunk, "wb") as f:
+            f.write(rows.tobytes())
+        return np.bincount(owner, minlength=n_patches).astype(np.int64), rows.dtype.itemsize
 
-    def read(self, p: int, counts: np.ndarray, n_cols: int) -> np.ndarray:
-        """Patch ``p``'s (rows, n_cols) coefficients in increasing vertex id; ``counts`` is
-        (chunks, > p), what :meth:`write` returned for every chunk in order."""
-        pieces = []
+    def read(self, p: int, counts: np.ndarray, itemsizes: np.ndarray, n_cols: int) -> np.ndarray:
+        """Patch ``p``'s (rows, n_cols) int64 coefficients in increasing vertex id; ``counts`` is
+        (chunks, > p) and ``itemsizes`` (chunks,), what :meth:`write` returned for every chunk."""
+        out = np.empty((int(counts[:, p].sum()), n_cols), dtype=np.int64)
+        at = 0
         for chunk in np.flatnonzero(counts[:, p]):
-            start = int(counts[chunk, :p].sum())
-            arr = zarr.open_array(self._path(int(chunk)), mode="r", storage_options=self.storage_options)
-            pieces.append(arr[start:start + int(counts[chunk, p])])
-        if not pieces:
-            return np.zeros((0, n_cols), dtype=np.int64)
-        return np.concatenate(pieces)
+            size, count = int(itemsizes[chunk]), int(counts[chunk, p])
+            with self._open(int(chunk), "rb") as f:
+                f.seek(int(counts[chunk, :p].sum()) * n_cols * size)
+                data = f.read(count * n_cols * size)
+            out[at:at + count] = np.frombuffer(data, dtype=np.dtype(f"i{size}")).reshape(count, n_cols)
+            at += count
+        return out
 
 
 class ScratchRows:
     """One patch's rows in a :class:`CoefficientScratch`, loaded by the task that codes it."""
 
-    def __init__(self, scratch: CoefficientScratch, p: int, counts: np.ndarray, n_cols: int):
+    def __init__(self, scratch: CoefficientScratch, p: int, counts: np.ndarray, itemsizes: np.ndarray,
+                 n_cols: int):
         self.scratch, self.p, self.n_cols = scratch, p, n_cols
         self.counts = counts[:, :p + 1]  # the columns the offsets need
+        self.itemsizes = itemsizes
 
     def load(self) -> np.ndarray:
-        return self.scratch.read(self.p, self.counts, self.n_cols)
+        return self.scratch.read(self.p, self.counts, self.itemsizes, self.n_cols)

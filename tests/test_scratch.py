@@ -18,10 +18,12 @@ def test_every_patch_reads_back_its_rows_in_increasing_id(n, chunk, n_patches, n
         rng.integers(-99, 99, size=(n, n_cols)).astype(np.int32)
     with tempfile.TemporaryDirectory() as root:
         scratch = CoefficientScratch(root)
-        counts = np.stack([scratch.write(c, owner[a:a + chunk], values[a:a + chunk], n_patches)
-                           for c, a in enumerate(range(0, n, chunk))])
-        assert counts.sum() == n
+        written = [scratch.write(c, owner[a:a + chunk], values[a:a + chunk], n_patches)
+                   for c, a in enumerate(range(0, n, chunk))]
+        counts = np.stack([c for c, _ in written])
+        itemsizes = np.array([size for _, size in written])
+        assert counts.sum() == n and set(itemsizes) == {values.dtype.itemsize}
         for p in range(n_patches):
-            got = ScratchRows(scratch, p, counts, n_cols).load()
+            got = ScratchRows(scratch, p, counts, itemsizes, n_cols).load()
             assert got.shape == (np.count_nonzero(owner == p), n_cols)
             assert np.array_equal(got, values[owner == p])

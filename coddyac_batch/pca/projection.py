@@ -7,7 +7,7 @@ import numpy as np
 from .gram import trajectories
 
 #: Vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
-RECONSTRUCT_BLOCK = 16384
+RECONSTRUCT_BLOCK = 4096
 
 
 class Projection:
