@@ -12,6 +12,7 @@ import argparse
 import json
 import re
 import shutil
+import statistics
 import subprocess
 import sys
 import time
@@ -19,12 +20,20 @@ from pathlib import Path
 
 from .common import DATA, REPO, machine, today
 
-DEFAULT_CASES = ("dance:2:200", "elephant_gallop:1:200", "elephant_gallop:2:200")
+DEFAULT_CASES = ("elephant_gallop:1:200", "elephant_gallop:2:200", "dance:4:200")
+#: Runs of the timed compress (2 workers) and of the bare PCA; their medians are reported.
+REPEATS = 3
 SECTION = "## Scale (out of core)"
 #: Patch size of the measured runs (the size the targets are stated for; the CLI default is larger).
 PATCH_VERTICES = 32768
 #: Largest input also compressed as a single patch, to measure what cutting into patches costs.
 ONE_PATCH_LIMIT = 700_000
+
+
+def _median(runs: list[dict]) -> dict:
+    """Median seconds and median peak memory of repeated runs."""
+    return {"seconds": statistics.median(r["seconds"] for r in runs),
+            "peak_rss_mb": statistics.median(r["peak_rss_mb"] for r in runs), "stdout": runs[0]["stdout"]}
 
 
 def _timed(cmd: list[str]) -> dict:
@@ -70,16 +79,22 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
                                      text=True, check=True).stdout)
     row.update(vertices=info["vertices"], frames=info["frames"], store_gb=info["bytes"] / 1e9)
     patches = ["--chunk-vertices", str(PATCH_VERTICES)]
-    two = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--json", "--workers", "2",
-                  *patches])
-    summary = json.loads(two["stdout"])
+    twos = [_timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--json", "--workers", "2",
+                    *patches]) for _ in range(REPEATS)]
+    two = _median(twos)
+    summary = json.loads(twos[0]["stdout"])
     one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1", *patches])
-    bare = _timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
+    bare = _median([_timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
+                    for _ in range(REPEATS)])
     if row["vertices"] <= ONE_PATCH_LIMIT:
         single = scratch / f"{name}-L{levels}.one-patch.zarr"
         one_patch = _timed([coddyac, "compress", str(store), str(single), "--overwrite", "--quiet", "--json",
                             "--chunk-vertices", str(10 ** 9)])
-        row["one_patch_bpvf"] = json.loads(one_patch["stdout"])["bpvf"]
+        whole = json.loads(one_patch["stdout"])
+        row["one_patch_bpvf"] = whole["bpvf"]
+        # What the patches cost, part by part, in % of the one-patch archive.
+        row["excess_by_part"] = {k: 100 * (summary["bits"][k] - whole["bits"][k]) / whole["total_bits"]
+                                 for k in summary["bits"]}
         shutil.rmtree(single, ignore_errors=True)
     out = scratch / f"{name}-L{levels}.decoded.zarr"
     dec = _timed([coddyac, "decompress", str(archive), str(out), "--overwrite", "--quiet"])
@@ -103,16 +118,32 @@ def one_patch(row: dict) -> str:
     return f"{row['one_patch_bpvf']:.3f} ({100 * (row['bpvf'] / row['one_patch_bpvf'] - 1):+.1f}%)"
 
 
+def excess(row: dict) -> str:
+    if "excess_by_part" not in row:
+        return "-"
+    parts = sorted(row["excess_by_part"].items(), key=lambda kv: -abs(kv[1]))
+    return ", ".join(f"{name} {value:+.1f}" for name, value in parts if abs(value) >= 0.05)
+
+
+def growth(rows: list[dict], key: str) -> str:
+    """Peak-memory growth between consecutive cases, with the vertex ratio."""
+    pairs = [f"{b[key] / a[key]:.2f}x for {b['vertices'] / a['vertices']:.1f}x the vertices "
+             f"({a['vertices'] // 1000}k -> {b['vertices'] // 1000}k)" for a, b in zip(rows, rows[1:])]
+    return "; ".join(pairs) or "-"
+
+
 def render(rows: list[dict]) -> str:
     lines = [SECTION, "",
              f"Measured on {today()} on {machine()}, with `make bench-scale` (`/usr/bin/time -v`; "
              "peak resident set of the whole process). Inputs are trajectory stores made by "
              "`coddyac_batch.tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
              "its real frames); default profile, --target-kg 0.5, 32768-vertex patches, 2 workers "
-             "unless noted. \"bare PCA\" is the Gram matrix and the projection in numpy over the same "
-             "chunks, the least any trajectory-PCA coder must do. Targets set for this path: peak "
-             "memory at most 1.5 GB at 1M vertices x 200 frames, growing at most 1.25x from 250k to 1M; "
-             "compress at most 2x the bare PCA; the rate with 32768-vertex patches within 3% of one patch.", "",
+             f"unless noted. Compress (2 workers) and the bare PCA: medians of {REPEATS} runs (time and "
+             "peak memory); the other figures: one run. \"bare PCA\" is the Gram matrix and the "
+             "projection in numpy over the same chunks, the least any trajectory-PCA coder must do. "
+             "Targets set for this path: peak memory at most 1.5 GB at 1M vertices x 200 frames, growing "
+             "at most 1.25x from 250k to 1M; compress at most 2x the bare PCA; the rate with "
+             "32768-vertex patches within 3% of one patch.", "",
              "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress s | decompress peak MB | decompress M vf/s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
@@ -121,6 +152,10 @@ def render(rows: list[dict]) -> str:
                      f"{r['compress_rss_mb']:.0f} | {r['bare_pca_s']:.1f} | {r['ratio_to_bare_pca']:.2f} | "
                      f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} | {r['decompress_s']:.1f} | "
                      f"{r['decompress_rss_mb']:.0f} | {r['decompress_vf_per_s'] / 1e6:.1f} |")
+    lines += ["", f"Peak memory growth, compress: {growth(rows, 'compress_rss_mb')}; "
+              f"decompress: {growth(rows, 'decompress_rss_mb')}.", ""]
+    lines += [f"What the patches cost, by part (percent of the one-patch archive): {r['case']}: {excess(r)}."
+              for r in rows if "excess_by_part" in r]
     return "\n".join(lines) + "\n"
 
 
