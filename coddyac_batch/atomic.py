@@ -19,7 +19,7 @@ from pathlib import Path
 
 from coddyac_batch.errors import OutputExistsError
 
-__all__ = ["atomic_file", "atomic_directory", "publish_directory", "remove_stale_temporaries"]
+__all__ = ["atomic_file", "atomic_directory", "publish_directory", "scratch_directory", "remove_stale_temporaries"]
 
 
 def _prepare(path: Path, overwrite: bool) -> None:
@@ -186,3 +186,18 @@ def publish_directory(built: str | os.PathLike, path: str | os.PathLike, *, over
         else:
             with contextlib.suppress(OSError):
                 old.unlink()
+
+
+@contextlib.contextmanager
+def scratch_directory(path: str | os.PathLike) -> Iterator[Path]:
+    """A hidden temporary directory beside ``path`` (same file system, so workers that see the
+    output see it too), removed when the block ends; one a killed job left is removed by the
+    next write of ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(path)
+    tmp = _make_temporary_directory(path, ".tmp")
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -110,6 +110,55 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled:
     return coefficients, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
 
 
+def patch_to_scratch_task(item):
+    """Decode one patch and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
+    sorted by destination vertex block, then id; returns (rows per block, bytes per value, faces).
+    ``item`` is a :func:`patch_task` item, then (scratch, patch number, block size, blocks)."""
+    *task, scratch, p, block, n_blocks = item
+    patch = patch_task(tuple(task))
+    order = np.argsort(patch.owned, kind="stable")
+    ids = patch.owned[order]
+    rows = np.column_stack([ids, patch.quantized[order]]).astype(np.int64)
+    counts, size = scratch.write(p, ids // block, rows, n_blocks)
+    faces = patch.faces.astype(np.int32) if len(ids) < 2 ** 31 and task[2] < 2 ** 31 else patch.faces
+    return counts, size, faces
+
+
+def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
+    """Decode a patched archive's patches into ``scratch`` (a CoefficientScratch), as
+    :func:`block_coefficients` reads them back ``block`` vertices at a time, so that no process
+    holds the (V, N) coefficients. Returns (counts (patches, blocks), itemsizes, faces)."""
+    h = contents.header
+    n_vertices, n = h["vertices"], h["basis_size"]
+    n_blocks = -(-n_vertices // block)
+    items = [(ref, h["format_version"], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}",
+              scratch, p, block, n_blocks) for p, ref in enumerate(_blob_refs(contents))]
+    results = map_fn(patch_to_scratch_task, items)
+    faces = np.concatenate([f for _, _, f in results]) if results else np.zeros((0, 3), np.int64)
+    if len(faces) != h["triangles"]:
+        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
+                                  f"header says {h['triangles']}")
+    counts = np.stack([c for c, _, _ in results])
+    return counts, np.array([size for _, size, _ in results], dtype=np.int64), faces
+
+
+def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c: int, block: int) -> np.ndarray:
+    """float32 coefficients (quantized x step) of vertices ``c * block`` onward (one block), read
+    from what :func:`decode_to_scratch` wrote; checks every vertex is owned exactly once."""
+    h = contents.header
+    start, stop = c * block, min(h["vertices"], (c + 1) * block)
+    rows = scratch.read(c, counts, itemsizes, h["basis_size"] + 1)
+    local = rows[:, 0] - start
+    owners = np.bincount(local, minlength=stop - start)  # ids lie in the block: the scratch sorted them so
+    if np.any(owners != 1):
+        bad = int(np.flatnonzero(owners != 1)[0])
+        raise CorruptArchiveError(f"{_where(contents)}: vertex {start + bad} is owned by {int(owners[bad])} "
+                                  f"patches, not one")
+    out = np.empty((stop - start, h["basis_size"]), dtype=np.float32)
+    out[local] = rows[:, 1:] * h["step"]
+    return out
+
+
 def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, int]:
     """Validated [start, stop) of a frame selection (None: every frame)."""
     if selection is None:

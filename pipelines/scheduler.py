@@ -30,6 +30,7 @@ STAGES = {
     "final_pass_to_scratch": "quantization and error (pass 3)",
     "blob_task": "patch coding",
     "patch_task": "patch decoding",
+    "patch_to_scratch_task": "patch decoding",
 }
 
 

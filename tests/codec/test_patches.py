@@ -99,3 +99,45 @@ def test_ids_beyond_the_mesh_are_rejected():
     blob, n, good = _good_blob()
     with pytest.raises(FormatError, match="out of"):
         decode_patch(blob, int(good.owned.max()), 3, "multi-parallelogram", "patch")
+
+
+def _sample_contents():
+    from coddyac_batch import encoder
+    from coddyac_batch.sample import sample_animation
+    from coddyac_batch.settings import Settings
+    vertices, faces = sample_animation(6)
+    return encoder.encode(vertices, faces, Settings(target_kg=1.0, patch_vertices=500)).contents
+
+
+def test_decoding_through_a_scratch_by_vertex_block_matches_decoding_in_memory(tmp_path):
+    from coddyac_batch import decoder
+    from coddyac_batch.scratch import CoefficientScratch
+    contents = _sample_contents()
+    whole, faces = decoder.coefficients(contents, scaled=True)
+    scratch = CoefficientScratch(tmp_path)
+    counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, lambda f, items: [f(i) for i in items],
+                                                                 scratch, 300)
+    assert same_oriented_faces(scratch_faces, faces)
+    blocks = [decoder.block_coefficients(contents, scratch, counts, itemsizes, c, 300)
+              for c in range(-(-len(whole) // 300))]
+    assert np.array_equal(np.concatenate(blocks), whole)
+
+
+def test_a_vertex_owned_by_two_patches_is_reported_by_its_block(tmp_path):
+    from coddyac_batch import decoder
+    from coddyac_batch.scratch import CoefficientScratch
+    contents = _sample_contents()
+    assert contents.header["patches"] >= 2
+    patches = list(contents.patches)
+    first = decode_patch(patches[0], contents.header["vertices"], contents.header["basis_size"],
+                         contents.header["predictor"], "patch 0")
+    second = decode_patch(patches[1], contents.header["vertices"], contents.header["basis_size"],
+                          contents.header["predictor"], "patch 1")
+    patches[1] = patches[0]  # patch 0 twice, patch 1's vertices nowhere
+    contents.patches = patches
+    contents.header = dict(contents.header, triangles=contents.header["triangles"] - len(second.faces) + len(first.faces))
+    scratch = CoefficientScratch(tmp_path)
+    counts, itemsizes, _ = decoder.decode_to_scratch(contents, lambda f, items: [f(i) for i in items], scratch, 300)
+    with pytest.raises(FormatError, match="owned by"):
+        for c in range(-(-contents.header["vertices"] // 300)):
+            decoder.block_coefficients(contents, scratch, counts, itemsizes, c, 300)
