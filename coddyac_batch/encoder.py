@@ -17,6 +17,8 @@ combined in chunk order, so the archive's bytes do not depend on the scheduler.
 from __future__ import annotations
 
 import functools
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -385,15 +387,21 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     sample_rows = [np.asfortranarray(full[np.searchsorted(sample_ids, g.owned)], dtype=np.float64)
                    for g in geometries]
 
+    def patch_bytes(job) -> int:
+        g, rows_of_patch, n, step = job
+        return len(g.residual_stream(_quantize(rows_of_patch[:, :n], step)))
+
     def measure_bits(n: int, step: float) -> int:
-        coded = 0
-        for g, rows_of_patch in zip(geometries, sample_rows):
-            coded += len(g.residual_stream(_quantize(rows_of_patch[:, :n], step)))
+        # The driver's own work, a dozen times: the sampled patches are coded on threads (the
+        # coder's kernels release the GIL), not as tasks.
+        jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(geometries, sample_rows)]
+        coded = sum(threads.map(patch_bytes, jobs))
         return round(8 * coded * n_vertices / coded_in_sample) + stored_for(n, step).bits
 
-    n, step = choose_basis_and_step(eig.values * share, error_sample, budget * share, measure_bits,
-                                    basis_size=settings.basis_size, step=settings.step,
-                                    coefficient_share=1.0 - basis_share)
+    with ThreadPoolExecutor(max(1, min(len(geometries), os.cpu_count() or 1))) as threads:
+        n, step = choose_basis_and_step(eig.values * share, error_sample, budget * share, measure_bits,
+                                        basis_size=settings.basis_size, step=settings.step,
+                                        coefficient_share=1.0 - basis_share)
     error_sample = error_sample[:, :n].copy(order="F")  # only the chosen size sets basis steps
     full = geometries = sample_rows = None  # release the sample before pass 3 (measure_bits is done)
 
