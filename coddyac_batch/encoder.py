@@ -12,6 +12,13 @@ The encoder reads its input only through ``source.read(start, stop)`` (every fra
 range) and runs every per-chunk and per-patch step through ``map_fn(function, items)``: the plain
 ``map`` here, a dask map in ``pipelines/`` (the kernels never see dask). Partial results are
 combined in chunk order, so the archive's bytes do not depend on the scheduler.
+
+The passes: cut the patches (from the faces alone) and pick the sample that chooses N and q;
+pass 1 sums the Gram matrix and keeps the sample's trajectories; pass 2 projects the sample;
+N and q are chosen; pass 3 refits, quantizes and measures the error; then every patch is coded.
+Given an archive builder, what passes from task to task goes through scratches beside the
+archive (:mod:`coddyac_batch.scratch`) and each patch task writes its own part of the archive,
+so no process holds anything the size of the mesh's trajectories or coefficients.
 """
 
 from __future__ import annotations
@@ -440,8 +447,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     group_vertices = BLOB_GROUP_VERTICES if builder is None else n_vertices
     results = []
     for group in _groups([len(owned) for _, owned, _ in patch_items], group_vertices):
-        results += map_fn(blob_task, [(p, *patch_items[p][:2], profile.predictor, rows_of(p), writer)
-                                      for p in group])
+        results += map_fn(blob_task, [(p, *patch_items[p], rows_of(p), writer) for p in group])
     if builder is not None:
         remove_location(f"{builder.root}/scratch", builder.storage_options)
     lengths = results if writer is not None else [len(b) for b in results]
