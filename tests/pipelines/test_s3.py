@@ -1,6 +1,7 @@
 """fsspec URLs against an S3-compatible server this test starts on loopback (moto)."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -52,6 +53,15 @@ def test_store_and_archive_on_s3_match_the_local_run(s3, tmp_path):
     decompress("s3://coddyac/sample.zarr", tmp_path / "back.npz", storage_options=s3)
     with np.load(tmp_path / "back.npz") as d:
         assert d["vertices"].shape == v.shape
+    # An existing remote archive is refused, or replaced whole (nothing of the old one left).
+    from coddyac_batch.errors import OutputExistsError
+    with pytest.raises(OutputExistsError):
+        compress(npz, "s3://coddyac/sample.zarr", SETTINGS, storage_options=s3)
+    fs.pipe("coddyac/sample.zarr/stale-object", b"left by an older archive")
+    compress(npz, "s3://coddyac/sample.zarr", SETTINGS, overwrite=True, storage_options=s3)
+    shutil.rmtree(tmp_path / "fetched.zarr")
+    fs.get("coddyac/sample.zarr", str(tmp_path / "fetched.zarr"), recursive=True)
+    assert archive_bytes(tmp_path / "fetched.zarr") == archive_bytes(tmp_path / "local.zarr")
 
 
 def test_cli_with_storage_options(s3, tmp_path):
