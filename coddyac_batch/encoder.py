@@ -337,37 +337,22 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     if settings.basis_size is not None and settings.basis_size > rows:
         raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
     spans = _chunks(n_vertices, settings.chunk_vertices)
-
-    # The patches, and so the sample that chooses N and q, depend on the connectivity only: they
-    # are known before any trajectory is read, and pass 1 keeps the sample's trajectories on the
-    # way (beside the archive when there is one), so that pass 2 reads only them.
     parts = partition(n_vertices, faces, settings.patch_vertices)
     patch_items = [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
                    for p in range(parts.n_patches)]
-    rate_patches = _rate_sample(parts.n_patches, n_vertices)
-    geometries = map_fn(geometry_task, [patch_items[p] for p in rate_patches])
-    # The sample: every k-th vertex for the error, the rate patches' vertices for the bits.
-    stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
-    sampled = np.zeros(n_vertices, dtype=bool)
-    sampled[::stride] = True
-    for g in geometries:
-        sampled[g.owned] = True
-    sample_ids = np.flatnonzero(sampled)
-    error_rows = np.searchsorted(sample_ids, np.arange(0, n_vertices, stride))
+    sample = _Sample.choose(patch_items, parts.n_patches, n_vertices, map_fn)
     samples = None if builder is None else \
         TrajectoryScratch(f"{builder.root}/scratch/sample", builder.storage_options)
 
     # Pass 1: the Gram matrix, and the sampled trajectories.
-    items = list(zip(range(len(spans)), spans, _chunk_rows(sampled, spans)))
+    items = list(zip(range(len(spans)), spans, _chunk_rows(sample.mask, spans)))
     results = map_fn(functools.partial(gram_pass, source, samples=samples), _gram_runs(items))
     part = gram_combine(g for g, _ in results)
     kept = [k for _, run in results for k in run]
     results = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
-    mean = mean64 if profile.subtract_mean else None
-    denominator = centered_energy(part)
-    budget = (settings.target_kg / 100.0) ** 2 * max(denominator, 0.0)
+    budget = (settings.target_kg / 100.0) ** 2 * max(centered_energy(part), 0.0)
     if budget <= 0:
         # A sequence that never leaves its centroids: any error is infinite KG; aim for tiny.
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
@@ -375,79 +360,22 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     # Pass 2: the sample's coefficients in the unrounded basis, enough of them to choose N.
     n_max = settings.basis_size or _largest_useful_basis(eig, budget, rows)
     pass2 = functools.partial(projection_pass, basis=eig.basis(n_max), mean=mean64, samples=samples)
-    full = np.concatenate(map_fn(pass2, kept))
+    rate = _RateControl(profile, eig, mean64 if profile.subtract_mean else None, sample,
+                        np.concatenate(map_fn(pass2, kept)), n_vertices, rows)
     kept = None
-    # The error sample stands for all vertices: scale energies by its share of them.
-    share = len(error_rows) / n_vertices
-    # Column-major float64: choosing N slices columns, and each slice is then used as it is.
-    error_sample = np.asfortranarray(full[error_rows], dtype=np.float64)
-    # Rounding the basis costs bits per basis value (3F per vector), rounding coefficients per
-    # vertex (V per vector): at the rate optimum their errors stand in the ratio 3F : V.
-    basis_share = rows / (rows + n_vertices) if profile.basis_codec == "quantized" else 0.0
-    coded_in_sample = sum(len(g.owned) for g in geometries)
+    n, step = rate.choose(budget, settings)
 
-    def stored_for(n: int, step: float) -> StoredBasis:
-        basis_budget = quantization_error(error_sample[:, :n], step) / share * rows / n_vertices
-        return store_basis(profile.basis_codec, eig.basis(n), mean, eig.values[:n], n_vertices, basis_budget)
-
-    # Each sampled patch's coefficients (in its coding order), gathered once for every (N, q) tried.
-    sample_rows = [np.asfortranarray(full[np.searchsorted(sample_ids, g.owned)], dtype=np.float64)
-                   for g in geometries]
-
-    def patch_bytes(job) -> int:
-        g, rows_of_patch, n, step = job
-        return len(g.residual_stream(_quantize(rows_of_patch[:, :n], step)))
-
-    def measure_bits(n: int, step: float) -> int:
-        # The driver's own work, a dozen times: the sampled patches are coded on threads (the
-        # coder's kernels release the GIL), not as tasks.
-        jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(geometries, sample_rows)]
-        coded = sum(threads.map(patch_bytes, jobs))
-        return round(8 * coded * n_vertices / coded_in_sample) + stored_for(n, step).bits
-
-    with ThreadPoolExecutor(max(1, min(len(geometries), os.cpu_count() or 1))) as threads:
-        n, step = choose_basis_and_step(eig.values * share, error_sample, budget * share, measure_bits,
-                                        basis_size=settings.basis_size, step=settings.step,
-                                        coefficient_share=1.0 - basis_share)
-    error_sample = error_sample[:, :n].copy(order="F")  # only the chosen size sets basis steps
-    full = geometries = sample_rows = None  # release the sample before pass 3 (measure_bits is done)
-
-    # Pass 3: refit to the stored basis, quantize, measure the error; tighten if it missed.
-    # With a builder, the coefficients go to a scratch beside the archive instead of to this
-    # process (one per attempt, so a resumed job never mixes two steps' values).
-    auto_step = settings.step is None
-    for attempt in range(8):
-        stored = stored_for(n, step)
-        pass3 = dict(basis=stored.basis, mean=stored.mean, step=step)
-        if builder is None:
-            results = map_fn(functools.partial(final_pass, source, **pass3), spans)
-            quantized = ChunkedRows(spans, [q for q, _ in results])
-        else:
-            scratch = CoefficientScratch(f"{builder.root}/scratch/{attempt}", builder.storage_options)
-            items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
-            results = map_fn(functools.partial(final_pass_to_scratch, source, scratch=scratch,
-                                               n_patches=parts.n_patches, **pass3), items)
-            counts = np.stack([r[0] for r in results])
-            itemsizes = np.array([r[1] for r in results], dtype=np.int64)
-        error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))
-        results = None
-        # Rounding the basis makes the error model only nearly exact: tighten the step until the
-        # target holds (unless the user fixed it, or a fixed N alone misses the target).
-        if not auto_step or error["kg"] <= settings.target_kg or eig.truncation_error(n) >= budget:
-            break
-        step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
-
-    def rows_of(p):
-        owned = patch_items[p][1]
-        return quantized.take(owned) if builder is None else ScratchRows(scratch, p, counts, itemsizes, n)
-
+    # Pass 3, then every patch coded.
+    stored, step, error, rows_of = _quantize_all(source, spans, parts, settings, rate, n, step, budget, map_fn,
+                                                 builder)
+    rate = sample = None
+    writer = builder.start(parts.n_patches) if builder is not None else None
     # In memory, patches are coded in groups, so that only a group's coefficients are copied out
     # at a time; from the scratch, every task loads its own.
-    writer = builder.start(parts.n_patches) if builder is not None else None
     group_vertices = BLOB_GROUP_VERTICES if builder is None else n_vertices
     results = []
     for group in _groups([len(owned) for _, owned, _ in patch_items], group_vertices):
-        results += map_fn(blob_task, [(p, *patch_items[p], rows_of(p), writer) for p in group])
+        results += map_fn(blob_task, [(p, *patch_items[p], rows_of(p, patch_items[p][1]), writer) for p in group])
     if builder is not None:
         remove_location(f"{builder.root}/scratch", builder.storage_options)
     lengths = results if writer is not None else [len(b) for b in results]
@@ -461,7 +389,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
         "step": float(step),
         "basis_codec": profile.basis_codec,
         "predictor": profile.predictor,
-        "mean": mean is not None,
+        "mean": profile.subtract_mean,
         "chunk_vertices": int(settings.patch_vertices),
         "patches": int(parts.n_patches),
         "error": {k: float(v) for k, v in error.items()},
@@ -470,3 +398,114 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     contents = ArchiveContents(header=header, streams=streams, basis=stored.arrays.get("basis"),
                                mean=stored.arrays.get("mean"), patches=None if writer is not None else results)
     return EncodeResult(contents, error)
+
+
+@dataclass
+class _Sample:
+    """The vertices that choose N and q: every k-th one for the error, the vertices of a few
+    patches (coded for real) for the bits. They depend on the connectivity only, so they are
+    known before any trajectory is read, and pass 1 keeps their trajectories on the way.
+
+    mask : (V,) bool, the sampled vertices; ids : their ids, increasing
+    error_rows : rows of ``ids`` in the error sample; geometries : the rate patches' PatchGeometry
+    """
+
+    mask: np.ndarray
+    ids: np.ndarray
+    error_rows: np.ndarray
+    geometries: list
+
+    @classmethod
+    def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> "_Sample":
+        geometries = map_fn(geometry_task, [patch_items[p] for p in _rate_sample(n_patches, n_vertices)])
+        stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
+        mask = np.zeros(n_vertices, dtype=bool)
+        mask[::stride] = True
+        for g in geometries:
+            mask[g.owned] = True
+        ids = np.flatnonzero(mask)
+        return cls(mask, ids, np.searchsorted(ids, np.arange(0, n_vertices, stride)), geometries)
+
+
+class _RateControl:
+    """N and q from the sample's coefficients (``full``: (sampled vertices, N_max) float32, in
+    the unrounded basis), and the basis as it will be stored for any (N, q)."""
+
+    def __init__(self, profile, eig, mean, sample: _Sample, full: np.ndarray, n_vertices: int, rows: int):
+        self.profile, self.eig, self.mean = profile, eig, mean
+        self.n_vertices, self.rows = n_vertices, rows
+        self.geometries = sample.geometries
+        # The error sample stands for all vertices: energies are scaled by its share of them.
+        self.share = len(sample.error_rows) / n_vertices
+        # Column-major float64: choosing N slices columns, and each slice is then used as it is.
+        self.error_sample = np.asfortranarray(full[sample.error_rows], dtype=np.float64)
+        # Each sampled patch's coefficients (in its coding order), gathered once for every (N, q).
+        self.patch_rows = [np.asfortranarray(full[np.searchsorted(sample.ids, g.owned)], dtype=np.float64)
+                           for g in self.geometries]
+        self.coded_in_sample = sum(len(g.owned) for g in self.geometries)
+
+    def stored_for(self, n: int, step: float) -> StoredBasis:
+        basis_budget = quantization_error(self.error_sample[:, :n], step) / self.share * self.rows / self.n_vertices
+        return store_basis(self.profile.basis_codec, self.eig.basis(n), self.mean, self.eig.values[:n],
+                           self.n_vertices, basis_budget)
+
+    def choose(self, budget: float, settings: Settings) -> tuple[int, float]:
+        # Rounding the basis costs bits per basis value (3F per vector), rounding coefficients
+        # per vertex (V per vector): at the rate optimum their errors stand in the ratio 3F : V.
+        basis_share = self.rows / (self.rows + self.n_vertices) if self.profile.basis_codec == "quantized" else 0.0
+
+        def patch_bytes(job) -> int:
+            g, rows_of_patch, n, step = job
+            return len(g.residual_stream(_quantize(rows_of_patch[:, :n], step)))
+
+        def measure_bits(n: int, step: float) -> int:
+            # The driver's own work, a dozen times: the sampled patches are coded on threads (the
+            # coder's kernels release the GIL), not as tasks.
+            jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(self.geometries, self.patch_rows)]
+            coded = sum(threads.map(patch_bytes, jobs))
+            return round(8 * coded * self.n_vertices / self.coded_in_sample) + self.stored_for(n, step).bits
+
+        with ThreadPoolExecutor(max(1, min(len(self.geometries), os.cpu_count() or 1))) as threads:
+            n, step = choose_basis_and_step(self.eig.values * self.share, self.error_sample, budget * self.share,
+                                            measure_bits, basis_size=settings.basis_size, step=settings.step,
+                                            coefficient_share=1.0 - basis_share)
+        # Only the chosen size sets basis steps from now on: release the rest of the sample.
+        self.error_sample = self.error_sample[:, :n].copy(order="F")
+        self.patch_rows = self.geometries = None
+        return n, step
+
+
+def _quantize_all(source, spans, parts, settings: Settings, rate: _RateControl, n: int, step: float,
+                  budget: float, map_fn, builder):
+    """Pass 3: refit to the stored basis, quantize, measure the error; tighten the step if it
+    missed. Returns (stored basis, step, error, rows_of(p, owned) giving patch p's coefficients
+    for its task). With a builder, the coefficients go to a scratch beside the archive instead of
+    to this process (one per attempt, so a resumed job never mixes two steps' values)."""
+    auto_step = settings.step is None
+    for attempt in range(8):
+        stored = rate.stored_for(n, step)
+        pass3 = dict(basis=stored.basis, mean=stored.mean, step=step)
+        if builder is None:
+            results = map_fn(functools.partial(final_pass, source, **pass3), spans)
+            quantized = ChunkedRows(spans, [q for q, _ in results])
+
+            def rows_of(p, owned, quantized=quantized):
+                return quantized.take(owned)
+        else:
+            scratch = CoefficientScratch(f"{builder.root}/scratch/{attempt}", builder.storage_options)
+            items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
+            results = map_fn(functools.partial(final_pass_to_scratch, source, scratch=scratch,
+                                               n_patches=parts.n_patches, **pass3), items)
+            counts = np.stack([r[0] for r in results])
+            itemsizes = np.array([r[1] for r in results], dtype=np.int64)
+
+            def rows_of(p, owned, scratch=scratch, counts=counts, itemsizes=itemsizes):
+                return ScratchRows(scratch, p, counts, itemsizes, n)
+        error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))
+        results = None
+        # Rounding the basis makes the error model only nearly exact: tighten the step until the
+        # target holds (unless the user fixed it, or a fixed N alone misses the target).
+        if not auto_step or error["kg"] <= settings.target_kg or rate.eig.truncation_error(n) >= budget:
+            break
+        step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
+    return stored, step, error, rows_of
