@@ -24,14 +24,25 @@ def pack_blob(n_owned: int, n_ghosts: int, streams) -> bytes:
     return bytes(out) + b"".join(streams)
 
 
-def unpack_blob(blob: bytes, what: str, version: int = 3) -> tuple[dict, dict]:
-    """(header fields: the counts, '<stream>_bytes' and 'header_bytes'; streams by name)."""
-    names = BLOB_STREAMS[version]
-    pos = 0
-    fields = {}
-    for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in names):
-        fields[name], pos = get_varint(blob, pos, what)
+#: A blob header is a few varints (10 bytes at most each): this many bytes always hold it.
+BLOB_HEADER_MAX = 10 * (len(BLOB_COUNTS) + max(len(v) for v in BLOB_STREAMS.values()))
+
+
+def blob_fields(head: bytes, what: str, version: int = 3) -> dict:
+    """The header fields of a blob (the counts, '<stream>_bytes', 'header_bytes') from its first
+    bytes (``BLOB_HEADER_MAX`` of them always suffice)."""
+    pos, fields = 0, {}
+    for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in BLOB_STREAMS[version]):
+        fields[name], pos = get_varint(head, pos, what)
     fields["header_bytes"] = pos
+    return fields
+
+
+def unpack_blob(blob: bytes, what: str, version: int = 3) -> tuple[dict, dict]:
+    """(header fields, as :func:`blob_fields`; streams by name)."""
+    names = BLOB_STREAMS[version]
+    fields = blob_fields(blob, what, version)
+    pos = fields["header_bytes"]
     if pos + sum(fields[f"{s}_bytes"] for s in names) != len(blob):
         raise CorruptArchiveError(f"{what}: stream lengths do not add up to the patch's {len(blob)} bytes")
     streams = {}

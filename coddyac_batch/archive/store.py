@@ -23,11 +23,10 @@ from ..atomic import atomic_directory
 from ..remote import filesystem, is_url, sizes
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
-from .blob import BLOB_COUNTS, BLOB_STREAMS, patch_lengths, patch_spans, unpack_blob
+from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
 from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_FIELDS_V2, HEADER_KEY,
                      PATCH_CHUNK_BYTES, PATCH_ROW_BYTES, PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES,
                      READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
-from ..varint import get_varint
 
 
 @dataclass
@@ -384,10 +383,6 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
     return parts
 
 
-#: A blob header is a few varints: this many bytes always hold it.
-_BLOB_HEADER_MAX = 10 * (len(BLOB_COUNTS) + max(len(v) for v in BLOB_STREAMS.values()))
-
-
 def _blob_headers(contents: ArchiveContents, version: int, what: str):
     """The header fields of every patch blob (version 3: only each blob's first bytes are read)."""
     if version == 2:
@@ -397,8 +392,5 @@ def _blob_headers(contents: ArchiveContents, version: int, what: str):
         return
     patches = contents.patches
     for p in range(len(patches)):
-        head = patches.read(p, _BLOB_HEADER_MAX) if isinstance(patches, ArchivePatches) else patches[p][:_BLOB_HEADER_MAX]
-        pos, fields = 0, {}
-        for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in BLOB_STREAMS[3]):
-            fields[name], pos = get_varint(head, pos, f"{what}: patch {p}")
-        yield fields
+        head = patches.read(p, BLOB_HEADER_MAX) if isinstance(patches, ArchivePatches) else patches[p][:BLOB_HEADER_MAX]
+        yield blob_fields(head, f"{what}: patch {p}")
