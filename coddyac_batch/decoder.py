@@ -75,6 +75,31 @@ def _blob_refs(contents: ArchiveContents) -> list:
     return [(patches, p) for p in range(len(patches))]
 
 
+def _patch_items(contents: ArchiveContents) -> list:
+    """One :func:`patch_task` item per patch."""
+    h = contents.header
+    return [(ref, h["format_version"], h["vertices"], h["basis_size"], h["predictor"], f"{_where(contents)}: patch {p}")
+            for p, ref in enumerate(_blob_refs(contents))]
+
+
+def _compact_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """int32 faces when every id fits: the faces of every patch are held until the output opens."""
+    return faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
+
+
+def _joined_faces(contents: ArchiveContents, faces: list) -> np.ndarray:
+    """The patches' faces together, checked against the header's triangle count."""
+    joined = np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
+    _check_triangles(contents, joined)
+    return joined
+
+
+def _check_triangles(contents: ArchiveContents, faces: np.ndarray) -> None:
+    if len(faces) != contents.header["triangles"]:
+        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
+                                  f"header says {contents.header['triangles']}")
+
+
 #: Patch blobs decoded at a time (about this many vertices' results held at once).
 DECODE_GROUP_VERTICES = 262_144
 
@@ -89,8 +114,7 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled:
     coefficients = np.empty((n_vertices, n), dtype=np.float32 if scaled else np.int32)
     seen = np.zeros(n_vertices, dtype=bool)
     faces = []
-    items = [(ref, h["format_version"], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}")
-             for p, ref in enumerate(_blob_refs(contents))]
+    items = _patch_items(contents)
     per_group = max(1, DECODE_GROUP_VERTICES // max(h["chunk_vertices"], 1))
     for first in range(0, len(items), per_group):
         for p, patch in enumerate(map_fn(patch_task, items[first:first + per_group]), start=first):
@@ -103,11 +127,11 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled:
                 if coefficients.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
                     coefficients = coefficients.astype(np.int64)
                 coefficients[patch.owned] = patch.quantized
-            faces.append(patch.faces.astype(np.int32) if n_vertices < 2 ** 31 else patch.faces)
+            faces.append(_compact_faces(patch.faces, n_vertices))
         items[first:first + per_group] = [None] * len(items[first:first + per_group])
     if not seen.all():
         raise CorruptArchiveError(f"{_where(contents)}: vertex {int(np.argmin(seen))} belongs to no patch")
-    return coefficients, np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
+    return coefficients, _joined_faces(contents, faces)
 
 
 def patch_to_scratch_task(item):
@@ -120,24 +144,17 @@ def patch_to_scratch_task(item):
     ids = patch.owned[order]
     rows = np.column_stack([ids, patch.quantized[order]]).astype(np.int64)
     counts, size = scratch.write(p, ids // block, rows, n_blocks)
-    faces = patch.faces.astype(np.int32) if len(ids) < 2 ** 31 and task[2] < 2 ** 31 else patch.faces
-    return counts, size, faces
+    return counts, size, _compact_faces(patch.faces, task[2])
 
 
 def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
     """Decode a patched archive's patches into ``scratch`` (a CoefficientScratch), as
     :func:`block_coefficients` reads them back ``block`` vertices at a time, so that no process
     holds the (V, N) coefficients. Returns (counts (patches, blocks), itemsizes, faces)."""
-    h = contents.header
-    n_vertices, n = h["vertices"], h["basis_size"]
-    n_blocks = -(-n_vertices // block)
-    items = [(ref, h["format_version"], n_vertices, n, h["predictor"], f"{_where(contents)}: patch {p}",
-              scratch, p, block, n_blocks) for p, ref in enumerate(_blob_refs(contents))]
+    n_blocks = -(-contents.header["vertices"] // block)
+    items = [(*item, scratch, p, block, n_blocks) for p, item in enumerate(_patch_items(contents))]
     results = map_fn(patch_to_scratch_task, items)
-    faces = np.concatenate([f for _, _, f in results]) if results else np.zeros((0, 3), np.int64)
-    if len(faces) != h["triangles"]:
-        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
-                                  f"header says {h['triangles']}")
+    faces = _joined_faces(contents, [f for _, _, f in results])
     counts = np.stack([c for c, _, _ in results])
     return counts, np.array([size for _, size, _ in results], dtype=np.int64), faces
 
@@ -176,15 +193,12 @@ def coefficients(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = F
     are rebuilt from; their rounding, 1e-7 relative, is far below the step). ``map_fn(function,
     items)`` runs the per-patch decoding (serially by default)."""
     h = contents.header
-    if h["format_version"] == 1:
-        quantized, faces = _coefficients_v1(contents)
-        if scaled:
-            quantized = (quantized * h["step"]).astype(np.float32)
-    else:
-        quantized, faces = _coefficients_patched(contents, map_fn, scaled)
-    if len(faces) != h["triangles"]:
-        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(faces)} triangles, "
-                                  f"header says {h['triangles']}")
+    if h["format_version"] != 1:
+        return _coefficients_patched(contents, map_fn, scaled)
+    quantized, faces = _coefficients_v1(contents)
+    _check_triangles(contents, faces)
+    if scaled:
+        quantized = (quantized * h["step"]).astype(np.float32)
     return quantized, faces
 
 
