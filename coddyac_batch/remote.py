@@ -29,6 +29,11 @@ def filesystem(url: str, storage_options: dict | None = None):
         raise InputError(f"{url}: cannot open this URL ({exc})") from None
 
 
+def url_options(location, storage_options: dict | None) -> dict | None:
+    """The fsspec options a location needs: ``storage_options`` for a URL, none for a path."""
+    return storage_options if is_url(location) else None
+
+
 def local_form(location):
     """``file://`` URLs as plain paths (they can be renamed into place); anything else as it is."""
     text = os.fspath(location) if isinstance(location, (str, os.PathLike)) else location

@@ -18,7 +18,7 @@ import os
 import numpy as np
 import zarr
 
-from .remote import filesystem, is_url
+from .remote import filesystem, is_url, url_options
 
 
 class TrajectoryScratch:
@@ -27,7 +27,7 @@ class TrajectoryScratch:
 
     def __init__(self, root, storage_options: dict | None = None):
         self.root = str(root)
-        self.storage_options = storage_options if is_url(self.root) else None
+        self.storage_options = url_options(self.root, storage_options)
 
     def write(self, chunk: int, block: np.ndarray) -> int:
         """Store the (F, k, 3) trajectories of chunk ``chunk``; returns ``chunk`` (the reference
@@ -53,7 +53,7 @@ class CoefficientScratch:
 
     def __init__(self, root, storage_options: dict | None = None):
         self.root = str(root)
-        self.storage_options = storage_options if is_url(self.root) else None
+        self.storage_options = url_options(self.root, storage_options)
 
     def _open(self, chunk: int, mode: str):
         path = f"{self.root}/{chunk}.bin"

@@ -55,8 +55,7 @@ def _vertex_count(item) -> int | None:
 
 def _vertices_in(items) -> int | None:
     """Vertices the items of a stage cover, when they say (else None: no throughput)."""
-    counts = [_vertex_count(i) for i in items]
-    return sum(counts) if counts and None not in counts else None
+    return _vertex_count(list(items))
 
 
 class Reporter:

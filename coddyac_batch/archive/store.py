@@ -20,7 +20,7 @@ import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 
 from ..atomic import atomic_directory
-from ..remote import filesystem, is_url, sizes
+from ..remote import filesystem, is_url, sizes, url_options
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
@@ -74,7 +74,7 @@ def _array(group, name: str, data: np.ndarray):
 
 def _store_location(root, storage_options):
     """What zarr opens for ``root`` (a local path or an fsspec URL) and the options it needs."""
-    return (str(root), storage_options) if is_url(root) else (str(root), None)
+    return str(root), url_options(root, storage_options)
 
 
 class PatchWriter:
