@@ -1,5 +1,5 @@
 """The CoDDyaC decoder: connectivity first, then the coefficients at each new vertex, then
-trajectories = basis x coefficients (+ mean). Reads format versions 1, 2 and 3."""
+trajectories = basis x coefficients (+ mean). Reads format versions 1 to 4."""
 
 from __future__ import annotations
 
@@ -105,7 +105,7 @@ DECODE_GROUP_VERTICES = 262_144
 
 
 def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients (V, N) and faces of a patched (version 2 or 3) archive, decoded in groups of
+    """Coefficients (V, N) and faces of a patched (version 2, 3 or 4) archive, decoded in groups of
     patches so that only one group's results are held besides the (V, N) array: quantized
     integers (int32 unless some value needs more), or with ``scaled`` float32 values times the
     step."""

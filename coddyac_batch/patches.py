@@ -38,7 +38,7 @@ def _prediction(decoded, owned_rank: np.ndarray, n_owned: int, predictor: str):
 
 @dataclass
 class _LocalView:
-    """What both sides derive from the connectivity and the global ids of a version-3 patch.
+    """What both sides derive from the connectivity and the global ids of a version-3 or -4 patch.
 
     ids : (n_local,) int64 global id of each local vertex (order of first appearance)
     local_of_decoded : (V',) int64 local vertex of each decoded vertex, -1 at dummies
@@ -156,7 +156,7 @@ class DecodedPatch:
 
 
 def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str) -> DecodedPatch:
-    """Inverse of :meth:`PatchGeometry.blob` (format version 3).
+    """Inverse of :meth:`PatchGeometry.blob` (format versions 3 and 4).
 
     Parameters
     ----------

@@ -1,13 +1,14 @@
 """Layout of one patch blob (FORMAT.md section 5): a varint header, then the patch's streams back
-to back. Version 2 named owned and ghost vertices by id lists; version 3 names every vertex by its
-global id in the vertex-order stream and flags the ghosts."""
+to back. Version 2 named owned and ghost vertices by id lists; versions 3 and 4 name every vertex by its
+global id in the vertex-order stream and flag the ghosts."""
 
 from __future__ import annotations
 
 from ..errors import CorruptArchiveError
 from ..varint import get_varint, put_varint
 
-#: The streams of a blob, in order, by format version.
+#: The streams of a blob, in order, by blob layout: 2, or 3 (format versions 3 and 4, which differ
+#: only inside the vertex-order stream).
 BLOB_STREAMS = {
     2: ("owned", "ghosts", "connectivity", "order", "residuals"),
     3: ("connectivity", "order", "ghost_flags", "residuals"),

@@ -1,8 +1,8 @@
 """Frozen constants of the archive format (docs/FORMAT.md). Values here never change meaning;
 a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
 
-FORMAT_VERSION = 3
-READABLE_VERSIONS = (1, 2, 3)
+FORMAT_VERSION = 4
+READABLE_VERSIONS = (1, 2, 3, 4)
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
@@ -15,12 +15,13 @@ REQUIRED_STREAMS = {
     1: ("connectivity", "order", "residuals"),  # one traversal of the whole mesh
     2: ("patch_index", "patches"),  # independently coded patches (section 5 of FORMAT.md)
     3: ("patch_index",),  # the same, each patch a row of the 'patches' array (written by its task)
+    4: ("patch_index",),  # as version 3; vertex-order streams may use mode RECENT
 }
 
-#: Version 3: patch p is row p of the 2-D uint8 array 'patches' (its first patch_index[p] bytes),
+#: Versions 3 and 4: patch p is row p of the 2-D uint8 array 'patches' (its first patch_index[p] bytes),
 #: stored in chunks of PATCH_CHUNK_BYTES so that tasks writing different patches never share one.
 PATCH_CHUNK_BYTES = 1 << 20
-#: Row length of the 'patches' array: the largest patch blob a version-3 archive can hold.
+#: Row length of the 'patches' array: the largest patch blob a version-3 or -4 archive can hold.
 PATCH_ROW_BYTES = 1 << 31
 #: zstd level of the 'patches' chunks (the blobs themselves are incompressible; zstd only
 #: squeezes out the zero padding after each one).
@@ -46,7 +47,7 @@ HEADER_FIELDS = {
     "error": dict,
 }
 
-#: Fields added by version 2 (and kept by version 3).
+#: Fields added by version 2 (and kept by versions 3 and 4).
 HEADER_FIELDS_V2 = {
     "chunk_vertices": int,
     "patches": int,

@@ -59,7 +59,17 @@ ORDER_VERSION = 1
 ORDER_MODE_PREV = 0  # the previous vertex's id
 ORDER_MODE_PREV2 = 1  # the previous or the one before (choice coded in the class symbol)
 ORDER_MODE_ABS = 2  # none: the id itself (best for a shuffled order)
-N_ORDER_MODES = 3
+#: One of the M most recent ids, the slot coded in its own stream; an id far from every slot
+#: takes the front slot and pushes the oldest out (several interleaved id ranges, as subdivided
+#: meshes number their vertices: old vertices, then each level's edge points).
+ORDER_MODE_RECENT = 3
+N_ORDER_MODES = 4
+#: Slot counts M and "near" thresholds t (|delta - 1| < 2**t) the encoder tries in mode RECENT;
+#: a stream may name any M in [ORDER_MIN_SLOTS, ORDER_MAX_SLOTS] and t in [0, ORDER_MAX_EXP + 1].
+ORDER_RECENT_SLOTS = (3, 4, 6, 8)
+ORDER_RECENT_NEAR_BITS = (10, 14)
+ORDER_MIN_SLOTS = 2
+ORDER_MAX_SLOTS = 16
 #: Class symbols of a difference ``delta = id - prediction``: 0 is delta +1, 1 is delta 0, then
 #: 2 + 2*e + sign for the rest (sign 0: delta >= 2, magnitude m = delta - 2; sign 1: delta <= -1,
 #: m = -delta - 1; e = bit_length(m + 1) - 1 and the mantissa m + 1 - 2**e goes to the int

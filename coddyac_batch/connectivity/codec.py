@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols
+from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols, encode_symbols_shortest
 from ..errors import CorruptArchiveError, InputError
 from ..varint import get_varint, put_varint
 from . import _kernels as K
@@ -175,12 +175,7 @@ def _extra_values(extra: np.ndarray):
 
 def _best_symbols(symbols: np.ndarray, alphabet: int) -> tuple[bytes, int]:
     """Shortest coding over context orders 0-2 (order 2 alone on long strings, where it wins)."""
-    best = None
-    for order in (0, 1, 2) if symbols.size < 200_000 else (2,):
-        data = encode_symbols(symbols, alphabet, order)
-        if best is None or len(data) < len(best[0]):
-            best = (data, order)
-    return best
+    return encode_symbols_shortest(symbols, alphabet, (0, 1, 2) if symbols.size < 200_000 else (2,))
 
 
 # ----------------------------------------------------------------------------- encoder

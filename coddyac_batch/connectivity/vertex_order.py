@@ -3,10 +3,12 @@
 Real meshes number neighbouring vertices close together, and consecutive decoded vertices are
 neighbours, so the original id of each non-dummy decoded vertex is coded as the difference to a
 prediction: the previous vertex's id (mode PREV), the previous or the one before, whichever is
-closer (mode PREV2, for meshes numbered in interleaved rows), or nothing (mode ABS, for shuffled
-orders).  The encoder keeps the mode that codes shortest.  Each difference becomes a class
-symbol (+1, 0, or sign and bit length) coded with an adaptive order-0/1/2 symbol model (the
-context is the previous differences' classes) and, for classes wider than one value, a mantissa
+closer (mode PREV2, for meshes numbered in interleaved rows), one of the M most recent distinct
+id ranges (mode RECENT, for subdivided meshes, whose old vertices and each level's edge points
+are numbered in separate ranges that a traversal visits in turn), or nothing (mode ABS, for
+shuffled orders).  The encoder keeps the mode (and for RECENT the slot count and threshold) that
+codes shortest.  Each difference becomes a class symbol (+1, 0, or sign and bit length) coded
+with an adaptive order-0/1/2 symbol model and, for classes wider than one value, a mantissa
 coded as an int in the context of its bit length.  A shuffled order costs about ``log2(V)``
 bits per vertex; a coherent one a few bits.
 """
@@ -15,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols
+from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
 from ..errors import CorruptArchiveError
 from . import _kernels as K
 from ..varint import get_varint, put_varint
@@ -23,9 +25,14 @@ from ._constants import (
     N_ORDER_MODES,
     ORDER_CLASSES,
     ORDER_MAX_EXP,
+    ORDER_MAX_SLOTS,
+    ORDER_MIN_SLOTS,
     ORDER_MODE_ABS,
     ORDER_MODE_PREV,
     ORDER_MODE_PREV2,
+    ORDER_MODE_RECENT,
+    ORDER_RECENT_NEAR_BITS,
+    ORDER_RECENT_SLOTS,
     ORDER_VERSION,
 )
 
@@ -55,8 +62,30 @@ def _classify(delta: np.ndarray):
     return cls, e, mant
 
 
+def _mantissas(cls: np.ndarray, e: np.ndarray, mant: np.ndarray) -> bytes:
+    """The int stream of the mantissas of classes wider than one value, context the bit length."""
+    wide = (cls >= 2) & (e >= 1)
+    return encode_ints(mant[wide], e[wide].astype(np.int32), ORDER_MAX_EXP + 1)
+
+
+def _deltas(cls: np.ndarray, mant_data: bytes) -> np.ndarray:
+    """Differences from their classes and the mantissa stream (inverse of ``_classify``)."""
+    wide_cls = cls >= 2
+    e = np.where(wide_cls, (cls - 2) >> 1, 0)
+    wide = wide_cls & (e >= 1)
+    mant = decode_ints(mant_data, e[wide].astype(np.int32), ORDER_MAX_EXP + 1)
+    half = np.int64(1) << np.maximum(e[wide] - 1, 0)
+    if mant.size and (np.any(mant < -half) or np.any(mant >= half)):
+        raise CorruptArchiveError(f"{_WHAT}: mantissa out of range")
+    m = (np.int64(1) << e) - 1
+    m[wide] += mant + half
+    delta = np.where(cls == 0, 1, 0)
+    delta = np.where(wide_cls & (cls % 2 == 0), m + 2, delta)
+    return np.where(wide_cls & (cls % 2 == 1), -m - 1, delta)
+
+
 def _differences(ids: np.ndarray, mode: int):
-    """(delta, choice) of each id under ``mode`` (inverse: ``_kernels._order_undelta``)."""
+    """(delta, choice) of each id under mode PREV, PREV2 or ABS (inverse: ``_kernels._order_undelta``)."""
     p1 = np.concatenate([[-1], ids[:-1]])
     choice = np.zeros(ids.size, dtype=np.uint8)
     if mode == ORDER_MODE_PREV:
@@ -70,24 +99,37 @@ def _differences(ids: np.ndarray, mode: int):
 
 
 def _encode_mode(ids: np.ndarray, mode: int) -> bytes:
+    """Mode PREV, PREV2 or ABS: one class-symbol stream (PREV2: with the choice bit), mantissas."""
     delta, choice = _differences(ids, mode)
     cls, e, mant = _classify(delta)
     if mode == ORDER_MODE_PREV2:
         sym, alphabet = 2 * cls + choice, 2 * ORDER_CLASSES
     else:
         sym, alphabet = cls, ORDER_CLASSES
-    sym = sym.astype(np.uint8)
-    wide = (cls >= 2) & (e >= 1)
-    best = None
-    for order in (0, 1, 2):
-        data = encode_symbols(sym, alphabet, order)
-        if best is None or len(data) < len(best[0]):
-            best = (data, order)
-    sym_data, order = best
-    mant_data = encode_ints(mant[wide], e[wide].astype(np.int32), ORDER_MAX_EXP + 1)
+    sym_data, order = encode_symbols_shortest(sym.astype(np.uint8), alphabet)
     out = bytearray([ORDER_VERSION, mode, order])
     put_varint(out, len(sym_data))
-    return bytes(out) + sym_data + mant_data
+    return bytes(out) + sym_data + _mantissas(cls, e, mant)
+
+
+def _encode_recent(ids: np.ndarray, n_slots: int, near_bits: int) -> bytes:
+    """Mode RECENT: the slot stream, one class stream per slot (a slot's differences have their
+    own statistics: the front slot follows the traversal, the others catch returns to older
+    id ranges), mantissas."""
+    slot = np.empty(ids.size, dtype=np.uint8)
+    delta = np.empty(ids.size, dtype=np.int64)
+    K._order_recent(ids, n_slots, near_bits, slot, delta)
+    cls, e, mant = _classify(delta)
+    slot_data, slot_order = encode_symbols_shortest(slot, n_slots)
+    out = bytearray([ORDER_VERSION, ORDER_MODE_RECENT, n_slots, near_bits, slot_order])
+    put_varint(out, len(slot_data))
+    out += slot_data
+    for j in range(n_slots):
+        cls_data, cls_order = encode_symbols_shortest(cls[slot == j].astype(np.uint8), ORDER_CLASSES)
+        out.append(cls_order)
+        put_varint(out, len(cls_data))
+        out += cls_data
+    return bytes(out) + _mantissas(cls, e, mant)
 
 
 def encode_vertex_order(decoded_to_original, n_original) -> bytes:
@@ -118,7 +160,8 @@ def encode_vertex_order(decoded_to_original, n_original) -> bytes:
             f"decoded_to_original (shape {d2o.shape}) holds ids outside [-1, {n_original})"
         )
     ids = d2o[d2o >= 0]
-    streams = [_encode_mode(ids, mode) for mode in range(N_ORDER_MODES)]
+    streams = [_encode_mode(ids, mode) for mode in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)]
+    streams += [_encode_recent(ids, m, t) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS]
     return min(streams, key=len)
 
 
@@ -157,34 +200,12 @@ def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.
         raise CorruptArchiveError(
             f"{_WHAT}: {n_original} original vertices for {n_real} decoded non-dummy vertices"
         )
-    if len(buf) < 4 or buf[0] != ORDER_VERSION or buf[1] >= N_ORDER_MODES or buf[2] > 2:
-        raise CorruptArchiveError(f"{_WHAT}: bad version, mode or symbol order")
-    mode, order = buf[1], buf[2]
-    n_sym, pos = get_varint(buf, 3, _WHAT)
-    if pos + n_sym > len(buf):
-        raise CorruptArchiveError(f"{_WHAT}: symbol stream runs past the end")
-    alphabet = 2 * ORDER_CLASSES if mode == ORDER_MODE_PREV2 else ORDER_CLASSES
-    sym = decode_symbols(buf[pos : pos + n_sym], n_real, alphabet, order).astype(np.int64)
-    if mode == ORDER_MODE_PREV2:
-        choice = (sym & 1).astype(np.uint8)
-        cls = sym >> 1
+    if len(buf) < 4 or buf[0] != ORDER_VERSION or buf[1] >= N_ORDER_MODES:
+        raise CorruptArchiveError(f"{_WHAT}: bad version or mode")
+    if buf[1] == ORDER_MODE_RECENT:
+        ids = _decode_recent(buf, n_real)
     else:
-        choice = np.zeros(n_real, dtype=np.uint8)
-        cls = sym
-    wide_cls = cls >= 2
-    e = np.where(wide_cls, (cls - 2) >> 1, 0)
-    wide = wide_cls & (e >= 1)
-    mant = decode_ints(buf[pos + n_sym :], e[wide].astype(np.int32), ORDER_MAX_EXP + 1)
-    half = np.int64(1) << np.maximum(e[wide] - 1, 0)
-    if mant.size and (np.any(mant < -half) or np.any(mant >= half)):
-        raise CorruptArchiveError(f"{_WHAT}: mantissa out of range")
-    m = (np.int64(1) << e) - 1
-    m[wide] += mant + half
-    delta = np.where(cls == 0, 1, 0)
-    delta = np.where(wide_cls & (cls % 2 == 0), m + 2, delta)
-    delta = np.where(wide_cls & (cls % 2 == 1), -m - 1, delta)
-    ids = np.empty(n_real, dtype=np.int64)
-    K._order_undelta(int(mode), delta, choice, ids)
+        ids = _decode_mode(buf, n_real)
     if n_real and (ids.min() < 0 or ids.max() >= n_original):
         raise CorruptArchiveError(f"{_WHAT}: vertex id out of [0, {n_original})")
     if complete and np.bincount(ids, minlength=n_original).min(initial=1) < 1:
@@ -192,3 +213,55 @@ def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.
     out = np.full(is_dummy.size, -1, dtype=np.int64)
     out[~is_dummy] = ids
     return out
+
+
+def _decode_mode(buf: bytes, n: int) -> np.ndarray:
+    """The ``n`` ids of a mode PREV, PREV2 or ABS stream."""
+    mode, order = buf[1], buf[2]
+    if order > 2:
+        raise CorruptArchiveError(f"{_WHAT}: bad symbol order {order}")
+    n_sym, pos = get_varint(buf, 3, _WHAT)
+    if pos + n_sym > len(buf):
+        raise CorruptArchiveError(f"{_WHAT}: symbol stream runs past the end")
+    alphabet = 2 * ORDER_CLASSES if mode == ORDER_MODE_PREV2 else ORDER_CLASSES
+    sym = decode_symbols(buf[pos : pos + n_sym], n, alphabet, order).astype(np.int64)
+    if mode == ORDER_MODE_PREV2:
+        choice = (sym & 1).astype(np.uint8)
+        cls = sym >> 1
+    else:
+        choice = np.zeros(n, dtype=np.uint8)
+        cls = sym
+    delta = _deltas(cls, buf[pos + n_sym :])
+    ids = np.empty(n, dtype=np.int64)
+    K._order_undelta(int(mode), delta, choice, ids)
+    return ids
+
+
+def _sub_stream(buf: bytes, pos: int, what: str) -> tuple[int, bytes, int]:
+    """(context order, bytes, next position) of an order byte + varint length + stream."""
+    if pos >= len(buf) or buf[pos] > 2:
+        raise CorruptArchiveError(f"{_WHAT}: {what}: missing or bad symbol order")
+    size, start = get_varint(buf, pos + 1, _WHAT)
+    if start + size > len(buf):
+        raise CorruptArchiveError(f"{_WHAT}: {what} runs past the end")
+    return buf[pos], buf[start : start + size], start + size
+
+
+def _decode_recent(buf: bytes, n: int) -> np.ndarray:
+    """The ``n`` ids of a mode RECENT stream."""
+    if len(buf) < 6:
+        raise CorruptArchiveError(f"{_WHAT}: truncated header")
+    n_slots, near_bits = buf[2], buf[3]
+    if not ORDER_MIN_SLOTS <= n_slots <= ORDER_MAX_SLOTS or near_bits > ORDER_MAX_EXP + 1:
+        raise CorruptArchiveError(f"{_WHAT}: bad slot count {n_slots} or threshold {near_bits}")
+    order, data, pos = _sub_stream(buf, 4, "slot stream")
+    slot = decode_symbols(data, n, n_slots, order)
+    cls = np.empty(n, dtype=np.int64)
+    for j in range(n_slots):
+        at = slot == j
+        order, data, pos = _sub_stream(buf, pos, f"class stream of slot {j}")
+        cls[at] = decode_symbols(data, int(at.sum()), ORDER_CLASSES, order)
+    delta = _deltas(cls, buf[pos:])
+    ids = np.empty(n, dtype=np.int64)
+    K._order_unrecent(slot, delta, n_slots, near_bits, ids)
+    return ids

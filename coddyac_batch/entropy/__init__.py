@@ -8,7 +8,8 @@ encode_residual_matrix / decode_residual_matrix
     (M, N) matrix of quantised PCA-coefficient residuals, contexts from coefficient index and the
     magnitude of the previous coefficient of the same vertex.
 encode_symbols / decode_symbols
-    Byte-valued symbol strings (EdgeBreaker CLERS) with an order-0/1/2 adaptive model.
+    Byte-valued symbol strings (EdgeBreaker CLERS) with an order-0/1/2 adaptive model;
+    encode_symbols_shortest keeps the order that codes shortest.
 
 Byte format: ``docs/format/entropy.md`` (format version 1).
 """
@@ -20,6 +21,7 @@ from .coder import (
     encode_ints,
     encode_residual_matrix,
     encode_symbols,
+    encode_symbols_shortest,
 )
 
 __all__ = [
@@ -28,5 +30,6 @@ __all__ = [
     "encode_residual_matrix",
     "decode_residual_matrix",
     "encode_symbols",
+    "encode_symbols_shortest",
     "decode_symbols",
 ]

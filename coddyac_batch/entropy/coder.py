@@ -29,6 +29,7 @@ __all__ = [
     "encode_residual_matrix",
     "decode_residual_matrix",
     "encode_symbols",
+    "encode_symbols_shortest",
     "decode_symbols",
 ]
 
@@ -336,6 +337,17 @@ def encode_symbols(symbols, alphabet_size: int, order: int) -> bytes:
         return K._encode_symbols(s, alphabet_size, order, *_sym_models(alphabet_size, order), out)
 
     return _run_encoder(call, _encode_capacity(s.size))
+
+
+def encode_symbols_shortest(symbols, alphabet_size: int, orders=(0, 1, 2)) -> tuple[bytes, int]:
+    """:func:`encode_symbols` with each context order of ``orders``: the shortest stream, and
+    its order (ties: the first)."""
+    best = None
+    for order in orders:
+        data = encode_symbols(symbols, alphabet_size, order)
+        if best is None or len(data) < len(best[0]):
+            best = (data, order)
+    return best
 
 
 def decode_symbols(data, n: int, alphabet_size: int, order: int) -> np.ndarray:

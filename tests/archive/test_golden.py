@@ -45,11 +45,24 @@ def _messy_mesh():
     return vertices.astype(np.float32), np.asarray(faces, dtype=np.int64)
 
 
+def _subdivided_mesh():
+    """A torus subdivided twice, numbered as subdivision numbers it (old vertices, then each
+    level's edge points): its vertex-order streams use mode RECENT (format version 4)."""
+    from coddyac_batch.testing import strategies as s
+    faces, n = s.subdivide(*s.grid_torus(6, 4), times=2)
+    rng = np.random.default_rng(2027)
+    t = np.linspace(0, 1, 5)[:, None, None]
+    rest = rng.normal(size=(1, n, 3))
+    vertices = rest + np.cos(2 * t + rest) * 0.3
+    return vertices.astype(np.float32), np.asarray(faces, dtype=np.int64)
+
+
 CASES = {
     "messy-default": (_messy_mesh, Settings(target_kg=1.0)),
     "messy-paper": (_messy_mesh, Settings(profile="paper", basis_size=6, step=0.01)),
     # Patches of 40 vertices: several patches, ghosts on every border.
     "messy-patches": (_messy_mesh, Settings(target_kg=1.0, patch_vertices=40)),
+    "subdivided": (_subdivided_mesh, Settings(target_kg=1.0)),
 }
 
 
@@ -86,3 +99,19 @@ def test_golden_archive_decodes_as_recorded(path):
     # Integers decode exactly; the final float64 products may differ in the last bits between BLAS builds.
     scale = float(np.abs(expected_vertices).max())
     assert np.allclose(vertices, expected_vertices, rtol=0, atol=1e-6 * scale)
+
+
+def test_current_fixtures_use_the_vertex_order_modes_real_meshes_get():
+    """The current version's fixtures hold the vertex-order modes PREV, ABS and RECENT (RECENT is
+    new in version 4); PREV2, which real meshes rarely get, is pinned by a golden stream in
+    tests/connectivity/test_golden.py."""
+    from coddyac_batch.archive.blob import unpack_blob
+    from coddyac_batch.connectivity._constants import ORDER_MODE_ABS, ORDER_MODE_PREV, ORDER_MODE_RECENT
+
+    modes = set()
+    for path in FIXTURES.glob("*.zarr"):
+        contents = read_archive(path)
+        for p in range(contents.header["patches"]):
+            _, streams = unpack_blob(contents.patches[p], f"{path}: patch {p}")
+            modes.add(streams["order"][1])
+    assert modes >= {ORDER_MODE_PREV, ORDER_MODE_ABS, ORDER_MODE_RECENT}

@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from coddyac_batch.archive import ArchiveContents, read_archive, stored_bits, write_archive
+from coddyac_batch.archive import FORMAT_VERSION, ArchiveContents, read_archive, stored_bits, write_archive
 from coddyac_batch.errors import (CorruptArchiveError, FormatError, IncompleteArchiveError,
                                   OutputExistsError, UnsupportedVersionError)
 
@@ -28,7 +28,7 @@ def test_round_trip_and_sizes(tmp_path):
     assert back.streams == _contents().streams
     assert back.patches[0] == _contents().patches[0]
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == 3
+    assert back.header["format_version"] == FORMAT_VERSION == 4
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total
@@ -40,7 +40,7 @@ def test_round_trip_and_sizes(tmp_path):
     g = zarr.open_group(str(path), mode="r")
     assert set(g.array_keys()) == {"streams", "basis", "mean", "patches"}
     assert g["patches"][0, :len(_contents().patches[0])].tobytes() == _contents().patches[0]
-    assert g.attrs["coddyac"]["format_version"] == 3
+    assert g.attrs["coddyac"]["format_version"] == FORMAT_VERSION
 
 
 def test_existing_output_is_refused_and_no_temp_is_left(tmp_path):

@@ -1,4 +1,4 @@
-"""Golden streams of format version 1 (docs/format/connectivity.md).
+"""Golden streams of format version 1 (docs/format/connectivity.md), and of the vertex-order mode added by archive format version 4.
 
 These bytes are the format: if a change to the code alters them, the change breaks every
 archive already written.  Only a new format version may add new golden streams; these stay.
@@ -52,3 +52,28 @@ def test_golden(case):
     assert enc.stream.hex() == stream_hex
     assert encode_vertex_order(enc.decoded_to_original, n).hex() == order_hex
     decode_connectivity(bytes.fromhex(stream_hex))
+
+
+# Three interleaved id ranges (how a traversal meets a subdivided mesh's vertices).
+INTERLEAVED = [0, 20, 1, 21, 40, 2, 22, 41, 3, 42, 23, 4, 43, 5, 24, 44, 6, 25, 7, 45]
+
+GOLDEN_ORDER_MODES = [
+    # (mode, slots, threshold bits, stream): each mode's stream of INTERLEAVED, forced.
+    (1, None, None, "0101000d0059a20ca6c1a01410473b7eed9482d70a"),  # PREV2 (format version 1)
+    (3, 3, 4, "0103030402054c98c17454000300f77a0003000000000300000094626f"),  # RECENT (version 4)
+]
+
+
+@pytest.mark.parametrize("case", GOLDEN_ORDER_MODES, ids=["prev2", "recent"])
+def test_golden_order_modes(case):
+    from types import SimpleNamespace
+
+    from coddyac_batch.connectivity import decode_vertex_order
+    from coddyac_batch.connectivity.vertex_order import _encode_mode, _encode_recent
+
+    mode, slots, near_bits, stream_hex = case
+    ids = np.array(INTERLEAVED, np.int64)
+    data = _encode_recent(ids, slots, near_bits) if slots else _encode_mode(ids, mode)
+    assert data.hex() == stream_hex
+    decoded = SimpleNamespace(is_dummy=np.zeros(ids.size, bool))
+    np.testing.assert_array_equal(decode_vertex_order(bytes.fromhex(stream_hex), decoded, 46, complete=False), ids)

@@ -14,6 +14,7 @@ from coddyac_batch.connectivity import (
     encode_vertex_order,
 )
 from coddyac_batch.connectivity._constants import CONN_MAGIC, MAX_ITEMS_PER_BYTE
+from coddyac_batch.connectivity.vertex_order import _encode_recent
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.testing import strategies as ms
 
@@ -118,10 +119,16 @@ def test_padding_keeps_regular_meshes_decodable():
         decode_connectivity(enc.stream[:-1] + b"\x01")
 
 
-def test_vertex_order_malformed(messy):
+def _recent_stream(d2o, n):
+    ids = np.asarray(d2o)
+    return _encode_recent(ids[ids >= 0], 3, 10)
+
+
+@pytest.mark.parametrize("encode", [encode_vertex_order, _recent_stream], ids=["shortest", "recent"])
+def test_vertex_order_malformed(messy, encode):
     _, n, enc = messy
     dec = enc.decoded
-    data = encode_vertex_order(enc.decoded_to_original, n)
+    data = encode(enc.decoded_to_original, n)
     for k in range(len(data)):
         with pytest.raises(CorruptArchiveError):
             decode_vertex_order(data[:k], dec, n)
@@ -147,12 +154,13 @@ def test_vertex_order_malformed(messy):
         assert set(out[out >= 0].tolist()) == set(range(n))
 
 
-@given(st.binary(max_size=120))
-def test_vertex_order_garbage(data):
+@given(st.binary(max_size=120), st.sampled_from([b"", b"\x01\x03", b"\x01\x03\x03\x0a"]))
+def test_vertex_order_garbage(data, prefix):
+    # The prefixes reach mode RECENT's header and sub-streams.
     f, n = ms.octahedron()
     enc = encode_connectivity(f, n)
     try:
-        decode_vertex_order(data, enc.decoded, n)
+        decode_vertex_order(prefix + data, enc.decoded, n)
     except CorruptArchiveError:
         pass
 

@@ -14,8 +14,16 @@ from coddyac_batch.connectivity._constants import (
     ORDER_MODE_ABS,
     ORDER_MODE_PREV,
     ORDER_MODE_PREV2,
+    ORDER_MODE_RECENT,
+    ORDER_RECENT_NEAR_BITS,
+    ORDER_RECENT_SLOTS,
 )
-from coddyac_batch.connectivity.vertex_order import _classify, _differences
+from coddyac_batch.connectivity.vertex_order import (
+    _classify,
+    _differences,
+    _encode_mode,
+    _encode_recent,
+)
 
 
 def _d2o(ids, dummy_at):
@@ -56,20 +64,67 @@ def test_round_trip(case):
     np.testing.assert_array_equal(decode_vertex_order(data, decoded, n), d2o)
 
 
-@pytest.mark.parametrize("mode", [ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS])
-def test_each_mode_is_chosen_where_it_is_best(mode):
+def _interleaved_ranges(n, n_ranges, seed):
+    """Ids of ``n_ranges`` ranges visited in turn at random, each in increasing order with small
+    gaps: how a traversal meets the vertices of a subdivided mesh (old vertices, then each
+    level's edge points)."""
+    rng = np.random.default_rng(seed)
+    which = rng.integers(0, n_ranges, n)
+    ids = np.empty(n, np.int64)
+    for r in range(n_ranges):
+        at = which == r
+        ids[at] = r * n + np.cumsum(rng.integers(1, 3, at.sum()))
+    return ids, n_ranges * n + 2 * n
+
+
+def _forced_streams(ids):
+    """Every stream the encoder considers, by (mode, slots, threshold)."""
+    out = {(m, 0, 0): _encode_mode(ids, m) for m in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)}
+    out.update({(ORDER_MODE_RECENT, m, t): _encode_recent(ids, m, t)
+                for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS})
+    return out
+
+
+@pytest.mark.parametrize("kind", ["identity", "rows", "shuffled", "ranges"])
+def test_every_stream_decodes_and_the_shortest_is_kept(kind):
     rng = np.random.default_rng(3)
     n = 4000
-    if mode == ORDER_MODE_PREV:
-        ids = np.arange(n)
-    elif mode == ORDER_MODE_PREV2:
-        ids = np.stack([np.arange(n // 2), n // 2 + np.arange(n // 2)], 1).ravel()
+    if kind == "identity":
+        ids, n_original = np.arange(n), n
+    elif kind == "rows":
+        ids, n_original = np.stack([np.arange(n // 2), n // 2 + np.arange(n // 2)], 1).ravel(), n
+    elif kind == "shuffled":
+        ids, n_original = rng.permutation(n), n
     else:
-        ids = rng.permutation(n)
-    data = encode_vertex_order(ids, n)
+        ids, n_original = _interleaved_ranges(n, 3, 5)
+    decoded = SimpleNamespace(is_dummy=np.zeros(n, bool))
+    streams = _forced_streams(ids)
+    for data in streams.values():
+        np.testing.assert_array_equal(decode_vertex_order(data, decoded, n_original, complete=False), ids)
+    kept = encode_vertex_order(ids, n_original)
+    assert len(kept) == min(len(d) for d in streams.values())
+    assert kept in streams.values()
+
+
+@pytest.mark.parametrize("mode, ids", [
+    (ORDER_MODE_PREV, np.arange(4000)),
+    (ORDER_MODE_PREV2, np.stack([np.arange(50), 50 + np.arange(50)], 1).ravel()),
+    (ORDER_MODE_ABS, np.random.default_rng(3).permutation(4000)),
+    (ORDER_MODE_RECENT, _interleaved_ranges(4000, 3, 5)[0]),
+])
+def test_each_mode_is_chosen_where_it_is_best(mode, ids):
+    data = encode_vertex_order(ids, int(ids.max()) + 1)
     assert data[1] == mode
-    np.testing.assert_array_equal(
-        decode_vertex_order(data, SimpleNamespace(is_dummy=np.zeros(n, bool)), n), ids)
+
+
+def test_recent_mode_codes_interleaved_ranges_far_below_prev2():
+    ids, n_original = _interleaved_ranges(20000, 4, 7)
+    recent = min(len(_encode_recent(ids, m, t)) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS)
+    prev2 = len(_encode_mode(ids, ORDER_MODE_PREV2))
+    # Entropy of this source: 2 bits for the range (uniform of 4), 1 bit for the step (1 or 2);
+    # PREV2 pays for a jump across ranges at most steps (measured: 3.05 against 10.5 bits).
+    assert 8 * recent / ids.size < 3.3
+    assert recent < 0.5 * prev2
 
 
 def test_costs():

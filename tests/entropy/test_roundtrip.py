@@ -14,6 +14,7 @@ from coddyac_batch.entropy import (
     encode_ints,
     encode_residual_matrix,
     encode_symbols,
+    encode_symbols_shortest,
 )
 
 from _entropy_strategies import MAX_ABS, ints_with_contexts, residual_matrices, symbol_strings
@@ -43,6 +44,16 @@ def test_symbols_roundtrip(case):
     out = decode_symbols(data, symbols.size, alphabet, order)
     assert out.dtype == np.uint8 and out.shape == symbols.shape
     np.testing.assert_array_equal(out, symbols)
+
+
+@given(symbol_strings())
+def test_shortest_symbols_keeps_the_shortest_order(case):
+    symbols, alphabet, _ = case
+    data, order = encode_symbols_shortest(symbols, alphabet)
+    sizes = [len(encode_symbols(symbols, alphabet, k)) for k in (0, 1, 2)]
+    assert len(data) == min(sizes) and order == sizes.index(min(sizes))
+    np.testing.assert_array_equal(decode_symbols(data, symbols.size, alphabet, order), symbols)
+    assert encode_symbols_shortest(symbols, alphabet, (2,)) == (encode_symbols(symbols, alphabet, 2), 2)
 
 
 @pytest.mark.parametrize("shape", [(0, 0), (0, 5), (5, 0)])
