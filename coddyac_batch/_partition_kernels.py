@@ -265,18 +265,10 @@ def bisect(indptr, indices, n_patches, cell, perm, stamp, dist_a, dist_b, queue,
 
 # ----------------------------------------------------------------------------- assignment
 @njit(cache=True)
-def face_majority(faces, cell, face_patch):
-    """Each face's patch: the cell of most of its corners; three different: the lowest."""
+def face_lowest_cell(faces, cell, face_patch):
+    """Each face's patch: the lowest cell among its corners."""
     for f in range(faces.shape[0]):
-        a = cell[faces[f, 0]]
-        b = cell[faces[f, 1]]
-        c = cell[faces[f, 2]]
-        if a == b or a == c:
-            face_patch[f] = a
-        elif b == c:
-            face_patch[f] = b
-        else:
-            face_patch[f] = min(a, b, c)
+        face_patch[f] = min(cell[faces[f, 0]], cell[faces[f, 1]], cell[faces[f, 2]])
 
 
 @njit(cache=True)

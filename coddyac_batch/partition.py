@@ -24,14 +24,18 @@ The positions are not used: the partition depends on the faces and the vertex co
 is fully deterministic. It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph,
 in time and memory linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
 
-The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the cell of
-most of its corners (three different: the lowest). Each vertex is then *owned* by the patch coding
+The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the lowest
+cell among its corners: the triangles straddling the border of two cells all go to one side, so a
+patch border follows edges. (Giving each straddling triangle to the cell of two of its corners
+sends them alternately to either side: a zig-zag border, a third of whose vertices have a single
+triangle in the patch, and EdgeBreaker fronts that copy the zig-zag inward. On Loop-subdivided
+meshes the lowest cell halves the split symbols and cuts the ghosts by a third.) Each vertex is then *owned* by the patch coding
 most of its triangles (ties: its cell if it is among them, else the lowest patch), so a vertex is
 always owned by a patch that has a triangle at it and ghosts only occur on patch borders; a vertex
 without triangles is owned by its cell. A patch's *ghost* vertices are the corners of its
 triangles owned by other patches: they take part in its connectivity but their coefficients are
 coded (once) by their owner, so a patch never needs another patch to decode. Ownership can leave
-a patch owning slightly more than ``chunk_vertices`` vertices (a few along its border).
+a patch owning more than ``chunk_vertices`` vertices (at most a row along its border).
 """
 
 from __future__ import annotations
@@ -123,11 +127,11 @@ def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG
 
 
 def _assign(cell: np.ndarray, faces: np.ndarray, n_patches: int) -> Partition:
-    """Faces to the majority cell of their corners, vertices to the patch of most of their faces."""
+    """Faces to the lowest cell of their corners, vertices to the patch of most of their faces."""
     n = len(cell)
     cell = np.ascontiguousarray(cell, dtype=np.int32)
     face_patch = np.empty(len(faces), dtype=np.int64)
-    _k.face_majority(faces, cell, face_patch)
+    _k.face_lowest_cell(faces, cell, face_patch)
     start = np.empty(n + 1, dtype=np.int64)
     _k.incidence_count(faces, n, start)
     np.cumsum(start, out=start)

@@ -96,8 +96,7 @@ def assign_reference(cell: np.ndarray, faces: np.ndarray, n_patches: int):
     """Face patches and owners by the rules of the partition docstring."""
     face_patch = []
     for f in faces.tolist():
-        a, b, c = (int(cell[v]) for v in f)
-        face_patch.append(a if a in (b, c) else b if b == c else min(a, b, c))
+        face_patch.append(min(int(cell[v]) for v in f))
     counts = [{} for _ in range(len(cell))]
     for f, p in zip(faces.tolist(), face_patch):
         for v in set(f):
@@ -218,14 +217,11 @@ def test_partition_invariants(mesh, chunk):
     at = {(int(v), int(p)) for f, p in zip(faces, part.face_patch) for v in f}
     for v in np.unique(faces):
         assert (int(v), int(part.owner[v])) in at
-    # Each face is coded in the cell of two of its corners, or of the lowest of three.
+    # Each face is coded in the lowest cell of its corners.
     cell = _bisect(faces, n, n_patches) if n_patches > 1 else np.zeros(n, np.int32)
     sizes = np.bincount(cell, minlength=n_patches)
     assert sizes.max(initial=0) <= chunk and (n == 0 or sizes.min() >= 1)
-    corners = cell[faces]
-    majority = (corners == part.face_patch[:, None]).sum(axis=1)
-    three_ways = (corners[:, 0] != corners[:, 1]) & (corners[:, 1] != corners[:, 2]) & (corners[:, 0] != corners[:, 2])
-    assert np.all((majority >= 2) | (three_ways & (part.face_patch == corners.min(axis=1))))
+    assert np.array_equal(part.face_patch, cell[faces].min(axis=1) if len(faces) else part.face_patch)
     # Unreferenced vertices stay in their cell.
     free = np.setdiff1d(np.arange(n), faces.ravel())
     assert np.array_equal(part.owner[free], cell[free])
@@ -310,7 +306,9 @@ def test_grid_halves_are_connected_with_a_short_border(nx, ny, shuffle):
     a = graph(faces, n)
     for p in range(2):
         assert n_components(a, part.owned(p)) == 1
-    assert abs(len(part.owned(0)) - len(part.owned(1))) <= 2
+    # The cells are equal halves; ownership moves at most one border row (the triangles
+    # straddling the border all go to the lower patch, and may hold most of a row's triangles).
+    assert abs(len(part.owned(0)) - len(part.owned(1))) <= np.sqrt(n)
     assert 0.5 * np.sqrt(n) <= part.ghost_count(faces) <= 2 * np.sqrt(n)
 
 
