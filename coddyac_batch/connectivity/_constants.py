@@ -17,7 +17,7 @@ CONN_FIELDS = (
     "n_components",  # components of the closed manifold that is traversed
     "n_symbols",  # CLERS symbols (one per traversed triangle that is not a component's first)
     "n_isolated",  # decoded vertices after the traversal vertices
-    "clers_order",  # context order (0, 1 or 2) of the CLERS symbol stream
+    "clers_order",  # context order (0 to CLERS_MAX_ORDER) of the CLERS symbol stream
     "clers_bytes",  # byte lengths of the sub-streams, in stream order
     "ints_bytes",
     "flips_bytes",
@@ -28,6 +28,14 @@ CONN_FIELDS = (
 #: stream length.  It bounds every allocation of the decoder by the length of its input; the
 #: encoder appends zero padding in the (synthetic, perfectly regular) cases that compress better.
 MAX_ITEMS_PER_BYTE = 64
+
+#: Highest context order of the CLERS stream (orders 3-6 appear from archive format version 4:
+#: a patch's traversal front follows its border, and the previous 5 symbols capture the repeats
+#: its corners leave in the string: -19% on the patches of Loop-subdivided meshes).
+CLERS_MAX_ORDER = 6
+#: Orders tried on strings of CLERS_LONG symbols or more (the low orders never win there).
+CLERS_LONG = 200_000
+CLERS_LONG_ORDERS = (2, 3, 4, 5, 6)
 
 # --- CLERS alphabet (order of the symbols in the adaptive model) --------------------------------
 OP_C = 0  # tip is a new vertex

@@ -17,6 +17,9 @@ from ..errors import CorruptArchiveError, InputError
 from ..varint import get_varint, put_varint
 from . import _kernels as K
 from ._constants import (
+    CLERS_LONG,
+    CLERS_LONG_ORDERS,
+    CLERS_MAX_ORDER,
     CONN_FIELDS,
     CONN_MAGIC,
     CONN_VERSION,
@@ -174,8 +177,9 @@ def _extra_values(extra: np.ndarray):
 
 
 def _best_symbols(symbols: np.ndarray, alphabet: int) -> tuple[bytes, int]:
-    """Shortest coding over context orders 0-2 (order 2 alone on long strings, where it wins)."""
-    return encode_symbols_shortest(symbols, alphabet, (0, 1, 2) if symbols.size < 200_000 else (2,))
+    """Shortest coding over the context orders (not the lowest ones on long strings)."""
+    orders = range(CLERS_MAX_ORDER + 1) if symbols.size < CLERS_LONG else CLERS_LONG_ORDERS
+    return encode_symbols_shortest(symbols, alphabet, orders)
 
 
 # ----------------------------------------------------------------------------- encoder
@@ -392,7 +396,7 @@ def decode_connectivity(stream) -> DecodedConnectivity:
     n_comp = v["n_components"]
     n_extra = v["n_extra"]
     n_iso = v["n_isolated"]
-    if n_comp > n_ops or v["clers_order"] > 2 or n_extra > v["n_faces"]:
+    if n_comp > n_ops or v["clers_order"] > CLERS_MAX_ORDER or n_extra > v["n_faces"]:
         raise CorruptArchiveError(f"{what}: inconsistent header counts")
     parts = []
     for s in sizes:

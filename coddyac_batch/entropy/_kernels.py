@@ -382,24 +382,18 @@ def _decode_ints(data, contexts, n_cols, freq, tot, out):
 def _encode_symbols(symbols, alphabet, order, freq, tot, out):
     """Encode uint8 ``symbols``; model row of context x at base ``x * alphabet``.
 
-    Context: 0 (order 0), p1 (order 1), p2 * alphabet + p1 (order 2), where p1, p2 are the previous
-    two symbols (0 before the start).
+    Context: the previous ``order`` symbols as base-``alphabet`` digits, the last one lowest
+    (order 2: ``p2 * alphabet + p1``; symbols before the start count as 0).
     """
     low = 0
     rng = RC_INIT_RANGE
     cache = 0
     csize = 1
     pos = 0
-    p1 = 0
-    p2 = 0
+    n_ctx = np.int64(alphabet) ** order
+    c = 0
     for i in range(symbols.size):
         s = np.int64(symbols[i])
-        if order == 0:
-            c = 0
-        elif order == 1:
-            c = p1
-        else:
-            c = p2 * alphabet + p1
         base = c * alphabet
         cum = 0
         for j in range(base, base + s):
@@ -417,8 +411,7 @@ def _encode_symbols(symbols, alphabet, order, freq, tot, out):
         if t > MODEL_LIMIT:
             t = _halve(freq, base, alphabet)
         tot[c] = t
-        p2 = p1
-        p1 = s
+        c = (c * alphabet + s) % n_ctx
     return _enc_finish(low, cache, csize, pos, out)
 
 
@@ -430,15 +423,9 @@ def _decode_symbols(data, alphabet, order, freq, tot, out):
     code = _dec_init(data)
     rng = RC_INIT_RANGE
     pos = 4
-    p1 = 0
-    p2 = 0
+    n_ctx = np.int64(alphabet) ** order
+    c = 0
     for i in range(out.size):
-        if order == 0:
-            c = 0
-        elif order == 1:
-            c = p1
-        else:
-            c = p2 * alphabet + p1
         base = c * alphabet
         t = tot[c]
         r = _udiv(rng, t)
@@ -468,8 +455,7 @@ def _decode_symbols(data, alphabet, order, freq, tot, out):
             return ST_TRUNCATED, i
         s = j - base
         out[i] = s
-        p2 = p1
-        p1 = s
+        c = (c * alphabet + s) % n_ctx
     if pos != limit or code > _FLUSH_ADD:
         return ST_BAD_END, out.size
     return ST_OK, out.size

@@ -300,8 +300,9 @@ def decode_residual_matrix(data: bytes, M: int, N: int):
 
 
 # ----------------------------------------------------------------------------- symbol strings
-def symbol_context(p1: int, p2: int, alphabet_size: int, order: int) -> int:
-    return (0, p1, p2 * alphabet_size + p1)[order]
+def symbol_context(history, alphabet_size: int, order: int) -> int:
+    """``history``: the previous symbols, the last one first (0 before the start)."""
+    return sum(history[j] * alphabet_size ** j for j in range(order))
 
 
 def encode_symbols(symbols, alphabet_size: int, order: int) -> bytes:
@@ -310,23 +311,25 @@ def encode_symbols(symbols, alphabet_size: int, order: int) -> bytes:
         return b""
     models = {}
     enc = RangeEncoder()
-    p1 = p2 = 0
+    history = [0] * order
     for s in symbols:
-        c = symbol_context(p1, p2, alphabet_size, order)
+        c = symbol_context(history, alphabet_size, order)
         model = models.setdefault(c, FrequencyModel(alphabet_size))
         enc.encode_symbol(model, s)
-        p1, p2 = s, p1
+        history = [s] + history[:-1] if order else history
     return enc.finish()
 
 
 def decode_symbols(data: bytes, n: int, alphabet_size: int, order: int):
     models = {}
-    hist = [0, 0]  # p1, p2
+    history = [0] * order  # the last symbol first
 
     def one(dec, i, vals):
-        c = symbol_context(hist[0], hist[1], alphabet_size, order)
+        c = symbol_context(history, alphabet_size, order)
         s = dec.decode_symbol(models.setdefault(c, FrequencyModel(alphabet_size)))
-        hist[0], hist[1] = s, hist[0]
+        if order:
+            history.insert(0, s)
+            history.pop()
         return s
 
     st, idx, vals = _decode_loop(data, n, one)

@@ -20,6 +20,7 @@ from ._constants import (
     MODEL_INIT,
     RES_CONTEXTS,
     SYM_MAX_ALPHABET,
+    SYM_MAX_MODEL,
     SYM_MAX_ORDER,
 )
 
@@ -297,6 +298,9 @@ def decode_residual_matrix(data, M: int, N: int) -> np.ndarray:
 def _check_sym_params(alphabet_size, order) -> tuple[int, int]:
     alphabet_size = _int_arg(alphabet_size, "alphabet_size", 1, SYM_MAX_ALPHABET)
     order = _int_arg(order, "order", 0, SYM_MAX_ORDER)
+    if alphabet_size ** (order + 1) > SYM_MAX_MODEL:
+        raise ValueError(f"order {order} with {alphabet_size} symbols needs {alphabet_size ** (order + 1)} model "
+                         f"entries, more than {SYM_MAX_MODEL}")
     return alphabet_size, order
 
 
@@ -310,8 +314,9 @@ def encode_symbols(symbols, alphabet_size: int, order: int) -> bytes:
     alphabet_size : int
         ``1 <= alphabet_size <= 256``.
     order : int
-        0, 1 or 2: the context is the previous ``order`` symbols (taken as 0 before the start).
-        Order 2 with a 256-symbol alphabet needs 64 MiB of models.
+        0 to 6: the context is the previous ``order`` symbols (taken as 0 before the start).
+        The models hold ``alphabet_size ** (order + 1)`` counts, at most 2**24 (64 MiB: order 2
+        of 256 symbols, order 6 of 8).
 
     Returns
     -------

@@ -18,6 +18,8 @@ from coddyac_batch.connectivity.vertex_order import _encode_recent
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.testing import strategies as ms
 
+from _conn_helpers import assert_same_decoded
+
 
 def _messy_mesh():
     """Every feature at once: handles, boundaries, fins, flips, extras, isolated, shuffled."""
@@ -186,3 +188,25 @@ def test_well_coded_but_inconsistent_symbols(data):
                   pad_bytes=0)
     stream = _header(values) + clers + side
     _decode_or_corrupt(stream)
+
+
+@pytest.mark.parametrize("order", [3, 6, 7])
+def test_clers_context_orders(order):
+    """Orders up to CLERS_MAX_ORDER (version 4) decode; a higher one is rejected before decoding."""
+    from coddyac_batch.connectivity._constants import CLERS_MAX_ORDER, N_OPS
+    from coddyac_batch.connectivity.codec import _header, _parse_header
+    from coddyac_batch.entropy import encode_symbols
+
+    f, n = ms.grid_torus(12, 9)
+    enc = encode_connectivity(f, n)
+    values, pos = _parse_header(enc.stream)
+    body = enc.stream[pos:]
+    clers = encode_symbols(enc.symbols, N_OPS, min(order, CLERS_MAX_ORDER))
+    rest = body[values["clers_bytes"]:]
+    stream = _header(dict(values, clers_order=order, clers_bytes=len(clers),
+                          pad_bytes=0)) + clers + rest[:len(rest) - values["pad_bytes"]]
+    if order > CLERS_MAX_ORDER:
+        with pytest.raises(CorruptArchiveError, match="inconsistent header"):
+            decode_connectivity(stream)
+    else:
+        assert_same_decoded(enc.decoded, decode_connectivity(stream))

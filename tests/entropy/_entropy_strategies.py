@@ -43,8 +43,8 @@ def residual_matrices(draw, max_rows=8, max_cols=24):
 @st.composite
 def symbol_strings(draw, max_size=80):
     alphabet = draw(st.one_of(st.integers(1, 6), st.integers(1, 256)))
-    order = draw(st.integers(0, 2))
-    if alphabet == 256 and order == 2:
-        order = 1  # 64 MiB of models per call would make the example slow, not more interesting
+    # Small alphabets take orders up to 6 (as EdgeBreaker ops do); 256 symbols at order 2 would
+    # allocate 64 MiB of models per call: slow, not more interesting.
+    order = draw(st.integers(0, 6 if alphabet <= 6 else 1 if alphabet == 256 else 2))
     symbols = draw(st.lists(st.integers(0, alphabet - 1), min_size=0, max_size=max_size))
     return np.array(symbols, dtype=np.uint8), alphabet, order

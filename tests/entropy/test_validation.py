@@ -81,7 +81,8 @@ def test_decode_residual_matrix_rejects(m, n):
         (np.zeros(2, np.float64), 5, 0, "float64"),
         (np.zeros(2, np.uint8), 0, 0, "alphabet_size"),
         (np.zeros(2, np.uint8), 257, 0, "alphabet_size"),
-        (np.zeros(2, np.uint8), 5, 3, "order"),
+        (np.zeros(2, np.uint8), 5, 7, "order"),
+        (np.zeros(2, np.uint8), 200, 3, "model entries"),
         (np.zeros(2, np.uint8), 5, -1, "order"),
     ],
 )
