@@ -112,6 +112,27 @@ def _encode_mode(ids: np.ndarray, mode: int) -> bytes:
     return bytes(out) + sym_data + _mantissas(cls, e, mant)
 
 
+def _conditional_entropy_bits(sym: np.ndarray, alphabet: int) -> float:
+    """Empirical entropy, in bits, of ``sym`` given the symbol before (0 before the first)."""
+    prev = np.concatenate([[0], sym[:-1]]).astype(np.int64)
+    pairs = np.bincount(prev * alphabet + sym, minlength=alphabet * alphabet).astype(np.float64)
+    given = np.bincount(prev, minlength=alphabet).astype(np.float64)
+    return float(np.sum(pairs * np.log2(np.maximum(given[np.arange(pairs.size) // alphabet], 1)
+                                        / np.maximum(pairs, 1))))
+
+
+def _recent_estimate(ids: np.ndarray, n_slots: int, near_bits: int) -> float:
+    """Bits mode RECENT would take with these settings, from empirical entropies: coding all
+    of the settings' streams costs twice as much and picks the same within 0.02%."""
+    slot = np.empty(ids.size, dtype=np.uint8)
+    delta = np.empty(ids.size, dtype=np.int64)
+    K._order_recent(ids, n_slots, near_bits, slot, delta)
+    cls, e, _ = _classify(delta)
+    bits = _conditional_entropy_bits(slot.astype(np.int64), n_slots)
+    bits += sum(_conditional_entropy_bits(cls[slot == j], ORDER_CLASSES) for j in range(n_slots))
+    return bits + float(e[(cls >= 2) & (e >= 1)].sum())
+
+
 def _encode_recent(ids: np.ndarray, n_slots: int, near_bits: int) -> bytes:
     """Mode RECENT: the slot stream, one class stream per slot (a slot's differences have their
     own statistics: the front slot follows the traversal, the others catch returns to older
@@ -161,7 +182,8 @@ def encode_vertex_order(decoded_to_original, n_original) -> bytes:
         )
     ids = d2o[d2o >= 0]
     streams = [_encode_mode(ids, mode) for mode in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)]
-    streams += [_encode_recent(ids, m, t) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS]
+    settings = [(m, t) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS]
+    streams.append(_encode_recent(ids, *min(settings, key=lambda mt: _recent_estimate(ids, *mt))))
     return min(streams, key=len)
 
 

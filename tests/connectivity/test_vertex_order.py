@@ -102,8 +102,11 @@ def test_every_stream_decodes_and_the_shortest_is_kept(kind):
     for data in streams.values():
         np.testing.assert_array_equal(decode_vertex_order(data, decoded, n_original, complete=False), ids)
     kept = encode_vertex_order(ids, n_original)
-    assert len(kept) == min(len(d) for d in streams.values())
     assert kept in streams.values()
+    # The shortest of modes 0-2, or mode RECENT with the settings the entropy estimate prefers
+    # (within 1% of the best settings).
+    assert len(kept) <= min(len(d) for k, d in streams.items() if k[0] != ORDER_MODE_RECENT)
+    assert len(kept) <= 1.01 * min(len(d) for d in streams.values())
 
 
 @pytest.mark.parametrize("mode, ids", [
