@@ -177,9 +177,10 @@ def _extra_values(extra: np.ndarray):
 
 
 def _best_symbols(symbols: np.ndarray, alphabet: int) -> tuple[bytes, int]:
-    """Shortest coding over the context orders (not the lowest ones on long strings)."""
+    """Shortest coding over the context orders (not the lowest ones on long strings, nor those
+    with more contexts than symbols, which cannot learn and whose models cost time to set up)."""
     orders = range(CLERS_MAX_ORDER + 1) if symbols.size < CLERS_LONG else CLERS_LONG_ORDERS
-    return encode_symbols_shortest(symbols, alphabet, orders)
+    return encode_symbols_shortest(symbols, alphabet, [o for o in orders if alphabet ** o <= symbols.size])
 
 
 # ----------------------------------------------------------------------------- encoder

@@ -390,8 +390,9 @@ def _encode_symbols(symbols, alphabet, order, freq, tot, out):
     cache = 0
     csize = 1
     pos = 0
-    n_ctx = np.int64(alphabet) ** order
+    top = np.int64(alphabet) ** max(order - 1, 0)
     c = 0
+    p1 = 0
     for i in range(symbols.size):
         s = np.int64(symbols[i])
         base = c * alphabet
@@ -411,7 +412,15 @@ def _encode_symbols(symbols, alphabet, order, freq, tot, out):
         if t > MODEL_LIMIT:
             t = _halve(freq, base, alphabet)
         tot[c] = t
-        c = (c * alphabet + s) % n_ctx
+        # Orders 1 and 2 (the common ones) from the last two symbols; above, the symbol
+        # ``order`` places back leaves the context.
+        if order == 1:
+            c = s
+        elif order == 2:
+            c = p1 * alphabet + s
+        elif order > 2:
+            c = (c - (np.int64(symbols[i - order]) * top if i >= order else 0)) * alphabet + s
+        p1 = s
     return _enc_finish(low, cache, csize, pos, out)
 
 
@@ -423,8 +432,9 @@ def _decode_symbols(data, alphabet, order, freq, tot, out):
     code = _dec_init(data)
     rng = RC_INIT_RANGE
     pos = 4
-    n_ctx = np.int64(alphabet) ** order
+    top = np.int64(alphabet) ** max(order - 1, 0)
     c = 0
+    p1 = 0
     for i in range(out.size):
         base = c * alphabet
         t = tot[c]
@@ -455,7 +465,13 @@ def _decode_symbols(data, alphabet, order, freq, tot, out):
             return ST_TRUNCATED, i
         s = j - base
         out[i] = s
-        c = (c * alphabet + s) % n_ctx
+        if order == 1:  # as in the encoder
+            c = s
+        elif order == 2:
+            c = p1 * alphabet + s
+        elif order > 2:
+            c = (c - (np.int64(out[i - order]) * top if i >= order else 0)) * alphabet + s
+        p1 = s
     if pos != limit or code > _FLUSH_ADD:
         return ST_BAD_END, out.size
     return ST_OK, out.size

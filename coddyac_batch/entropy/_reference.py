@@ -301,8 +301,15 @@ def decode_residual_matrix(data: bytes, M: int, N: int):
 
 # ----------------------------------------------------------------------------- symbol strings
 def symbol_context(history, alphabet_size: int, order: int) -> int:
-    """``history``: the previous symbols, the last one first (0 before the start)."""
+    """``history``: the previous ``order`` symbols, the last one first (0 before the start)."""
     return sum(history[j] * alphabet_size ** j for j in range(order))
+
+
+def _push(history: list, s: int) -> None:
+    """Make ``s`` the last symbol of ``history`` (which keeps its length)."""
+    if history:
+        history.insert(0, s)
+        history.pop()
 
 
 def encode_symbols(symbols, alphabet_size: int, order: int) -> bytes:
@@ -316,7 +323,7 @@ def encode_symbols(symbols, alphabet_size: int, order: int) -> bytes:
         c = symbol_context(history, alphabet_size, order)
         model = models.setdefault(c, FrequencyModel(alphabet_size))
         enc.encode_symbol(model, s)
-        history = [s] + history[:-1] if order else history
+        _push(history, s)
     return enc.finish()
 
 
@@ -327,9 +334,7 @@ def decode_symbols(data: bytes, n: int, alphabet_size: int, order: int):
     def one(dec, i, vals):
         c = symbol_context(history, alphabet_size, order)
         s = dec.decode_symbol(models.setdefault(c, FrequencyModel(alphabet_size)))
-        if order:
-            history.insert(0, s)
-            history.pop()
+        _push(history, s)
         return s
 
     st, idx, vals = _decode_loop(data, n, one)

@@ -41,22 +41,15 @@ GOLDEN = [
     ),
 ]
 
-#: What the current encoder writes where it differs from the version-1 stream above (the
-#: version-4 encoder may pick a CLERS context order above 2).
-CURRENT_STREAMS = {
-    "messy": "4342636e010b29010230020412070705001304eea52aa1ea8b20a3b1187f2e6445f5925dcb995d83836c80"
-             "cea1cfa038452c5614d50b",
-}
-
 
 @pytest.mark.parametrize("case", GOLDEN, ids=["triangle", "octahedron", "messy"])
-def test_golden(case, request):
+def test_golden(case):
     faces, n, clers, stream_hex, order_hex = case
     faces = np.array(faces, dtype=np.int64)
     enc = round_trip(faces, n)
     if clers is not None:
         assert clers_string(enc.symbols) == clers
-    assert enc.stream.hex() == CURRENT_STREAMS.get(request.node.callspec.id, stream_hex)
+    assert enc.stream.hex() == stream_hex
     assert encode_vertex_order(enc.decoded_to_original, n).hex() == order_hex
     # The version-1 stream decodes, forever, to what the encoder means.
     assert_same_decoded(enc.decoded, decode_connectivity(bytes.fromhex(stream_hex)))

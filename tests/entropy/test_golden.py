@@ -1,4 +1,5 @@
-"""Format version 1 golden vectors: these bytes are frozen (docs/format/entropy.md).
+"""Format version 1 golden vectors, and the symbol orders added by archive format version 4:
+these bytes are frozen (docs/format/entropy.md).
 
 If one of these fails, the stream format changed: that needs a new format version, not a new
 expected value.
@@ -29,6 +30,9 @@ SMALL = [
      "5b3de354b24bc9"),
     ("symbols", lambda: encode_symbols(np.array([0, 1, 2, 0, 0, 4, 1], np.uint8), 5, 2),
      "2cdba913"),
+    # Order 4 (from archive format version 4: CLERS streams take orders up to 6).
+    ("symbols", lambda: encode_symbols(np.array([0, 1, 0, 1, 2, 0, 1, 0, 1, 3, 0, 1, 0, 1, 2, 7, 0, 1, 0, 1, 2],
+                                                np.uint8), 8, 4), "190501f5bb01a4a3a2da"),
 ]
 
 
@@ -68,3 +72,8 @@ def test_pattern_vectors():
 
     d = encode_symbols((x % 256).astype(np.uint8), 256, 1)
     assert (len(d), zlib.crc32(d)) == (855, 0x80232930)
+
+
+def test_order4_vector_decodes():
+    s = np.array([0, 1, 0, 1, 2, 0, 1, 0, 1, 3, 0, 1, 0, 1, 2, 7, 0, 1, 0, 1, 2], np.uint8)
+    np.testing.assert_array_equal(decode_symbols(bytes.fromhex(SMALL[-1][2]), s.size, 8, 4), s)
