@@ -289,8 +289,8 @@ def incidence_count(faces, n, start):
 
 @njit(cache=True)
 def vertex_owner(faces, face_patch, cell, start, patches, owner):
-    """Each vertex's owner: the patch of most of its faces (ties: its cell if tied, else the
-    lowest); a vertex without faces keeps its cell. ``start`` holds the prefix sums of
+    """Each vertex's owner: its cell when that patch codes one of its faces, else the patch of
+    most of its faces (ties: the lowest); a vertex without faces keeps its cell. ``start`` holds the prefix sums of
     :func:`incidence_count`; ``patches`` is scratch of ``start[n]`` int32."""
     n = cell.size
     pos = start[:n].copy()
@@ -321,9 +321,11 @@ def vertex_owner(faces, face_patch, cell, start, patches, owner):
                 j = i + 1
                 while j < hi and patches[j] == p:
                     j += 1
-                # Runs come in increasing patch order: a tie keeps the lower one unless the
-                # later one is the vertex's cell.
-                if j - i > best_count or (j - i == best_count and p == own):
+                if p == own:
+                    best = p
+                    break
+                # Runs come in increasing patch order: a tie keeps the lower one.
+                if j - i > best_count:
                     best = p
                     best_count = j - i
                 i = j

@@ -29,13 +29,18 @@ cell among its corners: the triangles straddling the border of two cells all go 
 patch border follows edges. (Giving each straddling triangle to the cell of two of its corners
 sends them alternately to either side: a zig-zag border, a third of whose vertices have a single
 triangle in the patch, and EdgeBreaker fronts that copy the zig-zag inward. On Loop-subdivided
-meshes the lowest cell halves the split symbols and cuts the ghosts by a third.) Each vertex is then *owned* by the patch coding
-most of its triangles (ties: its cell if it is among them, else the lowest patch), so a vertex is
-always owned by a patch that has a triangle at it and ghosts only occur on patch borders; a vertex
-without triangles is owned by its cell. A patch's *ghost* vertices are the corners of its
-triangles owned by other patches: they take part in its connectivity but their coefficients are
-coded (once) by their owner, so a patch never needs another patch to decode. Ownership can leave
-a patch owning more than ``chunk_vertices`` vertices (at most a row along its border).
+meshes the lowest cell halves the split symbols and cuts the ghosts by a third.)
+
+Each vertex is then *owned* by the patch of its cell when that patch codes one of its triangles,
+else by the patch coding most of its triangles (ties: the lowest), so a vertex is always owned by
+a patch that has a triangle at it and ghosts only occur on patch borders; a vertex without
+triangles is owned by its cell. (Keeping a border vertex in its cell keeps it with the
+neighbours that predict its coefficients: owning it where most of its triangles are, which the
+lowest-cell rule makes the lower patch along every border, cost 0.3-0.4% more residual bits.) A
+patch's *ghost* vertices are the corners of its triangles owned by other patches: they take part
+in its connectivity but their coefficients are coded (once) by their owner, so a patch never
+needs another patch to decode. A patch may own a few more than ``chunk_vertices`` vertices: the
+vertices of other cells whose triangles are all in it.
 """
 
 from __future__ import annotations

@@ -106,9 +106,11 @@ def assign_reference(cell: np.ndarray, faces: np.ndarray, n_patches: int):
         if not cv:
             owner.append(int(cell[v]))
             continue
+        if int(cell[v]) in cv:
+            owner.append(int(cell[v]))
+            continue
         top = max(cv.values())
-        tied = sorted(p for p, c in cv.items() if c == top)
-        owner.append(int(cell[v]) if cell[v] in tied else tied[0])
+        owner.append(min(p for p, c in cv.items() if c == top))
     return np.array(owner, dtype=np.int64), np.array(face_patch, dtype=np.int64)
 
 
@@ -306,9 +308,9 @@ def test_grid_halves_are_connected_with_a_short_border(nx, ny, shuffle):
     a = graph(faces, n)
     for p in range(2):
         assert n_components(a, part.owned(p)) == 1
-    # The cells are equal halves; ownership moves at most one border row (the triangles
-    # straddling the border all go to the lower patch, and may hold most of a row's triangles).
-    assert abs(len(part.owned(0)) - len(part.owned(1))) <= np.sqrt(n)
+    # Equal cells; a patch also owns the few vertices of the other cell whose triangles are all
+    # in it (the triangles straddling the border go to the lower cell).
+    assert abs(len(part.owned(0)) - len(part.owned(1))) <= 4
     assert 0.5 * np.sqrt(n) <= part.ghost_count(faces) <= 2 * np.sqrt(n)
 
 
