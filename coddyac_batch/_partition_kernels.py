@@ -290,8 +290,9 @@ def incidence_count(faces, n, start):
 @njit(cache=True)
 def vertex_owner(faces, face_patch, cell, start, patches, owner):
     """Each vertex's owner: its cell when that patch codes one of its faces, else the patch of
-    most of its faces (ties: the lowest); a vertex without faces keeps its cell. ``start`` holds the prefix sums of
-    :func:`incidence_count`; ``patches`` is scratch of ``start[n]`` int32."""
+    most of its faces (ties: the lowest); a vertex without faces keeps its cell. ``start``
+    holds the prefix sums of :func:`incidence_count`; ``patches`` is scratch of ``start[n]``
+    int32."""
     n = cell.size
     pos = start[:n].copy()
     for f in range(faces.shape[0]):

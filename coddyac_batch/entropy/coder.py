@@ -299,8 +299,8 @@ def _check_sym_params(alphabet_size, order) -> tuple[int, int]:
     alphabet_size = _int_arg(alphabet_size, "alphabet_size", 1, SYM_MAX_ALPHABET)
     order = _int_arg(order, "order", 0, SYM_MAX_ORDER)
     if alphabet_size ** (order + 1) > SYM_MAX_MODEL:
-        raise ValueError(f"order {order} with {alphabet_size} symbols needs {alphabet_size ** (order + 1)} model "
-                         f"entries, more than {SYM_MAX_MODEL}")
+        raise ValueError(f"order {order} with {alphabet_size} symbols needs "
+                         f"{alphabet_size ** (order + 1)} model entries, more than {SYM_MAX_MODEL}")
     return alphabet_size, order
 
 
