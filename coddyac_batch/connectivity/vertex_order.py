@@ -116,33 +116,42 @@ def _conditional_entropy_bits(sym: np.ndarray, alphabet: int) -> float:
     """Empirical entropy, in bits, of ``sym`` given the symbol before (0 before the first)."""
     prev = np.concatenate([[0], sym[:-1]]).astype(np.int64)
     pairs = np.bincount(prev * alphabet + sym, minlength=alphabet * alphabet).astype(np.float64)
-    given = np.bincount(prev, minlength=alphabet).astype(np.float64)
-    return float(np.sum(pairs * np.log2(np.maximum(given[np.arange(pairs.size) // alphabet], 1)
-                                        / np.maximum(pairs, 1))))
+    given = np.repeat(np.bincount(prev, minlength=alphabet), alphabet).astype(np.float64)
+    return float(np.sum(pairs * np.log2(np.maximum(given, 1) / np.maximum(pairs, 1))))
 
 
-def _recent_estimate(ids: np.ndarray, n_slots: int, near_bits: int) -> float:
-    """Bits mode RECENT would take with these settings, from empirical entropies: coding all
-    of the settings' streams costs twice as much and picks the same within 0.02%."""
-    slot = np.empty(ids.size, dtype=np.uint8)
-    delta = np.empty(ids.size, dtype=np.int64)
-    K._order_recent(ids, n_slots, near_bits, slot, delta)
-    cls, e, _ = _classify(delta)
-    bits = _conditional_entropy_bits(slot.astype(np.int64), n_slots)
-    bits += sum(_conditional_entropy_bits(cls[slot == j], ORDER_CLASSES) for j in range(n_slots))
-    return bits + float(e[(cls >= 2) & (e >= 1)].sum())
+class _RecentSplit:
+    """``ids`` under mode RECENT with ``n_slots`` slots and threshold ``near_bits``: each id's
+    slot, and the class, exponent and mantissa of its difference."""
+
+    def __init__(self, ids: np.ndarray, n_slots: int, near_bits: int):
+        self.n_slots, self.near_bits = n_slots, near_bits
+        self.slot = np.empty(ids.size, dtype=np.uint8)
+        delta = np.empty(ids.size, dtype=np.int64)
+        K._order_recent(ids, n_slots, near_bits, self.slot, delta)
+        self.cls, self.e, self.mant = _classify(delta)
+
+    def estimate(self) -> float:
+        """Bits the stream would take, from empirical entropies: coding every setting's streams
+        costs twice as much and picks the same within 0.02%."""
+        cls, e, slot = self.cls, self.e, self.slot
+        bits = _conditional_entropy_bits(slot.astype(np.int64), self.n_slots)
+        bits += sum(_conditional_entropy_bits(cls[slot == j], ORDER_CLASSES) for j in range(self.n_slots))
+        return bits + float(e[(cls >= 2) & (e >= 1)].sum())
 
 
 def _encode_recent(ids: np.ndarray, n_slots: int, near_bits: int) -> bytes:
+    """Mode RECENT with these settings (see :func:`_encode_split`)."""
+    return _encode_split(_RecentSplit(ids, n_slots, near_bits))
+
+
+def _encode_split(split: _RecentSplit) -> bytes:
     """Mode RECENT: the slot stream, one class stream per slot (a slot's differences have their
     own statistics: the front slot follows the traversal, the others catch returns to older
     id ranges), mantissas."""
-    slot = np.empty(ids.size, dtype=np.uint8)
-    delta = np.empty(ids.size, dtype=np.int64)
-    K._order_recent(ids, n_slots, near_bits, slot, delta)
-    cls, e, mant = _classify(delta)
+    slot, cls, e, mant, n_slots = split.slot, split.cls, split.e, split.mant, split.n_slots
     slot_data, slot_order = encode_symbols_shortest(slot, n_slots)
-    out = bytearray([ORDER_VERSION, ORDER_MODE_RECENT, n_slots, near_bits, slot_order])
+    out = bytearray([ORDER_VERSION, ORDER_MODE_RECENT, n_slots, split.near_bits, slot_order])
     put_varint(out, len(slot_data))
     out += slot_data
     for j in range(n_slots):
@@ -182,8 +191,8 @@ def encode_vertex_order(decoded_to_original, n_original) -> bytes:
         )
     ids = d2o[d2o >= 0]
     streams = [_encode_mode(ids, mode) for mode in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)]
-    settings = [(m, t) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS]
-    streams.append(_encode_recent(ids, *min(settings, key=lambda mt: _recent_estimate(ids, *mt))))
+    splits = [_RecentSplit(ids, m, t) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS]
+    streams.append(_encode_split(min(splits, key=_RecentSplit.estimate)))
     return min(streams, key=len)
 
 
