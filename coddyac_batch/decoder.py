@@ -1,5 +1,5 @@
 """The CoDDyaC decoder: connectivity first, then the coefficients at each new vertex, then
-trajectories = basis x coefficients (+ mean). Reads format versions 1 to 4."""
+trajectories = basis x coefficients (+ mean). Reads format versions 1 to 5."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ from . import connectivity, entropy
 from .archive import ArchiveContents
 from .archive.blob import patch_spans
 from .errors import CorruptArchiveError, FormatError
-from .patches import decode_patch, decode_patch_v2
+from .partition import partition
+from .patches import decode_patch, decode_patch_v2, decode_patch_v5, mesh_patches
 from .pca import reconstruct
 from .pca.storage import decode_columns
 from .predict import coding_slots, coefficients_from_residuals, plan_for
@@ -36,8 +37,7 @@ def _coefficients_v1(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]
     """Quantized coefficients (V, N) and faces of a version-1 archive (one traversal)."""
     h = contents.header
     n_vertices, n = h["vertices"], h["basis_size"]
-    decoded = connectivity.decode_connectivity(contents.streams["connectivity"])
-    d2o = connectivity.decode_vertex_order(contents.streams["order"], decoded, n_vertices)
+    decoded, d2o = _decoded_mesh(contents)
     try:
         slot_of_decoded, original_of_slot = coding_slots(d2o, n_vertices)
     except ValueError as exc:
@@ -53,11 +53,34 @@ def _serial_map(function, items):
     return [function(item) for item in items]
 
 
+def _decoded_mesh(contents: ArchiveContents):
+    """The decoded connectivity and ``decoded_to_original`` of the archive's whole-mesh streams
+    (versions 1 and 5)."""
+    decoded = connectivity.decode_connectivity(contents.streams["connectivity"])
+    return decoded, connectivity.decode_vertex_order(contents.streams["order"], decoded, contents.header["vertices"])
+
+
+def _mesh_v5(contents: ArchiveContents) -> tuple[np.ndarray, list]:
+    """Version 5: the mesh's faces, and every patch's (faces, owned ids) from their partition."""
+    h = contents.header
+    faces = connectivity.restore_faces(*_decoded_mesh(contents))
+    _check_triangles(contents, faces)
+    parts = partition(h["vertices"], faces, h["chunk_vertices"])
+    if parts.n_patches != h["patches"]:
+        raise CorruptArchiveError(f"{_where(contents)}: the mesh cuts into {parts.n_patches} patches of at most "
+                                  f"{h['chunk_vertices']} vertices, the header says {h['patches']}")
+    faces = _compact_faces(faces, h["vertices"])
+    return faces, mesh_patches(parts, faces)
+
+
 def patch_task(item):
     """Decode one patch (a module-level function, so distributed schedulers can ship it). The
-    item names its blob: the bytes, or (archive patches, p) for the task to read them itself."""
-    ref, version, n_vertices, n, predictor, what = item
+    item names its blob: the bytes, or (archive patches, p) for the task to read them itself;
+    version 5 items also carry the patch's faces and owned ids."""
+    ref, version, n_vertices, n, predictor, what, *mesh = item
     blob = ref if isinstance(ref, bytes) else ref[0].read(ref[1])
+    if version >= 5:
+        return decode_patch_v5(blob, *mesh, n, predictor, what)
     decode = decode_patch if version >= 3 else decode_patch_v2
     return decode(blob, n_vertices, n, predictor, what)
 
@@ -75,11 +98,14 @@ def _blob_refs(contents: ArchiveContents) -> list:
     return [(patches, p) for p in range(len(patches))]
 
 
-def _patch_items(contents: ArchiveContents) -> list:
-    """One :func:`patch_task` item per patch."""
+def _patch_items(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
+    """One :func:`patch_task` item per patch, and (version 5) the mesh's faces."""
     h = contents.header
-    return [(ref, h["format_version"], h["vertices"], h["basis_size"], h["predictor"], f"{_where(contents)}: patch {p}")
-            for p, ref in enumerate(_blob_refs(contents))]
+    faces, mesh = _mesh_v5(contents) if h["format_version"] >= 5 else (None, None)
+    # The patch index lists header["patches"] blobs, and the mesh cuts into as many patches.
+    items = [(ref, h["format_version"], h["vertices"], h["basis_size"], h["predictor"], f"{_where(contents)}: patch {p}",
+              *(mesh[p] if mesh is not None else ())) for p, ref in enumerate(_blob_refs(contents))]
+    return items, faces
 
 
 def _compact_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
@@ -105,7 +131,7 @@ DECODE_GROUP_VERTICES = 262_144
 
 
 def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients (V, N) and faces of a patched (version 2, 3 or 4) archive, decoded in groups of
+    """Coefficients (V, N) and faces of a patched (version 2 to 5) archive, decoded in groups of
     patches so that only one group's results are held besides the (V, N) array: quantized
     integers (int32 unless some value needs more), or with ``scaled`` float32 values times the
     step."""
@@ -114,7 +140,7 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled:
     coefficients = np.empty((n_vertices, n), dtype=np.float32 if scaled else np.int32)
     seen = np.zeros(n_vertices, dtype=bool)
     faces = []
-    items = _patch_items(contents)
+    items, mesh_faces = _patch_items(contents)
     per_group = max(1, DECODE_GROUP_VERTICES // max(h["chunk_vertices"], 1))
     for first in range(0, len(items), per_group):
         for p, patch in enumerate(map_fn(patch_task, items[first:first + per_group]), start=first):
@@ -131,14 +157,14 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled:
         items[first:first + per_group] = [None] * len(items[first:first + per_group])
     if not seen.all():
         raise CorruptArchiveError(f"{_where(contents)}: vertex {int(np.argmin(seen))} belongs to no patch")
-    return coefficients, _joined_faces(contents, faces)
+    return coefficients, mesh_faces if mesh_faces is not None else _joined_faces(contents, faces)
 
 
 def patch_to_scratch_task(item):
     """Decode one patch and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
     sorted by destination vertex block, then id; returns (rows per block, bytes per value, faces).
-    ``item`` is a :func:`patch_task` item, then (scratch, patch number, block size, blocks)."""
-    *task, scratch, p, block, n_blocks = item
+    ``item`` is (scratch, patch number, block size, blocks), then a :func:`patch_task` item."""
+    scratch, p, block, n_blocks, *task = item
     patch = patch_task(tuple(task))
     order = np.argsort(patch.owned, kind="stable")
     ids = patch.owned[order]
@@ -152,9 +178,10 @@ def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
     :func:`block_coefficients` reads them back ``block`` vertices at a time, so that no process
     holds the (V, N) coefficients. Returns (counts (patches, blocks), itemsizes, faces)."""
     n_blocks = -(-contents.header["vertices"] // block)
-    items = [(*item, scratch, p, block, n_blocks) for p, item in enumerate(_patch_items(contents))]
+    items, mesh_faces = _patch_items(contents)
+    items = [(scratch, p, block, n_blocks, *item) for p, item in enumerate(items)]
     results = map_fn(patch_to_scratch_task, items)
-    faces = _joined_faces(contents, [f for _, _, f in results])
+    faces = mesh_faces if mesh_faces is not None else _joined_faces(contents, [f for _, _, f in results])
     counts = np.stack([c for c, _, _ in results])
     return counts, np.array([size for _, size, _ in results], dtype=np.int64), faces
 

@@ -13,7 +13,8 @@ range) and runs every per-chunk and per-patch step through ``map_fn(function, it
 ``map`` here, a dask map in ``pipelines/`` (the kernels never see dask). Partial results are
 combined in chunk order, so the archive's bytes do not depend on the scheduler.
 
-The passes: cut the patches (from the faces alone) and pick the sample that chooses N and q;
+The passes: code the connectivity and vertex order of the whole mesh, cut the faces as the decoder
+restores them into patches and pick the sample that chooses N and q (from the faces alone);
 pass 1 sums the Gram matrix and keeps the sample's trajectories; pass 2 projects the sample;
 N and q are chosen; pass 3 refits, quantizes and measures the error; then every patch is coded.
 Given an archive builder, what passes from task to task goes through scratches beside the
@@ -38,7 +39,7 @@ from .pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize
 from .pca.gram import centered_energy
 from .pca.storage import column_steps, encode_columns
 from .partition import partition
-from .patches import patch_geometry
+from .patches import code_mesh, mesh_patches, patch_coding
 from .ratecontrol import choose_basis_and_step, quantization_error
 from .remote import remove_location
 from .scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
@@ -161,11 +162,11 @@ def _compact(quantized: np.ndarray) -> np.ndarray:
 
 def geometry_task(item):
     faces, owned, predictor = item
-    return patch_geometry(faces, owned, predictor)
+    return patch_coding(faces, owned, predictor)
 
 
 def blob_task(item):
-    """Code one patch: its connectivity is rebuilt here, so no task holds every patch's. Returns
+    """Code one patch: its traversal is rebuilt here, so no task holds every patch's. Returns
     the blob, or, given a writer, writes it into the archive itself and returns its length.
 
     ``item`` is (p, faces, owned, predictor, quantized, writer): ``owned`` the patch's vertices
@@ -174,8 +175,8 @@ def blob_task(item):
     p, faces, owned, predictor, quantized, writer = item
     if isinstance(quantized, ScratchRows):
         quantized = quantized.load()
-    geometry = patch_geometry(faces, owned, predictor)
-    blob = geometry.blob(quantized[np.searchsorted(owned, geometry.owned)])
+    coding = patch_coding(faces, owned, predictor)
+    blob = coding.blob(quantized[np.searchsorted(owned, coding.owned)])
     return blob if writer is None else writer(p, blob)
 
 
@@ -337,9 +338,10 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     if settings.basis_size is not None and settings.basis_size > rows:
         raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
     spans = _chunks(n_vertices, settings.chunk_vertices)
+    # The mesh is coded whole; both sides cut the faces the decoder restores into patches.
+    mesh_streams, faces = code_mesh(faces, n_vertices)
     parts = partition(n_vertices, faces, settings.patch_vertices)
-    patch_items = [(faces[parts.patch_faces(faces, p)], parts.owned(p), profile.predictor)
-                   for p in range(parts.n_patches)]
+    patch_items = [(*patch, profile.predictor) for patch in mesh_patches(parts, faces)]
     sample = _Sample.choose(patch_items, parts.n_patches, n_vertices, map_fn)
     samples = None if builder is None else \
         TrajectoryScratch(f"{builder.root}/scratch/sample", builder.storage_options)
@@ -394,7 +396,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
         "patches": int(parts.n_patches),
         "error": {k: float(v) for k, v in error.items()},
     }
-    streams = {"patch_index": patch_index(lengths), **stored.streams}
+    streams = {**mesh_streams, "patch_index": patch_index(lengths), **stored.streams}
     contents = ArchiveContents(header=header, streams=streams, basis=stored.arrays.get("basis"),
                                mean=stored.arrays.get("mean"), patches=None if writer is not None else results)
     return EncodeResult(contents, error)
@@ -407,7 +409,7 @@ class _Sample:
     known before any trajectory is read, and pass 1 keeps their trajectories on the way.
 
     mask : (V,) bool, the sampled vertices; ids : their ids, increasing
-    error_rows : rows of ``ids`` in the error sample; geometries : the rate patches' PatchGeometry
+    error_rows : rows of ``ids`` in the error sample; geometries : the rate patches' PatchCoding
     """
 
     mask: np.ndarray

@@ -20,8 +20,9 @@ sqrt(patch size) vertices on a surface) whatever the vertex numbering and the po
   order of their lowest vertex id; only the one component the cut falls inside is ordered
   geodesically, so at most one component is cut per split.
 
-The positions are not used: the partition depends on the faces and the vertex count only, and it
-is fully deterministic. It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph,
+The positions are not used: the partition depends on the faces and the vertex count only (not on
+their order), and it is fully deterministic. The decoder of format version 5 cuts the decoded mesh
+with it, so it is part of that format (FORMAT.md section 5): changing it is a new format version. It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph,
 in time and memory linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
 
 The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the lowest

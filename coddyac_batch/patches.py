@@ -1,13 +1,18 @@
-"""One patch of the chunked archive: its vertices, connectivity and coefficients, coded on their
-own (encoder and decoder side by side; blob layout: archive/blob.py, FORMAT.md section 5).
+"""One patch of the chunked archive: which of the mesh's vertices it owns, the order it codes
+them in and how it predicts them (encoder and decoder side by side; blob layout: archive/blob.py,
+FORMAT.md section 5).
 
-Version 3 (written): the vertex-order stream gives the *global* id of every decoded vertex, so
-one stream says both which vertices the patch holds and in which order. A patch's *local*
-vertices are its distinct ids in order of first appearance; a flag per local vertex says whether
-it is a *ghost* (a corner of this patch's faces whose coefficients another patch codes). Flags
-are coded in the context "on the border of this patch's faces": ghosts only sit there, so the
-interior costs next to nothing. Prediction treats ghosts like the dummy vertices that close
-holes: unavailable.
+Version 5 (written): the archive codes the whole mesh's connectivity and vertex order once, and
+both sides cut the decoded mesh into the same patches (:mod:`coddyac_batch.partition`). A patch
+blob then holds only its residuals: its coding order is the EdgeBreaker traversal of its own faces
+(:func:`patch_coding`, the same on both sides), so that it decodes without any other patch. The
+corners of its faces that another patch owns are its *ghosts*: prediction treats them like the
+dummy vertices that close holes, unavailable.
+
+Versions 3 and 4 (read only): the vertex-order stream of each patch gives the *global* id of
+every decoded vertex, so one stream says both which vertices the patch holds and in which order.
+A patch's *local* vertices are its distinct ids in order of first appearance; a flag per local
+vertex, coded in the context "on the border of this patch's faces", says whether it is a ghost.
 
 Version 2 (read only): owned ids and ghost ids as increasing id lists, local ids = owned then
 ghosts, each in increasing global id.
@@ -87,26 +92,46 @@ def _border_vertices(faces: np.ndarray, n: int) -> np.ndarray:
     return border
 
 
-def _flag_stream(ghost: np.ndarray, border: np.ndarray) -> bytes:
-    return entropy.encode_ints(ghost.astype(np.int64), border.astype(np.int32), FLAG_CONTEXTS)
+@dataclass
+class DecodedPatch:
+    """A decoded patch: owned ids (n_owned,), faces (t, 3) in global ids, quantized (n_owned, N)."""
+
+    owned: np.ndarray
+    faces: np.ndarray
+    quantized: np.ndarray
+
+
+def code_mesh(faces: np.ndarray, n_vertices: int) -> tuple[dict, np.ndarray]:
+    """The whole mesh's 'connectivity' and 'order' streams (version 5), and its faces as the
+    decoder restores them: the partition must cut these, the same on both sides."""
+    conn = connectivity.encode_connectivity(faces, n_vertices)
+    streams = {"connectivity": conn.stream,
+               "order": connectivity.encode_vertex_order(conn.decoded_to_original, n_vertices)}
+    faces = connectivity.restore_faces(conn.decoded, conn.decoded_to_original)
+    # int32 when the ids fit: the driver holds these faces, and every patch's, until the end.
+    return streams, faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
+
+
+def mesh_patches(parts, faces: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(faces, owned ids) of every patch of a partition of ``faces``."""
+    return [(faces[parts.patch_faces(faces, p)], parts.owned(p)) for p in range(parts.n_patches)]
 
 
 @dataclass
-class PatchGeometry:
-    """What the encoder knows of a patch before N and q are chosen.
+class PatchCoding:
+    """How a version-5 patch codes its coefficients: both sides build it from the patch's faces
+    and owned vertices (which they derive from the archive's global connectivity).
 
     Attributes
     ----------
-    owned : (n_owned,) int64 global ids of the owned vertices, in coding order (rows of the
-        coefficients ``blob`` and ``residual_stream`` take)
-    n_ghosts : int
-    fixed_streams : tuple of bytes -- connectivity, order, ghost flags
+    owned : (n_owned,) int64 global ids of the owned vertices, in coding order (the rows of the
+        coefficients that ``blob`` and ``residual_stream`` take)
+    n_ghosts : int, corners of the patch's faces that other patches own
     plan : PredictionPlan over the owned vertices in coding order
     """
 
     owned: np.ndarray
     n_ghosts: int
-    fixed_streams: tuple
     plan: PredictionPlan
 
     def residual_stream(self, quantized_owned: np.ndarray) -> bytes:
@@ -116,43 +141,46 @@ class PatchGeometry:
 
     def blob(self, quantized_owned: np.ndarray) -> bytes:
         """The patch's bytes in the archive."""
-        streams = self.fixed_streams + (self.residual_stream(quantized_owned),)
-        return pack_blob(len(self.owned), self.n_ghosts, streams)
+        return pack_blob(len(self.owned), self.n_ghosts, (self.residual_stream(quantized_owned),))
 
 
-def patch_geometry(faces: np.ndarray, owned: np.ndarray, predictor: str) -> PatchGeometry:
-    """Connectivity and prediction plan of one patch.
+def patch_coding(faces: np.ndarray, owned: np.ndarray, predictor: str) -> PatchCoding:
+    """The coding order and predictor of one version-5 patch (FORMAT.md section 5): the
+    EdgeBreaker traversal of its faces in local ids (the increasing global ids of its corners and
+    owned vertices), the owned vertices in order of first decoded appearance, ghosts unavailable
+    to prediction like dummies.
 
     Parameters
     ----------
-    faces : (t, 3) int64, the faces coded in this patch, in global vertex ids
+    faces : (t, 3) int64, the faces the partition gives this patch, in global vertex ids
     owned : (n_owned,) int64, increasing global ids of the vertices this patch owns (any of them
         may be unreferenced by ``faces``: it is then an isolated vertex of the patch)
     predictor : "parallelogram" or "multi-parallelogram"
     """
     owned = np.asarray(owned, dtype=np.int64)
     local_ids = np.union1d(np.unique(faces), owned)
-    local_faces = np.searchsorted(local_ids, faces) if len(faces) else faces.reshape(0, 3)
-    conn = connectivity.encode_connectivity(local_faces, len(local_ids))
-    d2o = conn.decoded_to_original
-    global_of_decoded = np.where(d2o >= 0, local_ids[np.maximum(d2o, 0)], -1)
-    view = _local_view(conn.decoded, global_of_decoded)
-    ghost = ~np.isin(view.ids, owned, assume_unique=True)
-    plan, _ = _prediction(conn.decoded, _owned_rank(view.local_of_decoded, ghost), len(owned), predictor)
-    # The stream does not depend on the id bound; the decoder checks ids against V.
-    bound = int(local_ids[-1]) + 1 if len(local_ids) else 0
-    order_stream = connectivity.encode_vertex_order(global_of_decoded, bound)
-    streams = (conn.stream, order_stream, _flag_stream(ghost, view.border))
-    return PatchGeometry(view.ids[~ghost], int(ghost.sum()), streams, plan)
+    local_faces = np.searchsorted(local_ids, faces) if len(faces) else np.zeros((0, 3), np.int64)
+    decoded, d2o = connectivity.traverse(local_faces, len(local_ids))
+    is_owned = np.isin(local_ids, owned, assume_unique=True)
+    owned_index = np.cumsum(is_owned) - 1
+    local = np.maximum(d2o, 0)
+    owned_of_decoded = np.where((d2o >= 0) & is_owned[local], owned_index[local], -1)
+    plan, original_of_slot = _prediction(decoded, owned_of_decoded, len(owned), predictor)
+    return PatchCoding(owned[original_of_slot], int(len(local_ids) - len(owned)), plan)
 
 
-@dataclass
-class DecodedPatch:
-    """A decoded patch: owned ids (n_owned,), faces (t, 3) in global ids, quantized (n_owned, N)."""
-
-    owned: np.ndarray
-    faces: np.ndarray
-    quantized: np.ndarray
+def decode_patch_v5(blob: bytes, faces: np.ndarray, owned: np.ndarray, n_basis: int, predictor: str,
+                    what: str) -> DecodedPatch:
+    """Inverse of :meth:`PatchCoding.blob`, given the patch's faces and owned vertices from the
+    partition of the decoded mesh (the returned faces are empty: the mesh is decoded whole)."""
+    f, streams = unpack_blob(blob, what, version=5)
+    coding = patch_coding(faces, owned, predictor)
+    if f["owned"] != len(coding.owned) or f["ghosts"] != coding.n_ghosts:
+        raise CorruptArchiveError(f"{what}: the patch header names {f['owned']} owned and {f['ghosts']} ghost "
+                                  f"vertices, the partition of the mesh {len(coding.owned)} and {coding.n_ghosts}")
+    residuals = entropy.decode_residual_matrix(streams["residuals"], f["owned"], n_basis)
+    quantized = coefficients_from_residuals(residuals, coding.plan)
+    return DecodedPatch(coding.owned, np.zeros((0, 3), np.int64), quantized)
 
 
 def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str) -> DecodedPatch:

@@ -238,6 +238,19 @@ def test_partition_is_deterministic(mesh, chunk):
     assert np.array_equal(a.owner, b.owner) and np.array_equal(a.face_patch, b.face_patch)
 
 
+@given(meshes(), st.integers(1, 40), st.integers(0, 2 ** 16))
+def test_partition_does_not_depend_on_the_order_of_faces_or_corners(mesh, chunk, seed):
+    """Format version 5 cuts the faces the decoder restores, in their canonical order and with
+    their corners rotated: the cut must be the same as the encoder's of the input's faces."""
+    faces, n = mesh
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(faces))
+    shuffled = np.roll(faces[perm], int(rng.integers(3)), axis=1)
+    a = partition(n, faces, chunk)
+    b = partition(n, shuffled, chunk)
+    assert np.array_equal(a.owner, b.owner) and np.array_equal(a.face_patch[perm], b.face_patch)
+
+
 # ----------------------------------------------------------------------------- edge cases
 def test_no_faces():
     part = partition(10, np.zeros((0, 3), np.int64), 3)

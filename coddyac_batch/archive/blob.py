@@ -1,24 +1,33 @@
 """Layout of one patch blob (FORMAT.md section 5): a varint header, then the patch's streams back
 to back. Version 2 named owned and ghost vertices by id lists; versions 3 and 4 name every vertex by its
-global id in the vertex-order stream and flag the ghosts."""
+global id in the vertex-order stream and flag the ghosts; in version 5 the partition of the decoded
+mesh names them, and a blob holds only its residuals."""
 
 from __future__ import annotations
 
 from ..errors import CorruptArchiveError
 from ..varint import get_varint, put_varint
 
-#: The streams of a blob, in order, by blob layout: 2, or 3 (format versions 3 and 4, which differ
-#: only inside the vertex-order stream).
+#: The streams of a blob, in order, by blob layout: 2, 3 (format versions 3 and 4, which differ
+#: only inside the vertex-order stream) or 5.
 BLOB_STREAMS = {
     2: ("owned", "ghosts", "connectivity", "order", "residuals"),
     3: ("connectivity", "order", "ghost_flags", "residuals"),
+    5: ("residuals",),
 }
+
+
+def _streams_of(format_version: int) -> tuple:
+    """The blob streams of an archive of this format version (2 to 5)."""
+    return BLOB_STREAMS[3 if format_version == 4 else format_version]
+
+
 #: The two counts that open every blob header (then one length per stream).
 BLOB_COUNTS = ("owned", "ghosts")
 
 
 def pack_blob(n_owned: int, n_ghosts: int, streams) -> bytes:
-    """Header and streams (in BLOB_STREAMS order of the current version) of one patch."""
+    """Header and streams (in the BLOB_STREAMS order of the current layout, 5) of one patch."""
     out = bytearray()
     for value in (n_owned, n_ghosts, *map(len, streams)):
         put_varint(out, value)
@@ -29,20 +38,20 @@ def pack_blob(n_owned: int, n_ghosts: int, streams) -> bytes:
 BLOB_HEADER_MAX = 10 * (len(BLOB_COUNTS) + max(len(v) for v in BLOB_STREAMS.values()))
 
 
-def blob_fields(head: bytes, what: str, version: int = 3) -> dict:
+def blob_fields(head: bytes, what: str, version: int) -> dict:
     """The header fields of a blob (the counts, '<stream>_bytes', 'header_bytes') from its first
     bytes (``BLOB_HEADER_MAX`` of them always suffice)."""
     pos, fields = 0, {}
-    for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in BLOB_STREAMS[version]):
+    for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in _streams_of(version)):
         fields[name], pos = get_varint(head, pos, what)
     fields["header_bytes"] = pos
     return fields
 
 
-def unpack_blob(blob: bytes, what: str, version: int = 3) -> tuple[dict, dict]:
+def unpack_blob(blob: bytes, what: str, version: int) -> tuple[dict, dict]:
     """(header fields, as :func:`blob_fields`; streams by name)."""
-    names = BLOB_STREAMS[version]
     fields = blob_fields(blob, what, version)
+    names = _streams_of(version)
     pos = fields["header_bytes"]
     if pos + sum(fields[f"{s}_bytes"] for s in names) != len(blob):
         raise CorruptArchiveError(f"{what}: stream lengths do not add up to the patch's {len(blob)} bytes")

@@ -1,8 +1,8 @@
 """Frozen constants of the archive format (docs/FORMAT.md). Values here never change meaning;
 a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
 
-FORMAT_VERSION = 4
-READABLE_VERSIONS = (1, 2, 3, 4)
+FORMAT_VERSION = 5
+READABLE_VERSIONS = (1, 2, 3, 4, 5)
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
@@ -16,12 +16,13 @@ REQUIRED_STREAMS = {
     2: ("patch_index", "patches"),  # independently coded patches (section 5 of FORMAT.md)
     3: ("patch_index",),  # the same, each patch a row of the 'patches' array (written by its task)
     4: ("patch_index",),  # as version 3; vertex-order streams may use mode RECENT
+    5: ("connectivity", "order", "patch_index"),  # the mesh coded whole; patch blobs hold residuals
 }
 
-#: Versions 3 and 4: patch p is row p of the 2-D uint8 array 'patches' (its first patch_index[p] bytes),
+#: Versions 3 to 5: patch p is row p of the 2-D uint8 array 'patches' (its first patch_index[p] bytes),
 #: stored in chunks of PATCH_CHUNK_BYTES so that tasks writing different patches never share one.
 PATCH_CHUNK_BYTES = 1 << 20
-#: Row length of the 'patches' array: the largest patch blob a version-3 or -4 archive can hold.
+#: Row length of the 'patches' array: the largest patch blob a version-3 to -5 archive can hold.
 PATCH_ROW_BYTES = 1 << 31
 #: zstd level of the 'patches' chunks (the blobs themselves are incompressible; zstd only
 #: squeezes out the zero padding after each one).
@@ -47,7 +48,7 @@ HEADER_FIELDS = {
     "error": dict,
 }
 
-#: Fields added by version 2 (and kept by versions 3 and 4).
+#: Fields added by version 2 (and kept by versions 3 to 5).
 HEADER_FIELDS_V2 = {
     "chunk_vertices": int,
     "patches": int,

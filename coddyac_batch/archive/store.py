@@ -41,7 +41,7 @@ class ArchiveContents:
         codec is "quantized"
     basis : (3F, N) float64 or float32 array, or None when the basis is a stream
     mean : (3F,) float32 array, or None when there is no mean or it is a stream
-    patches : versions 3 and 4: the patch blobs, a list of bytes (in memory), an :class:`ArchivePatches`
+    patches : versions 3 to 5: the patch blobs, a list of bytes (in memory), an :class:`ArchivePatches`
         (read from an archive on demand), or None when tasks already wrote them
     """
 
@@ -168,7 +168,7 @@ def build(root, contents: ArchiveContents, storage_options: dict | None = None) 
 
 
 class ArchivePatches:
-    """The patch blobs of a version-3 or -4 archive, read one at a time on demand. Picklable (a
+    """The patch blobs of a version-3 to -5 archive, read one at a time on demand. Picklable (a
     location, options and the lengths), so a decoding task reads its own patch."""
 
     def __init__(self, root, storage_options, lengths: list[int]):
@@ -314,7 +314,7 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
 
 
 def _patches(root, group, header: dict, streams: dict, storage_options) -> ArchivePatches:
-    """The version-3 and -4 'patches' array, checked: its shape and codecs' layout, and every chunk
+    """The version-3 to -5 'patches' array, checked: its shape and codecs' layout, and every chunk
     that the patch index says holds bytes present (the CRC of each is checked when read)."""
     lengths = patch_lengths(streams["patch_index"], header["patches"], str(root))
     try:
@@ -372,7 +372,7 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
         # The caller may already have read (and checked) the archive: do not read it twice.
         contents = contents if contents is not None else read_archive(root, storage_options)
         for fields in _blob_headers(contents, version, str(root)):
-            parts["connectivity"] += 8 * fields["connectivity_bytes"]
+            parts["connectivity"] += 8 * fields.get("connectivity_bytes", 0)
             # Which vertices a patch owns, and its ghosts, are vertex-identity information too.
             parts["order"] += 8 * sum(fields.get(f"{name}_bytes", 0) for name in ("order", "owned", "ghosts", "ghost_flags"))
             parts["residuals"] += 8 * fields["residuals_bytes"]
@@ -384,7 +384,7 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
 
 
 def _blob_headers(contents: ArchiveContents, version: int, what: str):
-    """The header fields of every patch blob (versions 3 and 4: only each blob's first bytes are read)."""
+    """The header fields of every patch blob (versions 3 to 5: only each blob's first bytes are read)."""
     if version == 2:
         blob = contents.streams["patches"]
         for offset, length in patch_spans(contents.streams["patch_index"], contents.header["patches"], len(blob), what):
@@ -393,4 +393,4 @@ def _blob_headers(contents: ArchiveContents, version: int, what: str):
     patches = contents.patches
     for p in range(len(patches)):
         head = patches.read(p, BLOB_HEADER_MAX) if isinstance(patches, ArchivePatches) else patches[p][:BLOB_HEADER_MAX]
-        yield blob_fields(head, f"{what}: patch {p}")
+        yield blob_fields(head, f"{what}: patch {p}", version)

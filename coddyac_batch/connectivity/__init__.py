@@ -5,6 +5,7 @@ Public API
 encode_connectivity(faces, n_vertices) -> ConnectivityEncoding
 decode_connectivity(stream) -> DecodedConnectivity
 restore_faces(decoded, decoded_to_original) -> (T, 3) int64
+traverse(faces, n_vertices) -> (DecodedConnectivity, decoded_to_original)
 encode_vertex_order(decoded_to_original, n_original) -> bytes
 decode_vertex_order(data, decoded, n_original) -> (V',) int64
 
@@ -18,6 +19,7 @@ from .codec import (
     decode_connectivity,
     encode_connectivity,
     restore_faces,
+    traverse,
 )
 from .vertex_order import decode_vertex_order, encode_vertex_order
 
@@ -27,6 +29,7 @@ __all__ = [
     "encode_connectivity",
     "decode_connectivity",
     "restore_faces",
+    "traverse",
     "encode_vertex_order",
     "decode_vertex_order",
     "clers_string",

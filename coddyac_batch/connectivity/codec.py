@@ -207,6 +207,79 @@ def encode_connectivity(faces, n_vertices) -> ConnectivityEncoding:
         An index is out of range.
     """
     f, n_vertices = _check_faces(faces, n_vertices)
+    t = _traverse(f, n_vertices)
+    ops, side, int_ctx, extra, flips = t.ops, t.side, t.int_ctx, t.decoded.extra_faces, t.decoded.flips
+    t_all, n_comp, isolated = t.decoded.n_faces, t.decoded.n_components, t.decoded.n_isolated
+    n_ops = ops.size
+
+    # Sub-streams.
+    clers, clers_order = _best_symbols(ops, N_OPS) if n_ops else (b"", 2)
+    ints_data = encode_ints(side, int_ctx, N_INT_CTX)
+    flips_data = (
+        encode_symbols(flips.astype(np.uint8), 2, FLIPS_ORDER) if flips.any() else b""
+    )
+    ev, ec = _extra_values(extra)
+    extra_data = encode_ints(ev, ec, N_EXTRA_CTX)
+    values = {
+        "n_faces": t_all,
+        "n_extra": int(extra.shape[0]),
+        "n_components": int(n_comp),
+        "n_symbols": int(n_ops),
+        "n_isolated": int(isolated),
+        "clers_order": clers_order,
+        "clers_bytes": len(clers),
+        "ints_bytes": len(ints_data),
+        "flips_bytes": len(flips_data),
+        "extra_bytes": len(extra_data),
+        "pad_bytes": 0,
+    }
+    items = _items(values)
+    body = clers + ints_data + flips_data + extra_data
+    pad = 0
+    while True:
+        values["pad_bytes"] = pad
+        head = _header(values)
+        total = len(head) + len(body) + pad
+        if items <= MAX_ITEMS_PER_BYTE * total:
+            break
+        pad = -(-items // MAX_ITEMS_PER_BYTE) - len(head) - len(body)
+    stream = head + body + bytes(pad)
+    counts = np.bincount(ops, minlength=N_OPS)
+    stats = {
+        "n_symbols": int(n_ops),
+        **{f"n_{ch}": int(counts[k]) for k, ch in enumerate("CLERSDXM")},
+        "n_dummies": t.n_dummies,
+        "n_split_copies": t.n_split_copies,
+        "n_flipped": int(flips.sum()),
+        "clers_order": clers_order,
+        "header_bytes": len(head),
+        "clers_bytes": len(clers),
+        "ints_bytes": len(ints_data),
+        "flips_bytes": len(flips_data),
+        "extra_bytes": len(extra_data),
+        "pad_bytes": pad,
+        "stream_bytes": len(stream),
+    }
+    return ConnectivityEncoding(
+        stream=stream, decoded_to_original=t.decoded_to_original, decoded=t.decoded, symbols=ops, stats=stats
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class _Traversal:
+    """The encoder's EdgeBreaker traversal before any entropy coding."""
+
+    decoded: DecodedConnectivity
+    decoded_to_original: np.ndarray
+    ops: np.ndarray
+    side: np.ndarray
+    int_ctx: np.ndarray
+    n_dummies: int
+    n_split_copies: int
+
+
+def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
+    """Traversal of validated faces ``f``: the CLERS symbols, side ints and decoded view."""
     t_all = f.shape[0]
     mf = build_closed_manifold(f)
     n_faces_c = mf.cv.size // 3
@@ -278,58 +351,22 @@ def encode_connectivity(faces, n_vertices) -> ConnectivityEncoding:
         n_components=int(n_comp),
         n_isolated=int(isolated.size),
     )
+    return _Traversal(decoded, d2o, ops, side, int_ctx, int(vdummy.sum()),
+                      int(mf.split_orig.size - np.count_nonzero(referenced)))
 
-    # Sub-streams.
-    clers, clers_order = _best_symbols(ops, N_OPS) if n_ops else (b"", 2)
-    ints_data = encode_ints(side, int_ctx, N_INT_CTX)
-    flips_data = (
-        encode_symbols(flips.astype(np.uint8), 2, FLIPS_ORDER) if flips.any() else b""
-    )
-    ev, ec = _extra_values(extra)
-    extra_data = encode_ints(ev, ec, N_EXTRA_CTX)
-    values = {
-        "n_faces": t_all,
-        "n_extra": int(extra.shape[0]),
-        "n_components": int(n_comp),
-        "n_symbols": int(n_ops),
-        "n_isolated": int(isolated.size),
-        "clers_order": clers_order,
-        "clers_bytes": len(clers),
-        "ints_bytes": len(ints_data),
-        "flips_bytes": len(flips_data),
-        "extra_bytes": len(extra_data),
-        "pad_bytes": 0,
-    }
-    items = _items(values)
-    body = clers + ints_data + flips_data + extra_data
-    pad = 0
-    while True:
-        values["pad_bytes"] = pad
-        head = _header(values)
-        total = len(head) + len(body) + pad
-        if items <= MAX_ITEMS_PER_BYTE * total:
-            break
-        pad = -(-items // MAX_ITEMS_PER_BYTE) - len(head) - len(body)
-    stream = head + body + bytes(pad)
-    counts = np.bincount(ops, minlength=N_OPS)
-    stats = {
-        "n_symbols": int(n_ops),
-        **{f"n_{ch}": int(counts[k]) for k, ch in enumerate("CLERSDXM")},
-        "n_dummies": int(vdummy.sum()),
-        "n_split_copies": int(mf.split_orig.size - np.count_nonzero(referenced)),
-        "n_flipped": int(flips.sum()),
-        "clers_order": clers_order,
-        "header_bytes": len(head),
-        "clers_bytes": len(clers),
-        "ints_bytes": len(ints_data),
-        "flips_bytes": len(flips_data),
-        "extra_bytes": len(extra_data),
-        "pad_bytes": pad,
-        "stream_bytes": len(stream),
-    }
-    return ConnectivityEncoding(
-        stream=stream, decoded_to_original=d2o, decoded=decoded, symbols=ops, stats=stats
-    )
+
+def traverse(faces, n_vertices) -> tuple[DecodedConnectivity, np.ndarray]:
+    """What :func:`encode_connectivity` gives the decoder, without coding the streams: the
+    decoded view and ``decoded_to_original``. The patches of format version 5 take their coding
+    order from it on both sides (the same faces always give the same traversal), so the traversal
+    is part of that format: changing it is a new format version (the golden fixtures with
+    several patches fail first).
+
+    Parameters and errors: as :func:`encode_connectivity`.
+    """
+    f, n_vertices = _check_faces(faces, n_vertices)
+    t = _traverse(f, n_vertices)
+    return t.decoded, t.decoded_to_original
 
 
 def _items(v: dict) -> int:

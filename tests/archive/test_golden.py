@@ -63,6 +63,8 @@ CASES = {
     # Patches of 40 vertices: several patches, ghosts on every border.
     "messy-patches": (_messy_mesh, Settings(target_kg=1.0, patch_vertices=40)),
     "subdivided": (_subdivided_mesh, Settings(target_kg=1.0)),
+    # Version 5: several patches cut from the decoded mesh, with ghosts on every border.
+    "subdivided-patches": (_subdivided_mesh, Settings(target_kg=1.0, patch_vertices=100)),
 }
 
 
@@ -101,17 +103,22 @@ def test_golden_archive_decodes_as_recorded(path):
     assert np.allclose(vertices, expected_vertices, rtol=0, atol=1e-6 * scale)
 
 
-def test_current_fixtures_use_the_vertex_order_modes_real_meshes_get():
-    """The current version's fixtures hold the vertex-order modes PREV, ABS and RECENT (RECENT is
-    new in version 4); PREV2, which real meshes rarely get, is pinned by a golden stream in
+def test_fixtures_use_the_vertex_order_modes_real_meshes_get():
+    """The fixtures of versions 4 and on hold the vertex-order modes PREV, ABS and RECENT (RECENT
+    is new in version 4), and the current ones PREV and RECENT in their whole-mesh streams
+    (version 5); PREV2, which real meshes rarely get, is pinned by a golden stream in
     tests/connectivity/test_golden.py."""
     from coddyac_batch.archive.blob import unpack_blob
     from coddyac_batch.connectivity._constants import ORDER_MODE_ABS, ORDER_MODE_PREV, ORDER_MODE_RECENT
 
-    modes = set()
-    for path in FIXTURES.glob("*.zarr"):
+    def modes_of(path):
         contents = read_archive(path)
-        for p in range(contents.header["patches"]):
-            _, streams = unpack_blob(contents.patches[p], f"{path}: patch {p}")
-            modes.add(streams["order"][1])
-    assert modes >= {ORDER_MODE_PREV, ORDER_MODE_ABS, ORDER_MODE_RECENT}
+        if contents.header["format_version"] >= 5:
+            return {contents.streams["order"][1]}
+        return {unpack_blob(contents.patches[p], f"{path}: patch {p}", 4)[1]["order"][1]
+                for p in range(contents.header["patches"])}
+
+    current = set().union(*(modes_of(p) for p in FIXTURES.glob("*.zarr")))
+    assert current >= {ORDER_MODE_PREV, ORDER_MODE_RECENT}
+    assert set().union(current, *(modes_of(p) for p in (ROOT / "v4").glob("*.zarr"))) >= \
+        {ORDER_MODE_PREV, ORDER_MODE_ABS, ORDER_MODE_RECENT}

@@ -25,10 +25,19 @@ def _small_animation():
     return (rest + 0.3 * np.sin(2 * t + rest)).astype(np.float32), np.asarray(faces, np.int64)
 
 
-@pytest.fixture(scope="module", params=["default", "paper"])
+SETTINGS = {
+    "default": Settings(target_kg=2.0),
+    "paper": Settings(profile="paper", target_kg=2.0),
+    # Several patches: the decoder cuts the decoded mesh the way the encoder did.
+    "patches": Settings(target_kg=2.0, patch_vertices=12),
+}
+
+
+@pytest.fixture(scope="module", params=sorted(SETTINGS))
 def archive(request, tmp_path_factory):
     vertices, faces = _small_animation()
-    result = encoder.encode(vertices, faces, Settings(profile=request.param, target_kg=2.0))
+    result = encoder.encode(vertices, faces, SETTINGS[request.param])
+    assert result.contents.header["patches"] == (3 if request.param == "patches" else 1)
     path = write_archive(tmp_path_factory.mktemp(request.param) / "a.zarr", result.contents)
     expected = decoder.decode(read_archive(path))
     return path, expected

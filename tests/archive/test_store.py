@@ -14,9 +14,9 @@ def _contents():
               "step": 0.5, "basis_codec": "float32", "predictor": "multi-parallelogram",
               "mean": True, "chunk_vertices": 32768, "patches": 1,
               "error": {"kg": 0.1, "mse": 0.01, "max_error": 0.2}}
-    # One patch blob: header varints (3 owned, 0 ghosts, stream lengths 3, 1, 0, 10), streams.
-    blob = bytes([3, 0, 3, 1, 0, 10]) + b"\x01\x02\x03" + b"\x00" + b"\xff" * 10
-    streams = {"patch_index": bytes([len(blob)])}
+    # One patch blob: header varints (3 owned, 0 ghosts, residual stream length 10), the residuals.
+    blob = bytes([3, 0, 10]) + b"\xff" * 10
+    streams = {"connectivity": b"\x01\x02\x03", "order": b"\x00", "patch_index": bytes([len(blob)])}
     basis = np.arange(12, dtype=np.float32).reshape(6, 2)
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=np.ones(6, np.float32),
                            patches=[blob])
@@ -28,7 +28,7 @@ def test_round_trip_and_sizes(tmp_path):
     assert back.streams == _contents().streams
     assert back.patches[0] == _contents().patches[0]
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == FORMAT_VERSION == 4
+    assert back.header["format_version"] == FORMAT_VERSION == 5
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total

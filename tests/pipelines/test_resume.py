@@ -7,7 +7,7 @@ from coddyac_batch import encoder
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
 from coddyac_batch import metrics
-from coddyac_batch.patches import PatchGeometry
+from coddyac_batch.patches import PatchCoding
 from pipelines.compress import compress
 from pipelines.resume import work_directory
 
@@ -35,7 +35,7 @@ def _counting(monkeypatch, owner, name, fail_at=None):
 
 
 def _blob_calls(monkeypatch, fail_at=None):
-    return _counting(monkeypatch, PatchGeometry, "blob", fail_at)
+    return _counting(monkeypatch, PatchCoding, "blob", fail_at)
 
 
 def test_a_rerun_resumes_the_finished_tasks(tmp_path, monkeypatch):
