@@ -3,7 +3,8 @@
 Every array is allocated by the caller and contiguous; vertex ids, adjacency and per-vertex work
 arrays are int32 (callers check that the vertex count fits), CSR row starts and face arrays int64.
 Membership of the vertex set a search is restricted to is ``stamp[v] == tag``: marking a set is
-one pass over it, and nothing has to be cleared between searches.
+one pass over it, and nothing has to be cleared between searches. The kernels release the GIL,
+so the encoder cuts the mesh on a thread while it codes the connectivity.
 """
 
 import numpy as np
@@ -16,7 +17,7 @@ _SMALL_ROW = 32
 MAX_TAG = 2 ** 31 - 8
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _sort_row(a, lo, hi):
     """Sort ``a[lo:hi]`` in place."""
     if hi - lo > _SMALL_ROW:
@@ -32,7 +33,7 @@ def _sort_row(a, lo, hi):
 
 
 # ----------------------------------------------------------------------------- graph
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def adjacency_count(faces, n, degree):
     """``degree[v]`` (n + 1 entries, shifted by one) = directed triangle edges leaving v."""
     for v in range(n + 1):
@@ -46,7 +47,7 @@ def adjacency_count(faces, n, degree):
                 degree[b + 1] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def adjacency_fill(faces, n, indptr, indices):
     """Vertex graph of the triangle edges as CSR, rows sorted, without repeats or self loops.
 
@@ -82,7 +83,7 @@ def adjacency_fill(faces, n, indptr, indices):
 
 
 # ----------------------------------------------------------------------------- search
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bfs(indptr, indices, source, stamp, tag, dist, queue, start):
     """Breadth-first search from ``source`` over the vertices with ``stamp == tag``.
 
@@ -108,7 +109,7 @@ def bfs(indptr, indices, source, stamp, tag, dist, queue, start):
     return tail - start
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _farthest(queue, lo, hi, dist):
     """Vertex of ``queue[lo:hi]`` farthest by ``dist``, the lowest id among ties."""
     best = queue[lo]
@@ -119,7 +120,7 @@ def _farthest(queue, lo, hi, dist):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _geodesic_order(indptr, indices, perm, lo, hi, stamp, tag, dist_a, dist_b, queue, keys):
     """Order ``perm[lo:hi]``, one connected vertex set, by ``(d_a - d_b, d_a, id)``.
 
@@ -157,7 +158,7 @@ def _geodesic_order(indptr, indices, perm, lo, hi, stamp, tag, dist_a, dist_b, q
         perm[lo + i] = keys[i] % n_ids
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _split(indptr, indices, perm, lo, hi, n_left, stamp, tag, dist_a, dist_b, queue, comp, keys):
     """Reorder ``perm[lo:hi]`` so that its first ``n_left`` vertices make the left part.
 
@@ -208,7 +209,7 @@ def _split(indptr, indices, perm, lo, hi, n_left, stamp, tag, dist_a, dist_b, qu
         _geodesic_order(indptr, indices, perm, cut_lo, cut_hi, stamp, tag, dist_a, dist_b, queue, keys)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def bisect(indptr, indices, n_patches, cell, perm, stamp, dist_a, dist_b, queue, comp, keys, max_tag):
     """Recursive geodesic bisection of all ``cell.size`` vertices into ``n_patches`` cells.
 
@@ -264,14 +265,14 @@ def bisect(indptr, indices, n_patches, cell, perm, stamp, dist_a, dist_b, queue,
 
 
 # ----------------------------------------------------------------------------- assignment
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def face_lowest_cell(faces, cell, face_patch):
     """Each face's patch: the lowest cell among its corners."""
     for f in range(faces.shape[0]):
         face_patch[f] = min(cell[faces[f, 0]], cell[faces[f, 1]], cell[faces[f, 2]])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def incidence_count(faces, n, start):
     """``start[v + 1]`` = faces at v (a face repeating v counts once)."""
     for v in range(n + 1):
@@ -287,7 +288,7 @@ def incidence_count(faces, n, start):
             start[c + 1] += 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def vertex_owner(faces, face_patch, cell, start, patches, owner):
     """Each vertex's owner: its cell when that patch codes one of its faces, else the patch of
     most of its faces (ties: the lowest); a vertex without faces keeps its cell. ``start``

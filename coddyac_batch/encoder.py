@@ -52,8 +52,10 @@ MAX_BASIS = 256
 #: Coefficients kept for choosing N and q: at most this many values (float32), so memory stays
 #: bounded however many vertices there are.
 CANDIDATE_VALUES = 2 ** 26
-#: Patches coded to measure the rate while choosing N and q: about this many vertices.
-RATE_SAMPLE_VERTICES = 100_000
+#: Patches coded to measure the rate while choosing N and q: about this many vertices. (50 000
+#: and 100 000 choose the same N and q on elephant_gallop x4 and x16; the smaller sample takes
+#: 0.3-0.5 s less.)
+RATE_SAMPLE_VERTICES = 50_000
 #: Vertices whose coefficients estimate the quantization error while choosing N and q.
 ERROR_SAMPLE_VERTICES = 65_536
 #: Consecutive read chunks one Gram task sums at most (bounds the partial results held at once).
@@ -338,9 +340,13 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     if settings.basis_size is not None and settings.basis_size > rows:
         raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
     spans = _chunks(n_vertices, settings.chunk_vertices)
-    # The mesh is coded whole; both sides cut the faces the decoder restores into patches.
-    mesh_streams, faces = code_mesh(faces, n_vertices)
-    parts = partition(n_vertices, faces, settings.patch_vertices)
+    # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
+    # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
+    # faces on a thread while the mesh is coded, then the restored faces are assigned to them.
+    with ThreadPoolExecutor(1) as cutter:
+        cut = cutter.submit(partition, n_vertices, faces, settings.patch_vertices)
+        mesh_streams, faces = code_mesh(faces, n_vertices)
+        parts = cut.result().for_faces(faces)
     patch_items = [(*patch, profile.predictor) for patch in mesh_patches(parts, faces)]
     sample = _Sample.choose(patch_items, parts.n_patches, n_vertices, map_fn)
     samples = None if builder is None else \

@@ -62,11 +62,19 @@ class Partition:
     owner : (V,) int64 -- patch owning each vertex
     face_patch : (T,) int64 -- patch each face is coded in
     n_patches : int
+    cell : (V,) int32 -- bisection cell of each vertex
     """
 
     owner: np.ndarray
     face_patch: np.ndarray
     n_patches: int
+    cell: np.ndarray
+
+    def for_faces(self, faces: np.ndarray) -> "Partition":
+        """The same cut for the same faces in another order (or with their corners rotated):
+        the cells depend on the vertex graph only, so only the face assignment is redone."""
+        f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
+        return _assign(self.cell, f, self.n_patches)
 
     def owned(self, p: int) -> np.ndarray:
         """Global ids of the vertices patch p owns, increasing."""
@@ -105,7 +113,7 @@ def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> Partit
         raise ValueError(f"face indices must lie in [0, {n})")
     n_patches = max(1, -(-n // chunk_vertices))
     if n_patches == 1:
-        return Partition(np.zeros(n, dtype=np.int64), np.zeros(len(f), dtype=np.int64), 1)
+        return Partition(np.zeros(n, dtype=np.int64), np.zeros(len(f), dtype=np.int64), 1, np.zeros(n, dtype=np.int32))
     if n >= 2 ** 31 - 1:
         raise ValueError(f"{n} vertices: at most 2**31 - 2 supported")
     return _assign(_bisect(f, n, n_patches), f, n_patches)
@@ -143,4 +151,4 @@ def _assign(cell: np.ndarray, faces: np.ndarray, n_patches: int) -> Partition:
     np.cumsum(start, out=start)
     owner = np.empty(n, dtype=np.int64)
     _k.vertex_owner(faces, face_patch, cell, start, np.empty(int(start[n]), dtype=np.int32), owner)
-    return Partition(owner, face_patch, n_patches)
+    return Partition(owner, face_patch, n_patches, cell)

@@ -108,6 +108,7 @@ def code_mesh(faces: np.ndarray, n_vertices: int) -> tuple[dict, np.ndarray]:
     streams = {"connectivity": conn.stream,
                "order": connectivity.encode_vertex_order(conn.decoded_to_original, n_vertices)}
     faces = connectivity.restore_faces(conn.decoded, conn.decoded_to_original)
+    del conn
     # int32 when the ids fit: the driver holds these faces, and every patch's, until the end.
     return streams, faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
 

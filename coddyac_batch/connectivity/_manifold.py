@@ -108,10 +108,12 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
         flip ^= (2 * n_flip > size).astype(np.uint8)[comp]
     co = np.empty(3 * tm, dtype=np.int64)
     K._glue(mate, same, flip, co)
+    # Large meshes: release each corner array once it is used up (peak memory is per face).
+    del mate, same, comp
     fb = flip.astype(bool)
-    fo = fm.copy()
-    fo[fb, 1] = fm[fb, 2]
-    fo[fb, 2] = fm[fb, 1]
+    fo = fm
+    fo[fb, 1], fo[fb, 2] = fm[fb, 2], fm[fb, 1]
+    del fb
 
     # -- vertex fans: one (split) vertex per fan of corners joined across glued edges
     split_of_corner = np.empty(3 * tm, dtype=np.int64)
@@ -120,6 +122,7 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
         raise AssertionError("internal error: cut mesh is not an oriented corner table")
     split_orig = np.empty(n_split, dtype=np.int64)
     split_orig[split_of_corner] = fo.ravel()
+    del fo, fm
 
     # -- boundary loops, each closed by a dummy vertex and a fan of faces (dummy, w, u)
     bc = np.flatnonzero(co < 0)
@@ -144,6 +147,7 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
     co_all[bc] = d0
     co_all[d0 + 2] = 3 * (tm + succ) + 1
     co_all[3 * (tm + succ) + 1] = d0 + 2
+    del split_of_corner, co
     vdummy = np.zeros(n_split + n_loops, dtype=np.uint8)
     vdummy[n_split:] = 1
     return ClosedManifold(

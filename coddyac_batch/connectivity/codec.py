@@ -296,6 +296,9 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
     )
     if st != ST_OK or n_tri != n_faces_c or n_dec != n_vert_c:  # pragma: no cover - a bug
         raise AssertionError(f"internal error in the EdgeBreaker encoder (status {st})")
+    # The corner tables are used up: release them (peak memory is per face).
+    n_real, flip, split_orig, extra_idx, vdummy = mf.n_real, mf.flip, mf.split_orig, mf.extra_idx, mf.vdummy
+    del mf
     ops = ops[:n_ops]
     op_a = op_a[:n_ops]
     op_b = op_b[:n_ops]
@@ -313,28 +316,32 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
     side[start[is_x]] = op_a[is_x]
     side[start[is_m]] = op_a[is_m]
     side[start[is_m] + 1] = op_b[is_m]
+    del op_a, op_b, derived
 
     # Decoded ids and the decoded view the decoder will rebuild.
-    vdummy = mf.vdummy.astype(bool)
+    vdummy = vdummy.astype(bool)
     face_of = tri_corner // 3
-    real = face_of < mf.n_real
+    del tri_corner
+    real = face_of < n_real
     traversal_faces = tri[real]
-    flips = mf.flip[face_of[real]].astype(bool)
+    del tri
+    flips = flip[face_of[real]].astype(bool)
+    del face_of, real
 
     referenced = np.zeros(n_vertices, dtype=bool)
-    referenced[mf.split_orig] = True
+    referenced[split_orig] = True
     isolated = np.flatnonzero(~referenced)
     is_dummy_dec = vdummy[dec_vertex]
     d2o_trav = np.full(n_vert_c, -1, dtype=np.int64)
-    d2o_trav[~is_dummy_dec] = mf.split_orig[dec_vertex[~is_dummy_dec]]
+    d2o_trav[~is_dummy_dec] = split_orig[dec_vertex[~is_dummy_dec]]
     d2o = np.concatenate([d2o_trav, isolated])
     n_dec_all = d2o.size
     # Extra faces name their vertices by one decoded copy each (any copy restores the same id).
-    if mf.extra_idx.size:
+    if extra_idx.size:
         copy_of = np.full(n_vertices, -1, dtype=np.int64)
         real_ids = np.flatnonzero(d2o >= 0)
         copy_of[d2o[real_ids]] = real_ids
-        extra = copy_of[f[mf.extra_idx]]
+        extra = copy_of[f[extra_idx]]
     else:
         extra = np.zeros((0, 3), dtype=np.int64)
 
@@ -352,7 +359,7 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
         n_isolated=int(isolated.size),
     )
     return _Traversal(decoded, d2o, ops, side, int_ctx, int(vdummy.sum()),
-                      int(mf.split_orig.size - np.count_nonzero(referenced)))
+                      int(split_orig.size - np.count_nonzero(referenced)))
 
 
 def traverse(faces, n_vertices) -> tuple[DecodedConnectivity, np.ndarray]:

@@ -15,6 +15,8 @@ bits per vertex; a coherent one a few bits.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
@@ -190,10 +192,25 @@ def encode_vertex_order(decoded_to_original, n_original) -> bytes:
             f"decoded_to_original (shape {d2o.shape}) holds ids outside [-1, {n_original})"
         )
     ids = d2o[d2o >= 0]
-    streams = [_encode_mode(ids, mode) for mode in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)]
-    splits = [_RecentSplit(ids, m, t) for m in ORDER_RECENT_SLOTS for t in ORDER_RECENT_NEAR_BITS]
-    streams.append(_encode_split(min(splits, key=_RecentSplit.estimate)))
+    # The candidates are independent and their kernels release the GIL: RECENT's on a thread.
+    with ThreadPoolExecutor(1) as thread:
+        recent = thread.submit(lambda: _encode_split(_best_recent_split(ids)))
+        streams = [_encode_mode(ids, mode) for mode in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)]
+        streams.append(recent.result())
     return min(streams, key=len)
+
+
+def _best_recent_split(ids: np.ndarray) -> _RecentSplit:
+    """The RECENT settings of least estimated bits (ties: the first tried); one candidate is
+    held besides the best, so memory stays a few bytes per vertex."""
+    best, best_bits = None, 0.0
+    for n_slots in ORDER_RECENT_SLOTS:
+        for near_bits in ORDER_RECENT_NEAR_BITS:
+            split = _RecentSplit(ids, n_slots, near_bits)
+            bits = split.estimate()
+            if best is None or bits < best_bits:
+                best, best_bits = split, bits
+    return best
 
 
 def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.ndarray:
