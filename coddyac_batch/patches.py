@@ -105,12 +105,13 @@ def code_mesh(faces: np.ndarray, n_vertices: int) -> tuple[dict, np.ndarray]:
     """The whole mesh's 'connectivity' and 'order' streams (version 5), and its faces as the
     decoder restores them: the partition must cut these, the same on both sides."""
     conn = connectivity.encode_connectivity(faces, n_vertices)
-    streams = {"connectivity": conn.stream,
-               "order": connectivity.encode_vertex_order(conn.decoded_to_original, n_vertices)}
-    faces = connectivity.restore_faces(conn.decoded, conn.decoded_to_original)
-    del conn
+    stream, decoded_to_original = conn.stream, conn.decoded_to_original
+    faces = connectivity.restore_faces(conn.decoded, decoded_to_original)
     # int32 when the ids fit: the driver holds these faces, and every patch's, until the end.
-    return streams, faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
+    faces = faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
+    del conn  # the decoded view is used up before the order is coded: a large mesh's peak
+    order = connectivity.encode_vertex_order(decoded_to_original, n_vertices)
+    return {"connectivity": stream, "order": order}, faces
 
 
 def mesh_patches(parts, faces: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -138,16 +138,32 @@ def _extra_face_mask(faces, n_v, extra):
                 extra[order[i]] = 1
 
 
+@njit(cache=True, inline="always")
+def _edge_key(faces, c):
+    """(lower end, 2 * higher end + 1 when the edge runs low -> high) of the edge corner ``c``
+    faces."""
+    f = c // 3
+    j = c - 3 * f
+    u = faces[f, (j + 1) % 3]
+    w = faces[f, (j + 2) % 3]
+    if u < w:
+        return u, 2 * w + 1
+    return w, 2 * u
+
+
 @njit(cache=True, nogil=True)
 def _pair_edges(faces, n_v, mate, same):
     """Pair the corners of faces sharing an undirected edge with exactly one other face.
 
-    Corner ``3f+j`` faces the edge ``faces[f, j+1] -> faces[f, j+2]`` (indices mod 3).
+    Corner ``3f+j`` faces the edge ``faces[f, j+1] -> faces[f, j+2]`` (indices mod 3). The
+    corners are bucketed by the lower end of their edge, and each bucket sorted by the higher
+    end; the keys are recomputed from the faces rather than stored (a large mesh's peak memory
+    is here: one int32 per corner besides the outputs).
 
     Parameters
     ----------
     faces : (T, 3) int64
-        No repeated index within a face; indices in ``[0, n_v)``.
+        No repeated index within a face; indices in ``[0, n_v)``; ``3 T < 2**31``.
     n_v : int
     mate : (3T,) int64, out
         The other corner of the edge when exactly two faces share it, else -1.
@@ -155,39 +171,55 @@ def _pair_edges(faces, n_v, mate, same):
         1 when those two faces traverse the edge in the same direction.
     """
     n = 3 * faces.shape[0]
-    lo = np.empty(n, np.int64)
-    key = np.empty(n, np.int64)  # 2 * hi + direction (1 when the edge runs lo -> hi)
-    for f in range(faces.shape[0]):
-        for j in range(3):
-            u = faces[f, (j + 1) % 3]
-            w = faces[f, (j + 2) % 3]
-            c = 3 * f + j
-            if u < w:
-                lo[c] = u
-                key[c] = 2 * w + 1
-            else:
-                lo[c] = w
-                key[c] = 2 * u
-            mate[c] = -1
-            same[c] = 0
-    order = np.empty(n, np.int64)
-    skey = np.empty(n, np.int64)
-    start = np.empty(n_v + 1, np.int64)
-    _bucket_sort(lo, key, n_v, order, skey, start)
+    start = np.zeros(n_v + 1, np.int64)
+    for c in range(n):
+        lo, _ = _edge_key(faces, c)
+        start[lo + 1] += 1
+        mate[c] = -1
+        same[c] = 0
     for v in range(n_v):
+        start[v + 1] += start[v]
+    pos = start[:n_v].copy()
+    order = np.empty(n, np.int32)
+    for c in range(n):
+        lo, _ = _edge_key(faces, c)
+        order[pos[lo]] = c
+        pos[lo] += 1
+    for v in range(n_v):
+        s = start[v]
         e = start[v + 1]
-        i = start[v]
+        if e - s <= 1:
+            continue
+        if e - s <= 32:
+            for j in range(s + 1, e):
+                x = order[j]
+                kx = _edge_key(faces, x)[1]
+                k = j - 1
+                while k >= s and _edge_key(faces, order[k])[1] > kx:
+                    order[k + 1] = order[k]
+                    k -= 1
+                order[k + 1] = x
+        else:
+            keys = np.empty(e - s, np.int64)
+            for j in range(e - s):
+                keys[j] = _edge_key(faces, order[s + j])[1]
+            idx = np.argsort(keys, kind="mergesort")
+            sub = order[s:e].copy()
+            for j in range(e - s):
+                order[s + j] = sub[idx[j]]
+        i = s
         while i < e:
-            h = skey[i] >> 1
+            ki = _edge_key(faces, order[i])[1]
+            h = ki >> 1
             j = i + 1
-            while j < e and (skey[j] >> 1) == h:
+            while j < e and (_edge_key(faces, order[j])[1] >> 1) == h:
                 j += 1
             if j - i == 2:
                 c = order[i]
                 d = order[i + 1]
                 mate[c] = d
                 mate[d] = c
-                sd = 1 if (skey[i] & 1) == (skey[i + 1] & 1) else 0
+                sd = 1 if (ki & 1) == (_edge_key(faces, d)[1] & 1) else 0
                 same[c] = sd
                 same[d] = sd
             i = j
@@ -423,7 +455,7 @@ def _eb_encode(cv, co, n_real, vdummy, ops, op_a, op_b, tri_corner, faces, dec_v
 
     Parameters
     ----------
-    cv, co : (3F,) int64
+    cv, co : (3F,) int32 or int64
         Corner table (module docstring); faces ``0 .. n_real-1`` are real, the rest dummy fans.
     n_real : int
         Components start at the lowest-index real face not yet visited.
@@ -432,17 +464,17 @@ def _eb_encode(cv, co, n_real, vdummy, ops, op_a, op_b, tri_corner, faces, dec_v
     ops : (F,) uint8, out
         C, L, E, R, D, S or M per traversed triangle except each component's first (no X: the
         wrapper turns S into X where the derived offset is wrong).
-    op_a, op_b : (F,) int64, out
+    op_a, op_b : (F,) int32 or int64, out
         S: true tip offset ``k`` (tip is ``k`` occurrences after the gate's right end);
         M: stack position from the top, and offset of the tip from that loop's gate.
-    tri_corner : (F,) int64, out
+    tri_corner : (F,) int32 or int64, out
         Traversal order of the triangles: the corner facing the gate (for a component's first
         triangle its corner 0), so the decoded face is ``(cv[c], cv[nx(c)], cv[pv(c)])``.
-    faces : (F, 3) int64, out
+    faces : (F, 3) int32 or int64, out
         Those faces in decoded ids, as the decoder rebuilds them.
-    dec_vertex : (V,) int64, out
+    dec_vertex : (V,) int32 or int64, out
         Vertex of each decoded id, in order of creation.
-    triples : (V, 3) int64, out
+    triples : (V, 3) int32 or int64, out
         Prediction triples in decoded ids (-1 for missing or dummy entries).
 
     Returns
@@ -452,19 +484,20 @@ def _eb_encode(cv, co, n_real, vdummy, ops, op_a, op_b, tri_corner, faces, dec_v
     n_faces = cv.size // 3
     n_vert = vdummy.size
     vis_t = np.zeros(n_faces, np.uint8)
-    dec = np.full(n_vert, -1, np.int64)
+    # int32 work arrays (every id and corner is below 2**31): a large mesh's peak is here.
+    dec = np.full(n_vert, -1, np.int32)
     cap = 3 * n_faces + 3
-    occ_v = np.empty(cap, np.int64)
-    occ_next = np.empty(cap, np.int64)
-    occ_prev = np.empty(cap, np.int64)
-    occ_loop = np.empty(cap, np.int64)
-    occ_corner = np.empty(cap, np.int64)
-    corner_occ = np.full(3 * n_faces, -1, np.int64)
-    st_g = np.empty(n_faces + 1, np.int64)
-    st_len = np.empty(n_faces + 1, np.int64)
-    st_loop = np.empty(n_faces + 1, np.int64)
+    occ_v = np.empty(cap, np.int32)
+    occ_next = np.empty(cap, np.int32)
+    occ_prev = np.empty(cap, np.int32)
+    occ_loop = np.empty(cap, np.int32)
+    occ_corner = np.empty(cap, np.int32)
+    corner_occ = np.full(3 * n_faces, -1, np.int32)
+    st_g = np.empty(n_faces + 1, np.int32)
+    st_len = np.empty(n_faces + 1, np.int32)
+    st_loop = np.empty(n_faces + 1, np.int32)
     st_alive = np.empty(n_faces + 1, np.uint8)
-    loop_pos = np.empty(cap, np.int64)
+    loop_pos = np.empty(cap, np.int32)
     n_occ = 0
     n_loops = 0
     n_ops = 0

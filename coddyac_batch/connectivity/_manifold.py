@@ -33,7 +33,7 @@ class ClosedManifold:
 
     Attributes
     ----------
-    cv, co : (3F,) int64
+    cv, co : (3F,) int32
         Corner table; faces ``0 .. n_real-1`` are the manifold faces (input order), the others
         dummy-fan faces ``(dummy, w, u)``, one per boundary half-edge ``u -> w``.
     n_real : int
@@ -135,12 +135,14 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
     if nb and (succ.min() < 0 or np.bincount(su, minlength=n_split).max() > 1):
         raise AssertionError("internal error: boundary of the cut mesh is not a set of loops")
     n_loops, loop = _components(nb, np.arange(nb), succ) if nb else (0, np.zeros(0, np.int64))
-    cv = np.empty(3 * (tm + nb), dtype=np.int64)
+    # The corner tables the traversal reads are int32 (ids and corners are below 2**31): they
+    # are held through the traversal, the peak of a large mesh.
+    cv = np.empty(3 * (tm + nb), dtype=np.int32)
     cv[: 3 * tm] = split_of_corner
     cv[3 * tm :: 3] = n_split + loop
     cv[3 * tm + 1 :: 3] = sw
     cv[3 * tm + 2 :: 3] = su
-    co_all = np.empty(3 * (tm + nb), dtype=np.int64)
+    co_all = np.empty(3 * (tm + nb), dtype=np.int32)
     co_all[: 3 * tm] = co
     d0 = 3 * (tm + np.arange(nb))
     co_all[d0] = bc

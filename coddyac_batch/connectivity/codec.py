@@ -141,6 +141,9 @@ def _check_faces(faces, n_vertices) -> tuple[np.ndarray, int]:
     n_vertices = int(n_vertices)
     if n_vertices < 0 or n_vertices >= 2**31:
         raise InputError(f"n_vertices must be in [0, 2**31), got {n_vertices}")
+    if 12 * f.shape[0] >= 2**31:
+        # The traversal's corner tables are int32: 3 corners per face and per boundary-fan face.
+        raise InputError(f"{f.shape[0]} faces: at most {(2**31 - 1) // 12} are supported")
     f = np.ascontiguousarray(f, dtype=np.int64)
     if f.size and (int(f.min()) < 0 or int(f.max()) >= n_vertices):
         raise InputError(
@@ -284,13 +287,14 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
     mf = build_closed_manifold(f)
     n_faces_c = mf.cv.size // 3
     n_vert_c = mf.vdummy.size
+    # int32 outputs (ids, corners and offsets are below 2**31): less memory at the peak.
     ops = np.empty(n_faces_c, dtype=np.uint8)
-    op_a = np.empty(n_faces_c, dtype=np.int64)
-    op_b = np.empty(n_faces_c, dtype=np.int64)
-    tri_corner = np.empty(n_faces_c, dtype=np.int64)
-    tri = np.empty((n_faces_c, 3), dtype=np.int64)
-    dec_vertex = np.empty(n_vert_c, dtype=np.int64)
-    triples = np.empty((n_vert_c, 3), dtype=np.int64)
+    op_a = np.empty(n_faces_c, dtype=np.int32)
+    op_b = np.empty(n_faces_c, dtype=np.int32)
+    tri_corner = np.empty(n_faces_c, dtype=np.int32)
+    tri = np.empty((n_faces_c, 3), dtype=np.int32)
+    dec_vertex = np.empty(n_vert_c, dtype=np.int32)
+    triples = np.empty((n_vert_c, 3), dtype=np.int32)
     st, n_ops, n_tri, n_dec, n_comp = K._eb_encode(
         mf.cv, mf.co, mf.n_real, mf.vdummy, ops, op_a, op_b, tri_corner, tri, dec_vertex, triples
     )
@@ -305,7 +309,7 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
 
     # Splits whose offset the decoder would derive wrongly (around handles and merges) become X.
     is_m = ops == OP_M
-    m_ints = np.stack([op_a[is_m], op_b[is_m]], axis=1).ravel()
+    m_ints = np.stack([op_a[is_m], op_b[is_m]], axis=1).ravel().astype(np.int64)
     derived = np.empty(n_ops, dtype=np.int64)
     st = K._derive_offsets(ops, m_ints, derived)
     if st != ST_OK:  # pragma: no cover - a bug
@@ -323,7 +327,7 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
     face_of = tri_corner // 3
     del tri_corner
     real = face_of < n_real
-    traversal_faces = tri[real]
+    traversal_faces = tri[real].astype(np.int64)
     del tri
     flips = flip[face_of[real]].astype(bool)
     del face_of, real

@@ -15,8 +15,6 @@ bits per vertex; a coherent one a few bits.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 
 from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
@@ -192,12 +190,15 @@ def encode_vertex_order(decoded_to_original, n_original) -> bytes:
             f"decoded_to_original (shape {d2o.shape}) holds ids outside [-1, {n_original})"
         )
     ids = d2o[d2o >= 0]
-    # The candidates are independent and their kernels release the GIL: RECENT's on a thread.
-    with ThreadPoolExecutor(1) as thread:
-        recent = thread.submit(lambda: _encode_split(_best_recent_split(ids)))
-        streams = [_encode_mode(ids, mode) for mode in (ORDER_MODE_PREV, ORDER_MODE_PREV2, ORDER_MODE_ABS)]
-        streams.append(recent.result())
-    return min(streams, key=len)
+    # One candidate at a time (the shortest so far kept): their temporaries take some 100 bytes
+    # a vertex, more than the rest of a whole mesh's coding holds.
+    best = _encode_mode(ids, ORDER_MODE_PREV)
+    for candidate in (lambda: _encode_mode(ids, ORDER_MODE_PREV2), lambda: _encode_mode(ids, ORDER_MODE_ABS),
+                      lambda: _encode_split(_best_recent_split(ids))):
+        stream = candidate()
+        if len(stream) < len(best):
+            best = stream
+    return best
 
 
 def _best_recent_split(ids: np.ndarray) -> _RecentSplit:

@@ -127,6 +127,13 @@ def test_bad_input(faces, n, exc):
         encode_connectivity(faces, n)
 
 
+def test_more_faces_than_the_int32_corner_tables_hold_are_refused_before_any_allocation():
+    # A zero-stride view: 179 million faces that take no memory.
+    faces = np.broadcast_to(np.array([[0, 1, 2]], np.int64), ((2**31 - 1) // 12 + 1, 3))
+    with pytest.raises(InputError, match="at most 178956970"):
+        encode_connectivity(faces, 3)
+
+
 def test_restore_faces_checks_shape():
     f, n = ms.octahedron()
     enc = encode_connectivity(f, n)
