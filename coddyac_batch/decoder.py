@@ -57,7 +57,8 @@ def _decoded_mesh(contents: ArchiveContents):
     """The decoded connectivity and ``decoded_to_original`` of the archive's whole-mesh streams
     (versions 1 and 5)."""
     decoded = connectivity.decode_connectivity(contents.streams["connectivity"])
-    return decoded, connectivity.decode_vertex_order(contents.streams["order"], decoded, contents.header["vertices"])
+    order = connectivity.decode_vertex_order(contents.streams["order"], decoded, contents.header["vertices"])
+    return decoded, order
 
 
 def _mesh_v5(contents: ArchiveContents) -> tuple[np.ndarray, list]:
@@ -103,8 +104,9 @@ def _patch_items(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
     h = contents.header
     faces, mesh = _mesh_v5(contents) if h["format_version"] >= 5 else (None, None)
     # The patch index lists header["patches"] blobs, and the mesh cuts into as many patches.
-    items = [(ref, h["format_version"], h["vertices"], h["basis_size"], h["predictor"], f"{_where(contents)}: patch {p}",
-              *(mesh[p] if mesh is not None else ())) for p, ref in enumerate(_blob_refs(contents))]
+    fields = (h["format_version"], h["vertices"], h["basis_size"], h["predictor"])
+    items = [(ref, *fields, f"{_where(contents)}: patch {p}", *(mesh[p] if mesh is not None else ()))
+             for p, ref in enumerate(_blob_refs(contents))]
     return items, faces
 
 

@@ -162,7 +162,7 @@ def _compact(quantized: np.ndarray) -> np.ndarray:
     return quantized
 
 
-def geometry_task(item):
+def coding_task(item):
     faces, owned, predictor = item
     return patch_coding(faces, owned, predictor)
 
@@ -415,24 +415,24 @@ class _Sample:
     known before any trajectory is read, and pass 1 keeps their trajectories on the way.
 
     mask : (V,) bool, the sampled vertices; ids : their ids, increasing
-    error_rows : rows of ``ids`` in the error sample; geometries : the rate patches' PatchCoding
+    error_rows : rows of ``ids`` in the error sample; codings : the rate patches' PatchCoding
     """
 
     mask: np.ndarray
     ids: np.ndarray
     error_rows: np.ndarray
-    geometries: list
+    codings: list
 
     @classmethod
     def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> "_Sample":
-        geometries = map_fn(geometry_task, [patch_items[p] for p in _rate_sample(n_patches, n_vertices)])
+        codings = map_fn(coding_task, [patch_items[p] for p in _rate_sample(n_patches, n_vertices)])
         stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
         mask = np.zeros(n_vertices, dtype=bool)
         mask[::stride] = True
-        for g in geometries:
+        for g in codings:
             mask[g.owned] = True
         ids = np.flatnonzero(mask)
-        return cls(mask, ids, np.searchsorted(ids, np.arange(0, n_vertices, stride)), geometries)
+        return cls(mask, ids, np.searchsorted(ids, np.arange(0, n_vertices, stride)), codings)
 
 
 class _RateControl:
@@ -442,15 +442,15 @@ class _RateControl:
     def __init__(self, profile, eig, mean, sample: _Sample, full: np.ndarray, n_vertices: int, rows: int):
         self.profile, self.eig, self.mean = profile, eig, mean
         self.n_vertices, self.rows = n_vertices, rows
-        self.geometries = sample.geometries
+        self.codings = sample.codings
         # The error sample stands for all vertices: energies are scaled by its share of them.
         self.share = len(sample.error_rows) / n_vertices
         # Column-major float64: choosing N slices columns, and each slice is then used as it is.
         self.error_sample = np.asfortranarray(full[sample.error_rows], dtype=np.float64)
         # Each sampled patch's coefficients (in its coding order), gathered once for every (N, q).
         self.patch_rows = [np.asfortranarray(full[np.searchsorted(sample.ids, g.owned)], dtype=np.float64)
-                           for g in self.geometries]
-        self.coded_in_sample = sum(len(g.owned) for g in self.geometries)
+                           for g in self.codings]
+        self.coded_in_sample = sum(len(g.owned) for g in self.codings)
 
     def stored_for(self, n: int, step: float) -> StoredBasis:
         basis_budget = quantization_error(self.error_sample[:, :n], step) / self.share * self.rows / self.n_vertices
@@ -469,17 +469,17 @@ class _RateControl:
         def measure_bits(n: int, step: float) -> int:
             # The driver's own work, a dozen times: the sampled patches are coded on threads (the
             # coder's kernels release the GIL), not as tasks.
-            jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(self.geometries, self.patch_rows)]
+            jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(self.codings, self.patch_rows)]
             coded = sum(threads.map(patch_bytes, jobs))
             return round(8 * coded * self.n_vertices / self.coded_in_sample) + self.stored_for(n, step).bits
 
-        with ThreadPoolExecutor(max(1, min(len(self.geometries), os.cpu_count() or 1))) as threads:
+        with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
             n, step = choose_basis_and_step(self.eig.values * self.share, self.error_sample, budget * self.share,
                                             measure_bits, basis_size=settings.basis_size, step=settings.step,
                                             coefficient_share=1.0 - basis_share)
         # Only the chosen size sets basis steps from now on: release the rest of the sample.
         self.error_sample = self.error_sample[:, :n].copy(order="F")
-        self.patch_rows = self.geometries = None
+        self.patch_rows = self.codings = None
         return n, step
 
 

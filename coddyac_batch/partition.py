@@ -22,8 +22,9 @@ sqrt(patch size) vertices on a surface) whatever the vertex numbering and the po
 
 The positions are not used: the partition depends on the faces and the vertex count only (not on
 their order), and it is fully deterministic. The decoder of format version 5 cuts the decoded mesh
-with it, so it is part of that format (FORMAT.md section 5): changing it is a new format version. It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph,
-in time and memory linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
+with it, so it is part of that format (FORMAT.md section 5): changing it is a new format version.
+It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph, in time and memory
+linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
 
 The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the lowest
 cell among its corners: the triangles straddling the border of two cells all go to one side, so a
@@ -113,7 +114,8 @@ def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> Partit
         raise ValueError(f"face indices must lie in [0, {n})")
     n_patches = max(1, -(-n // chunk_vertices))
     if n_patches == 1:
-        return Partition(np.zeros(n, dtype=np.int64), np.zeros(len(f), dtype=np.int64), 1, np.zeros(n, dtype=np.int32))
+        zeros = np.zeros(n, dtype=np.int64)
+        return Partition(zeros, np.zeros(len(f), dtype=np.int64), 1, zeros.astype(np.int32))
     if n >= 2 ** 31 - 1:
         raise ValueError(f"{n} vertices: at most 2**31 - 2 supported")
     return _assign(_bisect(f, n, n_patches), f, n_patches)

@@ -178,8 +178,9 @@ def decode_patch_v5(blob: bytes, faces: np.ndarray, owned: np.ndarray, n_basis: 
     f, streams = unpack_blob(blob, what, version=5)
     coding = patch_coding(faces, owned, predictor)
     if f["owned"] != len(coding.owned) or f["ghosts"] != coding.n_ghosts:
-        raise CorruptArchiveError(f"{what}: the patch header names {f['owned']} owned and {f['ghosts']} ghost "
-                                  f"vertices, the partition of the mesh {len(coding.owned)} and {coding.n_ghosts}")
+        raise CorruptArchiveError(f"{what}: the patch header names {f['owned']} owned and {f['ghosts']} "
+                                  f"ghost vertices, the partition of the mesh {len(coding.owned)} and "
+                                  f"{coding.n_ghosts}")
     residuals = entropy.decode_residual_matrix(streams["residuals"], f["owned"], n_basis)
     quantized = coefficients_from_residuals(residuals, coding.plan)
     return DecodedPatch(coding.owned, np.zeros((0, 3), np.int64), quantized)

@@ -24,7 +24,7 @@ ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 #: Stage names of the library's per-item functions, for the log.
 STAGES = {
     "gram_pass": "Gram matrix (pass 1)",
-    "geometry_task": "patch traversals (rate sample)",
+    "coding_task": "patch traversals (rate sample)",
     "projection_pass": "projection (pass 2)",
     "final_pass": "quantization and error (pass 3)",
     "final_pass_to_scratch": "quantization and error (pass 3)",

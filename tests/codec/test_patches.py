@@ -147,9 +147,9 @@ def _sample_contents():
 def test_decoding_through_a_scratch_by_vertex_block_matches_decoding_in_memory(tmp_path, make):
     contents = make()
     whole, faces = decoder.coefficients(contents, scaled=True)
-    counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, _serial, CoefficientScratch(tmp_path), 30)
-    assert np.array_equal(scratch_faces, faces)
     scratch = CoefficientScratch(tmp_path)
+    counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, _serial, scratch, 30)
+    assert np.array_equal(scratch_faces, faces)
     blocks = [decoder.block_coefficients(contents, scratch, counts, itemsizes, c, 30)
               for c in range(-(-len(whole) // 30))]
     assert np.array_equal(np.concatenate(blocks), whole)
