@@ -38,7 +38,7 @@ from .errors import InputError
 from .pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
 from .pca.gram import centered_energy
 from .pca.storage import column_steps, encode_columns
-from .partition import partition
+from .partition import bisection_cells, partition
 from .patches import code_mesh, mesh_patches, patch_coding
 from .ratecontrol import choose_basis_and_step, quantization_error
 from .remote import remove_location
@@ -344,9 +344,9 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
     # faces on a thread while the mesh is coded, then the restored faces are assigned to them.
     with ThreadPoolExecutor(1) as cutter:
-        cut = cutter.submit(partition, n_vertices, faces, settings.patch_vertices)
+        cells = cutter.submit(bisection_cells, n_vertices, faces, settings.patch_vertices)
         mesh_streams, faces = code_mesh(faces, n_vertices)
-        parts = cut.result().for_faces(faces)
+        parts = partition(n_vertices, faces, settings.patch_vertices, cells=cells.result())
     patch_items = [(*patch, profile.predictor) for patch in mesh_patches(parts, faces)]
     sample = _Sample.choose(patch_items, parts.n_patches, n_vertices, map_fn)
     samples = None if builder is None else \

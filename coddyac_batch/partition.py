@@ -63,19 +63,11 @@ class Partition:
     owner : (V,) int64 -- patch owning each vertex
     face_patch : (T,) int64 -- patch each face is coded in
     n_patches : int
-    cell : (V,) int32 -- bisection cell of each vertex
     """
 
     owner: np.ndarray
     face_patch: np.ndarray
     n_patches: int
-    cell: np.ndarray
-
-    def for_faces(self, faces: np.ndarray) -> "Partition":
-        """The same cut for the same faces in another order (or with their corners rotated):
-        the cells depend on the vertex graph only, so only the face assignment is redone."""
-        f = np.ascontiguousarray(np.asarray(faces, dtype=np.int64).reshape(-1, 3))
-        return _assign(self.cell, f, self.n_patches)
 
     def owned(self, p: int) -> np.ndarray:
         """Global ids of the vertices patch p owns, increasing."""
@@ -96,7 +88,8 @@ class Partition:
         return int(np.unique(pairs).size)
 
 
-def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> Partition:
+def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int,
+              cells: np.ndarray | None = None) -> Partition:
     """Cut the vertices into ``ceil(V / chunk_vertices)`` patches and assign every face. Only the
     connectivity is used, so the cut is known before any trajectory is read.
 
@@ -105,7 +98,24 @@ def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> Partit
     n_vertices : V
     faces : (T, 3) int, indices in ``[0, V)``
     chunk_vertices : int >= 1, most vertices of a bisection cell
+    cells : (V,) int32 or None -- the cells, when :func:`bisection_cells` already cut them from
+        the same vertex graph (the same faces in any order, corners rotated or not)
     """
+    n, f, n_patches = _checked(n_vertices, faces, chunk_vertices)
+    if n_patches == 1:
+        return Partition(np.zeros(n, dtype=np.int64), np.zeros(len(f), dtype=np.int64), 1)
+    return _assign(_bisect(f, n, n_patches) if cells is None else cells, f, n_patches)
+
+
+def bisection_cells(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> np.ndarray:
+    """The cell (V,) int32 of every vertex: the costly part of :func:`partition`, which depends
+    on the faces only through the vertex graph (not on their order)."""
+    n, f, n_patches = _checked(n_vertices, faces, chunk_vertices)
+    return np.zeros(n, dtype=np.int32) if n_patches == 1 else _bisect(f, n, n_patches)
+
+
+def _checked(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> tuple[int, np.ndarray, int]:
+    """(V, contiguous int64 faces, patch count), validated."""
     if chunk_vertices < 1:
         raise ValueError(f"chunk_vertices must be at least 1, got {chunk_vertices}")
     n = int(n_vertices)
@@ -113,12 +123,9 @@ def partition(n_vertices: int, faces: np.ndarray, chunk_vertices: int) -> Partit
     if f.size and (f.min() < 0 or f.max() >= n):
         raise ValueError(f"face indices must lie in [0, {n})")
     n_patches = max(1, -(-n // chunk_vertices))
-    if n_patches == 1:
-        zeros = np.zeros(n, dtype=np.int64)
-        return Partition(zeros, np.zeros(len(f), dtype=np.int64), 1, zeros.astype(np.int32))
-    if n >= 2 ** 31 - 1:
+    if n_patches > 1 and n >= 2 ** 31 - 1:
         raise ValueError(f"{n} vertices: at most 2**31 - 2 supported")
-    return _assign(_bisect(f, n, n_patches), f, n_patches)
+    return n, f, n_patches
 
 
 def _adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -153,4 +160,4 @@ def _assign(cell: np.ndarray, faces: np.ndarray, n_patches: int) -> Partition:
     np.cumsum(start, out=start)
     owner = np.empty(n, dtype=np.int64)
     _k.vertex_owner(faces, face_patch, cell, start, np.empty(int(start[n]), dtype=np.int32), owner)
-    return Partition(owner, face_patch, n_patches, cell)
+    return Partition(owner, face_patch, n_patches)

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
 from coddyac_batch import _partition_kernels as kernels
-from coddyac_batch.partition import Partition, _adjacency, _assign, _bisect, partition
+from coddyac_batch.partition import Partition, _adjacency, _assign, _bisect, bisection_cells, partition
 from coddyac_batch.testing.strategies import (
     concat,
     grid,
@@ -249,6 +249,9 @@ def test_partition_does_not_depend_on_the_order_of_faces_or_corners(mesh, chunk,
     a = partition(n, faces, chunk)
     b = partition(n, shuffled, chunk)
     assert np.array_equal(a.owner, b.owner) and np.array_equal(a.face_patch[perm], b.face_patch)
+    # What the encoder does: the cells of the input's faces, the restored faces assigned to them.
+    c = partition(n, shuffled, chunk, cells=bisection_cells(n, faces, chunk))
+    assert np.array_equal(c.owner, b.owner) and np.array_equal(c.face_patch, b.face_patch)
 
 
 # ----------------------------------------------------------------------------- edge cases

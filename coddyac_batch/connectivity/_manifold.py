@@ -111,8 +111,7 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
     # Large meshes: release each corner array once it is used up (peak memory is per face).
     del mate, same, comp
     fb = flip.astype(bool)
-    fo = fm
-    fo[fb, 1], fo[fb, 2] = fm[fb, 2], fm[fb, 1]
+    fm[fb, 1], fm[fb, 2] = fm[fb, 2], fm[fb, 1]  # the faces as oriented (fm is a copy)
     del fb
 
     # -- vertex fans: one (split) vertex per fan of corners joined across glued edges
@@ -121,8 +120,8 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
     if n_split < 0:  # pragma: no cover - a bug
         raise AssertionError("internal error: cut mesh is not an oriented corner table")
     split_orig = np.empty(n_split, dtype=np.int64)
-    split_orig[split_of_corner] = fo.ravel()
-    del fo, fm
+    split_orig[split_of_corner] = fm.ravel()
+    del fm
 
     # -- boundary loops, each closed by a dummy vertex and a fan of faces (dummy, w, u)
     bc = np.flatnonzero(co < 0)
