@@ -4,8 +4,10 @@ import numpy as np
 from numba import njit
 
 
-# Reassociating the sum (and fusing multiply-adds) lets LLVM vectorise it: the value is an
-# error estimate, its last bits do not matter. Multiplying by 1/step instead of dividing can
+# Reassociating the sum (and fusing multiply-adds) lets LLVM vectorise it. The value decides the
+# step, so its bits matter: the compiled loop fixes the order of the sum, so every run on the same
+# CPU kind gives the same value whatever the threads; another vector width may move its last bits,
+# which can only matter where a grid step's error ties with the budget. Multiplying by 1/step instead of dividing can
 # only move a rounding at an exact tie, where both choices leave the same error.
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def quantization_error_kernel(c, step):

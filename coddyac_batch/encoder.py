@@ -37,13 +37,14 @@ from .archive.blob import patch_index
 from .errors import InputError
 from .pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
 from .pca.gram import centered_energy
-from .pca.storage import column_steps, encode_columns
+from .pca.storage import MAX_STEP, column_steps, encode_basis, encode_columns
 from .partition import bisection_cells, partition
 from .patches import code_mesh, mesh_patches, patch_coding
-from .ratecontrol import choose_basis_and_step, quantization_error
+from .ratecontrol import choose_basis_and_step, grid_index, grid_step, quantization_error
 from .remote import remove_location
 from .scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
+from .validate import check_scale
 
 #: Largest |quantized coefficient| allowed, far inside int64 so predictor sums never overflow.
 MAX_QUANTIZED = 2 ** 40
@@ -113,16 +114,30 @@ def gram_pass(source, items, samples=None):
 
     ``items`` are (chunk number, span, sampled rows of the chunk). The sampled trajectories come
     back as (F, k, 3) arrays, or, given a :class:`TrajectoryScratch`, are written there and come
-    back as chunk numbers. A task takes a run of chunks, so that only a few (3F x 3F) partial
+    back as chunk numbers; the run's largest coordinate magnitude and where it is come last
+    (:func:`_peak`). A task takes a run of chunks, so that only a few (3F x 3F) partial
     results are held at once however many chunks there are."""
-    partials, kept = [], []
+    partials, kept, peaks = [], [], []
     for chunk, span, rows in items:
         block = source.read(*span)
         partials.extend(gram_chunk(sub) for _, sub in _sub_blocks(block))
         partials = [gram_combine(partials)]
         picked = np.ascontiguousarray(block[:, rows])
         kept.append(picked if samples is None else samples.write(chunk, picked))
-    return partials[0], kept
+        peaks.append(_peak(block, span[0]))
+    return partials[0], kept, max(peaks, key=lambda p: p[0])
+
+
+def _peak(block: np.ndarray, start: int) -> tuple[float, int, int, int]:
+    """The largest coordinate magnitude of a (F, v, 3) block, and its frame, vertex and axis."""
+    if block.size == 0:
+        return 0.0, 0, start, 0
+    # The largest and the smallest value, not argmax(|block|): no temporary the block's size.
+    high, low = int(np.argmax(block)), int(np.argmin(block))
+    flat = block.reshape(-1)
+    where = high if abs(flat[high]) >= abs(flat[low]) else low
+    frame, vertex, axis = np.unravel_index(where, block.shape)
+    return float(abs(flat[where])), int(frame), start + int(vertex), int(axis)
 
 
 def projection_pass(item, basis, mean, samples=None):
@@ -267,9 +282,11 @@ def store_basis(codec: str, basis: np.ndarray, mean: np.ndarray | None, energies
             arrays["mean"] = mean.astype(np.float32)
         stored_mean = arrays["mean"].astype(np.float64) if mean is not None else zero
         return StoredBasis(stored.astype(np.float64), stored_mean, arrays, {})
+    columns = basis if mean is None else np.column_stack([basis, mean])
     weights = np.concatenate([energies, [float(n_vertices)] if mean is not None else []])
-    steps = column_steps(rows, weights, max(budget, 1e-300))
-    stream, stored = encode_columns(basis, steps[:basis.shape[1]])
+    largest = np.where(np.arange(columns.shape[1]) < basis.shape[1], MAX_STEP, np.inf)
+    steps = column_steps(rows, weights, max(budget, 1e-300), np.abs(columns).max(axis=0), largest)
+    stream, stored = encode_basis(basis, steps[:basis.shape[1]])
     streams = {"basis": stream}
     stored_mean = zero
     if mean is not None:
@@ -337,8 +354,6 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     profile = PROFILES[settings.profile]
     frames, n_vertices, faces = source.n_frames, source.n_vertices, np.asarray(source.faces, np.int64)
     rows = 3 * frames
-    if settings.basis_size is not None and settings.basis_size > rows:
-        raise InputError(f"--basis {settings.basis_size} exceeds 3 x frames = {rows}")
     spans = _chunks(n_vertices, settings.chunk_vertices)
     # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
     # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
@@ -355,8 +370,9 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     # Pass 1: the Gram matrix, and the sampled trajectories.
     items = list(zip(range(len(spans)), spans, _chunk_rows(sample.mask, spans)))
     results = map_fn(functools.partial(gram_pass, source, samples=samples), _gram_runs(items))
-    part = gram_combine(g for g, _ in results)
-    kept = [k for _, run in results for k in run]
+    part = gram_combine(g for g, _, _ in results)
+    kept = [k for _, run, _ in results for k in run]
+    check_scale(*max((peak for _, _, peak in results), key=lambda p: p[0]), getattr(source, "source", "input"))
     results = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
@@ -366,7 +382,9 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
 
     # Pass 2: the sample's coefficients in the unrounded basis, enough of them to choose N.
-    n_max = settings.basis_size or _largest_useful_basis(eig, budget, rows)
+    # No more basis vectors than the motion has directions: past its numerical rank an
+    # eigenvector is rounding noise, whose stored copy may round to nothing.
+    n_max = min(settings.basis_size or _largest_useful_basis(eig, budget, rows), eig.rank)
     pass2 = functools.partial(projection_pass, basis=eig.basis(n_max), mean=mean64, samples=samples)
     rate = _RateControl(profile, eig, mean64 if profile.subtract_mean else None, sample,
                         np.concatenate(map_fn(pass2, kept)), n_vertices, rows)
@@ -515,5 +533,5 @@ def _quantize_all(source, spans, parts, settings: Settings, rate: _RateControl, 
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
         if not auto_step or error["kg"] <= settings.target_kg or rate.eig.truncation_error(n) >= budget:
             break
-        step *= 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))
+        step = grid_step(grid_index(step * 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))))
     return stored, step, error, rows_of

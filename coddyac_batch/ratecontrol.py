@@ -35,8 +35,32 @@ def _quantization_error_reference(coefficients: np.ndarray, step: float) -> floa
     return float(np.sum((c - step * np.round(c / step)) ** 2))
 
 
-def step_for_budget(coefficients: np.ndarray, budget: float, iterations: int = 8) -> float:
-    """Largest step (to within about 5%) whose quantization error stays within ``budget``.
+#: Steps the rate control chooses from: the powers of 2^(1/STEP_GRID), 0.27% apart. A step on a
+#: fixed grid is the same number on every machine and scheduler unless one of its comparisons
+#: with the budget falls within rounding of a tie, and the header stores it exactly.
+STEP_GRID = 256
+
+
+def grid_step(k: int) -> float:
+    """The k-th step of the grid, ``2^(k / STEP_GRID)``."""
+    return 2.0 ** (k / STEP_GRID)
+
+
+def grid_index(step: float) -> int:
+    """The largest k whose grid step is at most ``step`` (> 0)."""
+    k = math.floor(math.log2(step) * STEP_GRID)
+    # log2 of a grid step may come out a hair either side of k: settle on the exact powers.
+    while grid_step(k + 1) <= step:
+        k += 1
+    while k > -2 ** 20 and grid_step(k) > step:
+        k -= 1
+    return k
+
+
+def step_for_budget(coefficients: np.ndarray, budget: float) -> float:
+    """Largest step of the grid (:data:`STEP_GRID`) whose quantization error stays within
+    ``budget``: the next grid step, 0.27% coarser, exceeds it (where the error grows with the step,
+    as it does but for small wiggles; the search brackets and bisects).
 
     Parameters
     ----------
@@ -45,27 +69,30 @@ def step_for_budget(coefficients: np.ndarray, budget: float, iterations: int = 8
     """
     if not budget > 0:
         raise ValueError(f"quantization budget must be positive, got {budget}")
+
+    def fits(k: int) -> bool:
+        return quantization_error(coefficients, grid_step(k)) <= budget
+
     count = max(coefficients.size, 1)
     # The uniform-noise model q^2 / 12 per value overestimates the error of small coefficients,
-    # so its step is (almost always) feasible: start there and grow.
-    lo = math.sqrt(12.0 * budget / count)
-    if quantization_error(coefficients, lo) > budget:
-        hi = lo
-        while quantization_error(coefficients, lo) > budget and lo > 1e-300:
-            hi, lo = lo, lo / 2
+    # so its step is (almost always) feasible: start there and grow by about 1.5x at a time.
+    jump = round(STEP_GRID * math.log2(1.5))
+    lo = grid_index(math.sqrt(12.0 * budget / count))
+    if fits(lo):
+        start, hi = lo, lo + jump
+        while fits(hi) and hi - start < 60 * jump:
+            lo, hi = hi, hi + jump
     else:
-        hi = lo * 1.5
-        grow = 0
-        while quantization_error(coefficients, hi) <= budget and grow < 60:
-            lo, hi = hi, hi * 1.5
-            grow += 1
-    for _ in range(iterations):
-        mid = math.sqrt(lo * hi)
-        if quantization_error(coefficients, mid) <= budget:
+        hi = lo
+        while not fits(lo) and lo > -1000 * STEP_GRID:
+            hi, lo = lo, lo - STEP_GRID
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if fits(mid):
             lo = mid
         else:
             hi = mid
-    return lo
+    return grid_step(lo)
 
 
 def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, budget: float,
@@ -80,7 +107,8 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
     coefficients : (V, N_max) float64 projections onto the first N_max eigenvectors
     budget : float, allowed squared error ``(kg / 100)^2 * ||A - E(A)||^2``
     measure_bits : callable (N, q) -> bits of the archive parts that depend on them
-    basis_size, step : fixed by the user, or None to choose
+    basis_size, step : fixed by the user, or None to choose (a basis size past N_max counts as
+        N_max)
     patience : stop growing N after this many sizes without improvement
     coefficient_share : part of the room left by truncation given to the coefficients' rounding
         (the rest goes to rounding the basis)
@@ -90,12 +118,15 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
     (N, q)
     """
     n_max = coefficients.shape[1]
+    if basis_size is not None:
+        # The caller offers no more sizes than the motion has directions.
+        basis_size = min(basis_size, n_max)
     tails = np.concatenate([np.cumsum(eigenvalues[::-1])[::-1], [0.0]])
     truncation = lambda n: float(tails[n]) if n < len(tails) else 0.0  # noqa: E731
     if basis_size is not None and step is not None:
         return basis_size, step
     if basis_size is not None:
-        n = min(basis_size, n_max)
+        n = basis_size
         room = budget - truncation(n)
         # An N too small for the target still gets a step: one that adds 5% to its truncation error.
         room = room if room > 0 else 0.05 * max(truncation(n), 1e-300)

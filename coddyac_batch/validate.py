@@ -14,6 +14,10 @@ and the frame, vertex, face or field at fault):
 - ``faces`` that are not an integer ``(faces, 3)`` array (non-triangle faces), or that are empty;
 - face indices that are negative or not below the vertex count.
 
+Readers take any finite float32; the encoder refuses, with :func:`check_scale` once its first
+pass has seen every coordinate, an animation whose largest magnitude is beyond 2^100 or (but for
+all zeros) below 2^-100.
+
 What is deliberately accepted, because the codec handles it: degenerate faces (repeated index),
 duplicate faces, unreferenced (isolated) vertices, non-manifold and flipped faces.
 """
@@ -34,6 +38,13 @@ __all__ = [
 ]
 
 _AXES = "xyz"
+#: The coordinate magnitudes the codec takes: the largest coordinate of an animation must lie in
+#: [MIN_PEAK_COORDINATE, MAX_COORDINATE] (or every coordinate be zero). The codec is scale
+#: invariant (an animation times a power of two codes the same values) from about 2^-120 to
+#: 2^120; beyond, steps stored as float32 lose precision or overflow. The bounds leave a margin.
+MAX_COORDINATE = 2.0 ** 100
+MIN_PEAK_COORDINATE = 2.0 ** -100
+_BOUND_TEXT = {MAX_COORDINATE: "2^100 (about 1.3e30)", MIN_PEAK_COORDINATE: "2^-100 (about 7.9e-31)"}
 
 
 def _shape_text(shape: tuple[int, ...]) -> str:
@@ -141,6 +152,32 @@ def _check_finite(
         value = float(arr[f, v, c])
         kind = "NaN" if np.isnan(value) else f"infinite ({'+' if value > 0 else '-'}inf)"
         raise InputError(f"{where}: frame {f}, vertex {v}: coordinate is {kind} (axis {_AXES[c]})")
+
+
+def check_scale(peak: float, frame: int, vertex: int, axis: int, source: str) -> None:
+    """Refuse an animation whose largest coordinate magnitude the codec cannot take.
+
+    Readers accept any finite float32; the codec needs the largest magnitude within
+    [MIN_PEAK_COORDINATE, MAX_COORDINATE], or zero (a mesh collapsed to the origin).
+
+    Parameters
+    ----------
+    peak : float, the largest coordinate magnitude of the whole animation
+    frame, vertex, axis : int, where it is
+    source : str, the input's name for the message
+
+    Raises
+    ------
+    InputError
+        Naming the source, the frame, vertex and axis of the largest coordinate, and the bound.
+    """
+    where = f"{source}: frame {frame}, vertex {vertex}: the largest coordinate is {peak!r} (axis {_AXES[axis]})"
+    if peak > MAX_COORDINATE:
+        raise InputError(f"{where}, beyond {_BOUND_TEXT[MAX_COORDINATE]}, the largest magnitude "
+                         "the codec takes; rescale the animation")
+    if 0 < peak < MIN_PEAK_COORDINATE:
+        raise InputError(f"{where}, below {_BOUND_TEXT[MIN_PEAK_COORDINATE]}, the smallest scale "
+                         "the codec takes; rescale the animation")
 
 
 def validate_faces(faces, n_vertices: int, source: str) -> np.ndarray:

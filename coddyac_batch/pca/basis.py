@@ -7,6 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
+from ..determinism import single_threaded_blas
+
+
+#: Eigenvalues below this fraction of the largest are rounding noise, not motion: eigh computes
+#: each to within about eps x the largest, and float32 input carries about 1e-14 of relative
+#: noise energy, so a direction that small is no direction of the data (and its eigenvector is
+#: arbitrary).
+RANK_TOLERANCE = 1e-12
+
 
 @dataclass
 class Eigenbasis:
@@ -25,11 +34,19 @@ class Eigenbasis:
         """``||A - A_n||_F^2``: the energy of the discarded eigenvalues."""
         return float(self.values[n:].sum())
 
+    @property
+    def rank(self) -> int:
+        """Numerical rank: the eigenvalues above RANK_TOLERANCE x the largest (at least 1, so
+        that even a motionless sequence has a basis vector)."""
+        largest = float(self.values[0]) if len(self.values) else 0.0
+        return max(1, int(np.count_nonzero(self.values > RANK_TOLERANCE * largest)))
+
     def basis(self, n: int) -> np.ndarray:
         """The first n eigenvectors, (3F, n) float64."""
         return np.ascontiguousarray(self.vectors[:, :n])
 
 
+@single_threaded_blas()
 def eigenbasis(gram: np.ndarray) -> Eigenbasis:
     """Decompose a symmetric Gram matrix (3F, 3F).
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..determinism import single_threaded_blas
+
 
 def trajectories(vertices: np.ndarray) -> np.ndarray:
     """Trajectory matrix of a chunk of vertices.
@@ -48,6 +50,7 @@ class GramPartial:
     gram: np.ndarray
 
 
+@single_threaded_blas()
 def gram_chunk(vertices: np.ndarray) -> GramPartial:
     """Partial Gram matrix of one chunk of vertices, ``vertices`` (F, v, 3)."""
     x = trajectories(vertices)
@@ -92,6 +95,7 @@ def gram_finalize(part: GramPartial, center: bool) -> tuple[np.ndarray, np.ndarr
     return gram, mean
 
 
+@single_threaded_blas()
 def centered_energy(part: GramPartial) -> float:
     """``||A - E(A)||_F^2``: the KG error's denominator, each frame's centroid removed.
 

@@ -3,11 +3,31 @@
 from __future__ import annotations
 
 import numpy as np
+import scipy.linalg
 
+from ..determinism import single_threaded_blas
 from .gram import trajectories
 
 #: Vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
 RECONSTRUCT_BLOCK = 4096
+
+
+#: A stored basis whose columns keep less than this share of their length independent of the
+#: columns before them cannot be refitted to reliably (the encoder never stores one).
+MIN_INDEPENDENCE = 0.25
+
+
+def independence(basis: np.ndarray) -> np.ndarray:
+    """How independent each column of ``basis`` (R, N) is of the columns before it: the
+    length of its component orthogonal to them over its own length, in [0, 1] (0 for a zero
+    column), from a QR decomposition."""
+    b = np.asarray(basis, dtype=np.float64)
+    if b.shape[1] == 0:
+        return np.zeros(0)
+    with single_threaded_blas():
+        r = np.linalg.qr(b, mode="r")
+        norms = np.linalg.norm(b, axis=0)
+    return np.divide(np.abs(np.diag(r)), norms, out=np.zeros(b.shape[1]), where=norms > 0)
 
 
 class Projection:
@@ -16,20 +36,32 @@ class Projection:
     The basis as stored (e.g. rounded) is not exactly orthonormal, so the coefficients are
     refitted to it: the least-squares fit makes the reconstruction the best one the decoder can
     produce from that basis, not from the unrounded one. The fit's left inverse
-    ``(B^T B)^-1 B^T`` is computed once, so each chunk costs one matrix product.
+    ``R^-1 Q^T`` (from ``basis = Q R``) is computed once, so each chunk costs one matrix product.
 
     Parameters
     ----------
-    basis : (3F, N) float array, as the decoder will see it
+    basis : (3F, N) float array, as the decoder will see it; its columns must be independent
+        (:func:`independence` at least MIN_INDEPENDENCE), else ValueError
     mean : (3F,) float array subtracted before projecting
     """
 
+    @single_threaded_blas()
     def __init__(self, basis: np.ndarray, mean: np.ndarray):
         b = np.asarray(basis, dtype=np.float64)
         self.n = b.shape[1]
-        self.left = np.linalg.solve(b.T @ b, b.T) if self.n else np.zeros((0, b.shape[0]))
+        if self.n:
+            shares = independence(b)
+            if shares.min() < MIN_INDEPENDENCE:
+                raise ValueError(f"basis column {int(np.argmin(shares))} of {self.n} is (nearly) a "
+                                 "combination of the columns before it: the least-squares refit "
+                                 "is ill-posed")
+            q, r = np.linalg.qr(b)
+            self.left = scipy.linalg.solve_triangular(r, q.T)
+        else:
+            self.left = np.zeros((0, b.shape[0]))
         self.offset = self.left @ np.asarray(mean, dtype=np.float64)
 
+    @single_threaded_blas()
     def __call__(self, vertices: np.ndarray) -> np.ndarray:
         """(v, N) float64 coefficients of a (F, v, 3) chunk."""
         z = self.left @ trajectories(vertices)
@@ -42,6 +74,7 @@ def project(vertices: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.nda
     return Projection(basis, mean)(vertices)
 
 
+@single_threaded_blas()
 def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """Trajectories from coefficients: (v, N) x basis (3F, N) + mean (3F,) -> (F, v, 3) float32,
     computed in float64 a block of vertices at a time."""

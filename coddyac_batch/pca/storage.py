@@ -20,6 +20,7 @@ import numpy as np
 
 from .. import entropy
 from ..errors import CorruptArchiveError
+from .projection import independence
 
 #: Temporal predictors of a quantized column: none, previous frame, linear extrapolation.
 PREDICTOR_ORDERS = (0, 1, 2)
@@ -27,11 +28,21 @@ PREDICTOR_ORDERS = (0, 1, 2)
 COLUMN_HEADER = struct.Struct("<fB")
 #: Columns past this share the last entropy context.
 MAX_CONTEXTS = 32
-#: No step coarser than this: a unit-norm column quantized with step 1 is already almost gone.
+#: No basis step coarser than this: a unit-norm column quantized with step 1 is already almost
+#: gone. (The mean is no unit vector: its steps have no such bound.)
 MAX_STEP = 1.0
+#: No step finer than this share of the column's largest value: the integers stay below 2^40,
+#: far inside what the entropy coder takes, and a float32 input holds no finer detail anyway.
+MIN_RELATIVE_STEP = 2.0 ** -40
+#: Rounding must leave each stored basis column at least this share of its length independent of
+#: the columns before it, so that refitting coefficients to the stored basis stays well posed.
+STORED_INDEPENDENCE = 0.5
+#: The smallest positive float32 of full precision: steps are stored as float32.
+_FLOAT32_TINY = float(np.finfo(np.float32).tiny)
 
 
-def column_steps(rows: int, energies: np.ndarray, budget: float) -> np.ndarray:
+def column_steps(rows: int, energies: np.ndarray, budget: float, peaks: np.ndarray,
+                 largest: np.ndarray) -> np.ndarray:
     """Quantization step of each column for a total squared-error ``budget``.
 
     Parameters
@@ -39,11 +50,39 @@ def column_steps(rows: int, energies: np.ndarray, budget: float) -> np.ndarray:
     rows : int, R = 3F
     energies : (K,) float64, the sum of squared coefficients multiplying each column
     budget : float > 0
+    peaks : (K,) float64, the largest magnitude in each column (bounds the step from below)
+    largest : (K,) float64, the coarsest step each column may have (MAX_STEP, or inf)
     """
     e = np.maximum(np.asarray(energies, dtype=np.float64), 1e-300)
     steps = np.sqrt(12.0 * budget / (rows * len(e) * e))
+    steps = np.minimum(steps, largest)
+    steps = np.maximum(steps, np.asarray(peaks, dtype=np.float64) * MIN_RELATIVE_STEP)
+    return _as_stored(steps)
+
+
+def _as_stored(steps: np.ndarray) -> np.ndarray:
     # float32 is how the step is stored: the encoder must use exactly what the decoder reads.
-    return np.minimum(steps, MAX_STEP).astype(np.float32).astype(np.float64)
+    return np.maximum(steps, _FLOAT32_TINY).astype(np.float32).astype(np.float64)
+
+
+def encode_basis(basis: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.ndarray]:
+    """:func:`encode_columns` for basis columns, none of which rounding may make dependent on
+    the columns before it: a column whose step would (a column of little energy gets a coarse
+    step, and may round to zero or to a copy of another) gets finer steps until it no longer does.
+
+    Parameters
+    ----------
+    basis : (R, K) float64 with orthonormal columns
+    steps : (K,) float64 from :func:`column_steps`
+    """
+    steps = np.asarray(steps, dtype=np.float64)
+    floor = _as_stored(np.abs(basis).max(axis=0, initial=0.0) * MIN_RELATIVE_STEP)
+    while True:
+        stream, stored = encode_columns(basis, steps)
+        weak = independence(stored) < STORED_INDEPENDENCE
+        if not weak.any() or np.all(steps[weak] <= floor[weak]):
+            return stream, stored
+        steps = np.where(weak, np.maximum(_as_stored(steps / 2), floor), steps)
 
 
 def _temporal_residuals(q: np.ndarray, order: int) -> np.ndarray:
@@ -113,6 +152,10 @@ def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis") -> np.
         steps[j], orders[j] = COLUMN_HEADER.unpack_from(stream, COLUMN_HEADER.size * j)
     if np.any(orders > max(PREDICTOR_ORDERS)) or not np.all(np.isfinite(steps)) or np.any(steps <= 0):
         raise CorruptArchiveError(f"stream '{what}': bad column step or predictor")
+    # The contexts take 4 bytes a value: refuse a header's (rows, k) before building them.
+    if rows * k > entropy.INTS_PER_BYTE * (len(stream) - size):
+        raise CorruptArchiveError(f"stream '{what}': {len(stream) - size} bytes cannot hold {k} columns "
+                                  f"of {rows} rows")
     values = entropy.decode_ints(stream[size:], _contexts(rows, k), MAX_CONTEXTS)
     out = np.empty((rows, k))
     for j in range(k):

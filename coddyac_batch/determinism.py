@@ -1,0 +1,50 @@
+"""Floating point that decides archive bytes, made independent of thread counts.
+
+BLAS and LAPACK split a matrix product or an eigen-decomposition differently with one thread or
+with two, so the Gram matrix, its eigenvectors and every projection differ in their last digits
+between a laptop (a BLAS thread per core) and a cluster (dask workers run with one). Those digits
+reach the bytes: they choose N and q, round coefficients and are stored in the header. So every
+step whose floats can reach the archive runs with BLAS on one thread, wherever it runs.
+
+:func:`single_threaded_blas` is a context manager (and a decorator) that may be entered by many
+threads of one process at once: BLAS stays on one thread while any of them is inside, and gets
+its previous setting back when the last one leaves. (threadpoolctl's own limit is a process-wide
+setting saved and restored by each caller, which overlapping threads would undo for each other.)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+
+from threadpoolctl import ThreadpoolController
+
+_lock = threading.Lock()
+_depth = 0
+_limit = None
+_controller = None
+
+
+class _SingleThreadedBlas(contextlib.ContextDecorator):
+    def __enter__(self):
+        global _depth, _limit, _controller
+        with _lock:
+            if _depth == 0:
+                _controller = _controller or ThreadpoolController()
+                _limit = _controller.limit(limits=1, user_api="blas")
+            _depth += 1
+        return self
+
+    def __exit__(self, *exc):
+        global _depth, _limit
+        with _lock:
+            _depth -= 1
+            if _depth == 0:
+                _limit.restore_original_limits()
+                _limit = None
+        return False
+
+
+def single_threaded_blas() -> _SingleThreadedBlas:
+    """BLAS on one thread inside the block (or the decorated function), for every thread."""
+    return _SingleThreadedBlas()
