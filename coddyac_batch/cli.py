@@ -1,6 +1,7 @@
 """The ``coddyac`` command line.
 
-Every error the user can cause ends as one line on stderr and exit status 2.
+Every error ends as one line on stderr: exit status 2 for what the user can fix (the input, the
+options, an archive, an existing or busy output), 3 when the storage failed (retried first).
 """
 
 from __future__ import annotations
@@ -9,9 +10,20 @@ import argparse
 import json
 import sys
 
-from .errors import CoddyacError
+from .errors import CoddyacError, StorageError
+from .remote import storage_failure
 
 EXIT_USAGE = 2
+#: The storage (file system, object store) failed after its retries: rerun later.
+EXIT_STORAGE = 3
+
+EXIT_STATUSES = """exit status:
+  0    done
+  2    an error in the input, the options or an archive, an existing output, or another
+       compress writing the same output (one line on stderr)
+  3    the storage failed: an I/O error, a timeout, a lost connection, a server error or a
+       refused access, after a few retries; rerun later (compress resumes what it finished)
+  130  interrupted"""
 
 
 def _positive_float(text: str) -> float:
@@ -72,7 +84,8 @@ def _key_value(text: str) -> tuple[str, object]:
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coddyac", description=(
-        "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."))
+        "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."),
+        epilog=EXIT_STATUSES, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
     c = sub.add_parser("compress", help="compress an animation (npz, OBJ/PLY frames, PC2, MDD, store)")
@@ -210,18 +223,32 @@ def _run(args) -> int:
     return 0
 
 
+def _fail(message, status: int) -> int:
+    print(f"coddyac: error: {message}", file=sys.stderr)
+    return status
+
+
+def _unclassified(exc: Exception) -> int:
+    """An OSError or a storage client's error that no reader named: a missing or existing file
+    is the user's (2), any other failure the storage's (3)."""
+    where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+    detail = " ".join(str(getattr(exc, "strerror", None) or exc).split())
+    return _fail(f"{where}{detail}", EXIT_STORAGE if storage_failure(exc) else EXIT_USAGE)
+
+
 def main(argv=None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     try:
         return _run(args)
+    except StorageError as exc:
+        return _fail(exc, EXIT_STORAGE)
     except CoddyacError as exc:
-        print(f"coddyac: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-    except OSError as exc:
-        where = f"{exc.filename}: " if exc.filename else ""
-        print(f"coddyac: error: {where}{exc.strerror or exc}", file=sys.stderr)
-        return EXIT_USAGE
+        return _fail(exc, EXIT_USAGE)
+    except Exception as exc:
+        if not (isinstance(exc, OSError) or storage_failure(exc)):
+            raise  # a bug: its traceback
+        return _unclassified(exc)
     except KeyboardInterrupt:
         print("coddyac: interrupted", file=sys.stderr)
         return 130

@@ -31,3 +31,14 @@ class IncompleteArchiveError(FormatError):
 
 class UnsupportedVersionError(FormatError):
     """An archive's format version is newer or unknown to this reader."""
+
+
+class StorageError(CoddyacError):
+    """The storage (a file system or an object store) failed a read or a write: an I/O error, a
+    timeout, a lost connection, a server error or a refused access. It says nothing about the
+    data; it is raised after the retries of :func:`coddyac_batch.remote.storage_call`, naming the
+    location and the part."""
+
+
+class OutputBusyError(CoddyacError):
+    """Another job is writing the same output (names its process and host)."""

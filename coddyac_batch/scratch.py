@@ -9,16 +9,20 @@ Coefficients: each last-pass task writes those of its vertex chunk as a file of 
 rows sorted by owning patch (then by vertex id), and returns how many rows each patch got. A
 patch task then reads, from every chunk's file, just its own run of rows: together they are its
 owned vertices in increasing id. Tasks never write the same file, so they need no coordination.
+
+Every read and write is tried again when the storage fails (:func:`~coddyac_batch.remote.storage_call`):
+each writes a whole file or array, so a retry replaces what a failed try left.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
 import zarr
 
-from .remote import filesystem, is_url, url_options
+from .remote import filesystem, is_url, storage_call, url_options
 
 
 class TrajectoryScratch:
@@ -32,17 +36,21 @@ class TrajectoryScratch:
     def write(self, chunk: int, block: np.ndarray) -> int:
         """Store the (F, k, 3) trajectories of chunk ``chunk``; returns ``chunk`` (the reference
         :meth:`read` takes)."""
-        arr = zarr.create_array(f"{self.root}/{chunk}", shape=block.shape, dtype=block.dtype,
-                                chunks=tuple(max(s, 1) for s in block.shape), fill_value=0,
-                                compressors=None, filters=None, overwrite=True,
-                                storage_options=self.storage_options)
-        if block.size:
-            arr[...] = block
+        def write():
+            arr = zarr.create_array(f"{self.root}/{chunk}", shape=block.shape, dtype=block.dtype,
+                                    chunks=tuple(max(s, 1) for s in block.shape), fill_value=0,
+                                    compressors=None, filters=None, overwrite=True,
+                                    storage_options=self.storage_options)
+            if block.size:
+                arr[...] = block
+
+        storage_call(write, self.root, f"writing scratch chunk {chunk}")
         return chunk
 
     def read(self, chunk: int) -> np.ndarray:
-        arr = zarr.open_array(f"{self.root}/{chunk}", mode="r", storage_options=self.storage_options)
-        return arr[...]
+        return storage_call(lambda: zarr.open_array(f"{self.root}/{chunk}", mode="r",
+                                                    storage_options=self.storage_options)[...],
+                            self.root, f"scratch chunk {chunk}")
 
 
 class CoefficientScratch:
@@ -64,13 +72,22 @@ class CoefficientScratch:
             os.makedirs(self.root, exist_ok=True)
         return open(path, mode)
 
+    def _write_file(self, chunk: int, data: bytes) -> None:
+        with self._open(chunk, "wb") as f:
+            f.write(data)
+
+    def _read_span(self, chunk: int, offset: int, length: int) -> bytes:
+        with self._open(chunk, "rb") as f:
+            f.seek(offset)
+            return f.read(length)
+
     def write(self, chunk: int, owner: np.ndarray, quantized: np.ndarray, n_patches: int) -> tuple[np.ndarray, int]:
         """Store the (v, N) coefficients of vertex chunk ``chunk`` (``owner``: patch of each of its
         v vertices); returns the rows each patch got, (n_patches,) int64, and the bytes per value."""
         order = np.argsort(owner, kind="stable")
         rows = np.ascontiguousarray(quantized[order])
-        with self._open(chunk, "wb") as f:
-            f.write(rows.tobytes())
+        storage_call(functools.partial(self._write_file, chunk, rows.tobytes()), self.root,
+                     f"writing scratch chunk {chunk}")
         return np.bincount(owner, minlength=n_patches).astype(np.int64), rows.dtype.itemsize
 
     def read(self, p: int, counts: np.ndarray, itemsizes: np.ndarray, n_cols: int) -> np.ndarray:
@@ -80,9 +97,9 @@ class CoefficientScratch:
         at = 0
         for chunk in np.flatnonzero(counts[:, p]):
             size, count = int(itemsizes[chunk]), int(counts[chunk, p])
-            with self._open(int(chunk), "rb") as f:
-                f.seek(int(counts[chunk, :p].sum()) * n_cols * size)
-                data = f.read(count * n_cols * size)
+            span = (int(counts[chunk, :p].sum()) * n_cols * size, count * n_cols * size)
+            data = storage_call(functools.partial(self._read_span, int(chunk), *span), self.root,
+                                f"scratch chunk {chunk}")
             out[at:at + count] = np.frombuffer(data, dtype=np.dtype(f"i{size}")).reshape(count, n_cols)
             at += count
         return out

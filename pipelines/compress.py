@@ -15,7 +15,7 @@ from coddyac_batch.io import open_source
 from coddyac_batch.remote import exists, is_url, local_form, remove_location
 from coddyac_batch.settings import Settings
 
-from .resume import finish, input_fingerprint, resumable, staging_directory, work_directory
+from .resume import finish, input_fingerprint, job_lock, resumable, staging_directory, work_directory
 from .scheduler import dask_map
 
 
@@ -26,9 +26,11 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
     ``storage_options``); returns the archive's inspect summary.
 
     A local archive is built in the job's work directory beside it (where a rerun of a killed
-    job finds the finished tasks) and renamed into place at the end. A URL archive is written in
-    place (an object store cannot rename), any old one deleted first; in both, the header is
-    written last, so a partial archive never opens as complete."""
+    job finds the finished tasks) and renamed into place at the end; the job holds the work
+    directory's lock throughout (:func:`~pipelines.resume.job_lock`), so a second job on the same
+    output stops at once with OutputBusyError. A URL archive is written in place (an object store
+    cannot rename), any old one deleted first, and unlocked: object stores have no locks. In both,
+    the header is written last, so a partial archive never opens as complete."""
     archive = local_form(archive)
     if is_url(archive):
         if exists(archive, storage_options):
@@ -43,14 +45,16 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
         return inspect_archive(archive, storage_options)
     archive = Path(archive)
     refuse_existing(archive, overwrite)
-    remove_stale_temporaries(archive)
     workdir = work_directory(archive)
-    fingerprint = input_fingerprint(source_path)
-    builder = ArchiveBuilder(staging_directory(workdir, fingerprint, settings))
-    with open_source(source_path, faces=faces, storage_options=storage_options) as source, \
-            dask_map(address, workers, quiet) as map_fn:
-        result = encode_source(source, settings, resumable(map_fn, fingerprint, workdir), builder)
-    builder.finish(result.contents)
-    publish_directory(builder.root, archive, overwrite=overwrite)
-    finish(workdir)
+    with job_lock(workdir, archive):
+        refuse_existing(archive, overwrite)  # again: the job that held the lock may have made it
+        remove_stale_temporaries(archive)
+        fingerprint = input_fingerprint(source_path)
+        builder = ArchiveBuilder(staging_directory(workdir, fingerprint, settings))
+        with open_source(source_path, faces=faces, storage_options=storage_options) as source, \
+                dask_map(address, workers, quiet) as map_fn:
+            result = encode_source(source, settings, resumable(map_fn, fingerprint, workdir), builder)
+        builder.finish(result.contents)
+        publish_directory(builder.root, archive, overwrite=overwrite)
+        finish(workdir)
     return inspect_archive(archive)

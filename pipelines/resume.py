@@ -4,18 +4,43 @@ finished instead of computing it again.
 
 A task's key is a hash of the input's fingerprint, the function and every argument it gets: a
 changed input, setting or upstream result gives new keys, never a stale result.
+
+One job at a time writes an output: :func:`job_lock` holds an exclusive ``flock`` on the work
+directory's lock file for the job's lifetime, and writes the holder's pid, host and start into it
+for the message a refused job prints. The kernel releases the lock when the process ends, however
+it ends (SIGKILL included), so a killed job never blocks its rerun and no stale lock has to be
+guessed about: a lock file made with O_EXCL would stay behind, and the pid in it means nothing on
+another host. On NFS, Linux emulates flock with a lock the server holds, so jobs on other hosts
+see it (not with the ``nolock`` or ``local_lock=flock`` mount options; the lock of a client that
+vanished lasts until its lease expires, about 90 s); CephFS locks across hosts too, Lustre only
+when mounted with ``-o flock``. Where the file system has no locks, the job runs unlocked, with
+a warning. Object stores have none: an output at a URL is not locked.
 """
 
 from __future__ import annotations
 
+import contextlib
+import datetime
+import fcntl
 import functools
 import hashlib
+import json
+import logging
 import os
 import pickle
 import shutil
+import socket
 from pathlib import Path
 
 import numpy as np
+
+from coddyac_batch.errors import OutputBusyError
+
+#: The file of the work directory that a running job holds locked (and names itself in).
+LOCK_NAME = "lock"
+#: Opens of the lock file before giving up, when each one finds it replaced (by jobs that finish
+#: and remove their work directory just then).
+LOCK_TRIES = 10
 
 
 def input_fingerprint(path) -> str:
@@ -130,6 +155,96 @@ class _Saving:
     def __call__(self, job):
         path, item = job
         return run_and_save(self.function, path, item)
+
+
+@contextlib.contextmanager
+def job_lock(workdir: Path, output):
+    """Hold the exclusive lock of the job writing ``output`` (its work directory ``workdir``)
+    for the block.
+
+    Raises
+    ------
+    OutputBusyError
+        Another job holds it (the message names its process, host and start).
+    """
+    lock = workdir / LOCK_NAME
+    fd = _acquire(lock, output)
+    try:
+        if fd is not None:
+            _name_holder(fd)
+        yield
+    finally:
+        if fd is not None:
+            if _holds_only(workdir, lock):  # a job that kept nothing leaves nothing
+                lock.unlink()
+            os.close(fd)
+        # Empty once its files are gone; on NFS only now that the lock file is closed (an open
+        # file that is removed lingers as a .nfs* file until then).
+        with contextlib.suppress(OSError):
+            workdir.rmdir()
+
+
+def _acquire(path: Path, output) -> int | None:
+    """An open descriptor of the lock file at ``path``, locked; None when the file system has no
+    locks."""
+    for _ in range(LOCK_TRIES):
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        except FileNotFoundError:  # a finishing job removed the directory just then
+            continue
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(fd)
+            os.close(fd)
+            raise OutputBusyError(
+                f"{output}: another compress is writing this output ({holder}); wait for it to "
+                "end, or stop it, then rerun this command (it resumes what was finished)") from None
+        except OSError as exc:  # ENOLCK, ENOSYS, EOPNOTSUPP: no locks on this file system
+            os.close(fd)
+            logging.getLogger(__name__).warning(
+                "coddyac: warning: %s: cannot lock %s (%s); nothing stops another job writing "
+                "the same output", output, path, exc.strerror or exc)
+            return None
+        if _is_current(fd, path):
+            return fd
+        os.close(fd)  # locked a file a finishing job had just removed: lock the new one
+    raise OutputBusyError(f"{output}: the lock {path} keeps being replaced; rerun later")
+
+
+def _holds_only(directory: Path, path: Path) -> bool:
+    try:
+        return [entry.name for entry in directory.iterdir()] == [path.name]
+    except OSError:
+        return False
+
+
+def _is_current(fd: int, path: Path) -> bool:
+    try:
+        named = os.stat(path)
+    except FileNotFoundError:
+        return False
+    held = os.fstat(fd)
+    return (named.st_dev, named.st_ino) == (held.st_dev, held.st_ino)
+
+
+def _name_holder(fd: int) -> None:
+    """Write who holds the lock into the lock file (what a refused job reports)."""
+    started = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+    record = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "started": started})
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, record.encode(), 0)
+
+
+def _holder(fd: int) -> str:
+    """Who holds the lock, from the lock file (written just after it was taken, so it may be
+    empty for an instant)."""
+    try:
+        record = json.loads(os.pread(fd, 4096, 0))
+        return f"pid {record['pid']} on {record['host']}, started {record['started']}"
+    except (OSError, ValueError, TypeError, KeyError):
+        return "process unknown"
 
 
 def finish(workdir: Path) -> None:

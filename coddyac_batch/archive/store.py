@@ -6,10 +6,15 @@ the root group's ``zarr.json`` with the header last, so a partial archive never 
 complete. :func:`write_archive` builds a local one in a hidden temporary sibling directory and
 renames it into place (:mod:`coddyac_batch.atomic`). Every array carries a CRC32C codec; the
 header attribute carries a CRC32C of its own canonical JSON.
+
+Every read and write goes through :func:`~coddyac_batch.remote.storage_call`: a failure of the
+storage is retried, then raised as StorageError; any other failure of a read means bad bytes
+(CorruptArchiveError) and a missing part stays IncompleteArchiveError.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,9 +25,9 @@ import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 
 from ..atomic import atomic_directory
-from ..remote import filesystem, is_url, sizes, url_options
+from ..remote import exists, is_url, sizes, storage_call, url_options
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
-                      UnsupportedVersionError)
+                      StorageError, UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
 from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_FIELDS_V2, HEADER_KEY,
                      PATCH_CHUNK_BYTES, PATCH_ROW_BYTES, PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES,
@@ -66,8 +71,9 @@ _COMPACT = {"json_indent": None}
 
 
 def _array(group, name: str, data: np.ndarray):
+    # overwrite: a retried write replaces what the failed try left.
     arr = group.create_array(name, shape=data.shape, dtype=data.dtype, chunks=data.shape,
-                             compressors=[Crc32cCodec()], filters=None, fill_value=0)
+                             compressors=[Crc32cCodec()], filters=None, fill_value=0, overwrite=True)
     arr[...] = data
     return arr
 
@@ -75,6 +81,11 @@ def _array(group, name: str, data: np.ndarray):
 def _store_location(root, storage_options):
     """What zarr opens for ``root`` (a local path or an fsspec URL) and the options it needs."""
     return str(root), url_options(root, storage_options)
+
+
+def _corrupt(message: str):
+    """What a failed read that is not the storage's failure means: the bytes are bad."""
+    return lambda exc: CorruptArchiveError(f"{message} ({exc})")
 
 
 class PatchWriter:
@@ -91,9 +102,13 @@ class PatchWriter:
             raise FormatError(f"patch {p}: {len(blob)} bytes is more than an archive holds per patch "
                               f"({PATCH_ROW_BYTES}); use smaller patches (--chunk-vertices)")
         path, options = _store_location(self.root, self.storage_options)
-        arr = zarr.open_array(f"{path}/patches", mode="r+", storage_options=options)
-        if len(blob):
-            arr[p, :len(blob)] = np.frombuffer(blob, dtype=np.uint8)
+
+        def write():
+            arr = zarr.open_array(f"{path}/patches", mode="r+", storage_options=options)
+            if len(blob):
+                arr[p, :len(blob)] = np.frombuffer(blob, dtype=np.uint8)
+
+        storage_call(write, self.root, f"writing patch {p}")
         return len(blob)
 
 
@@ -110,20 +125,30 @@ class ArchiveBuilder:
         """Create the 'patches' array (kept as it is when a resumed job already made it)."""
         path, options = _store_location(self.root, self.storage_options)
         try:
-            arr = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
-            if arr.shape == (n_patches, PATCH_ROW_BYTES) and arr.chunks == (1, PATCH_CHUNK_BYTES):
-                return PatchWriter(self.root, self.storage_options)
+            arr = storage_call(functools.partial(zarr.open_array, f"{path}/patches", mode="r",
+                                                 storage_options=options), self.root, "array 'patches'")
+        except StorageError:  # not a sign that it is absent: recreating it would lose the patches
+            raise
         except Exception:  # absent (the usual case) or unreadable: made afresh below
-            pass
+            arr = None
+        if arr is not None and arr.shape == (n_patches, PATCH_ROW_BYTES) and arr.chunks == (1, PATCH_CHUNK_BYTES):
+            return PatchWriter(self.root, self.storage_options)
         with zarr.config.set(_COMPACT):
-            zarr.create_array(f"{path}/patches", shape=(n_patches, PATCH_ROW_BYTES), dtype=np.uint8,
-                              chunks=(1, PATCH_CHUNK_BYTES), fill_value=0, filters=None,
-                              compressors=[ZstdCodec(level=PATCH_ZSTD_LEVEL), Crc32cCodec()],
-                              storage_options=options, overwrite=True)
+            create = functools.partial(
+                zarr.create_array, f"{path}/patches", shape=(n_patches, PATCH_ROW_BYTES), dtype=np.uint8,
+                chunks=(1, PATCH_CHUNK_BYTES), fill_value=0, filters=None,
+                compressors=[ZstdCodec(level=PATCH_ZSTD_LEVEL), Crc32cCodec()],
+                storage_options=options, overwrite=True)
+            storage_call(create, self.root, "creating array 'patches'")
         return PatchWriter(self.root, self.storage_options)
 
     def finish(self, contents: ArchiveContents) -> None:
-        """The global streams and arrays, then the group with its header."""
+        """The global streams and arrays, then the group with its header (all of it written
+        again when the storage fails: every write replaces what it finds)."""
+        storage_call(functools.partial(self._write_globals, contents), self.root,
+                     "writing the streams and the header")
+
+    def _write_globals(self, contents: ArchiveContents) -> None:
         path, options = _store_location(self.root, self.storage_options)
         with zarr.config.set(_COMPACT):
             group = zarr.open_group(path, mode="a", storage_options=options)
@@ -185,32 +210,28 @@ class ArchivePatches:
         if length == 0:
             return b""
         path, options = _store_location(self.root, self.storage_options)
-        try:
+
+        def read():
             arr = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
             return arr[p, :length].tobytes()
-        except Exception as exc:
-            raise CorruptArchiveError(f"{self.root}: patch {p} is corrupt ({exc})") from None
+
+        return storage_call(read, self.root, f"patch {p}", _corrupt(f"{self.root}: patch {p} is corrupt"))
 
     def __getitem__(self, p: int) -> bytes:
         return self.read(p)
 
 
 def _open_group(path, storage_options=None):
-    if is_url(path):
-        fs, root = filesystem(str(path), storage_options)
-        if not fs.exists(root):
-            raise FormatError(f"{path}: no such archive")
-        if not fs.exists(f"{root}/zarr.json"):
-            raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
-    else:
-        if not path.exists():
-            raise FormatError(f"{path}: no such archive")
-        if not (path / "zarr.json").is_file():
-            raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
-    try:
-        return zarr.open_group(str(path), mode="r", storage_options=storage_options if is_url(path) else None)
-    except Exception as exc:  # zarr raises several types for unreadable metadata
-        raise CorruptArchiveError(f"{path}/zarr.json: unreadable group metadata ({exc})") from None
+    if not exists(path, storage_options):
+        raise FormatError(f"{path}: no such archive")
+    metadata = f"{path}/zarr.json"
+    if not (exists(metadata, storage_options) if is_url(path) else
+            storage_call((path / "zarr.json").is_file, metadata, "looking it up")):
+        raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
+    # zarr raises several types for unreadable metadata: all of them mean bad bytes.
+    return storage_call(functools.partial(zarr.open_group, str(path), mode="r",
+                                          storage_options=url_options(path, storage_options)),
+                        path, "zarr.json", _corrupt(f"{metadata}: unreadable group metadata"))
 
 
 def _read_header(path: Path, group) -> dict:
@@ -247,21 +268,22 @@ def _read_header(path: Path, group) -> dict:
     return header
 
 
+def _member(path, group, name: str):
+    """The array ``name`` of an archive's group, its metadata read."""
+    def unreadable(exc):
+        if isinstance(exc, KeyError):
+            return IncompleteArchiveError(f"{path}: array '{name}' is missing")
+        return CorruptArchiveError(f"{path}/{name}/zarr.json: unreadable array metadata ({exc})")
+
+    return storage_call(lambda: group[name], path, f"array '{name}'", unreadable)
+
+
 def _read_array(path: Path, group, name: str) -> np.ndarray:
-    try:
-        arr = group[name]
-    except KeyError:
-        raise IncompleteArchiveError(f"{path}: array '{name}' is missing") from None
-    except Exception as exc:
-        raise CorruptArchiveError(f"{path}/{name}/zarr.json: unreadable array metadata ({exc})") from None
-    try:
-        if arr.nchunks_initialized != arr.nchunks:
-            raise IncompleteArchiveError(f"{path}: array '{name}' has missing chunks")
-        return arr[...]
-    except IncompleteArchiveError:
-        raise
-    except Exception as exc:
-        raise CorruptArchiveError(f"{path}: array '{name}' is corrupt ({exc})") from None
+    arr = _member(path, group, name)
+    corrupt = _corrupt(f"{path}: array '{name}' is corrupt")
+    if storage_call(lambda: arr.nchunks_initialized, path, f"array '{name}'", corrupt) != arr.nchunks:
+        raise IncompleteArchiveError(f"{path}: array '{name}' has missing chunks")
+    return storage_call(lambda: arr[...], path, f"array '{name}'", corrupt)
 
 
 def _location(path):
@@ -317,12 +339,7 @@ def _patches(root, group, header: dict, streams: dict, storage_options) -> Archi
     """The version-3 to -5 'patches' array, checked: its shape and codecs' layout, and every chunk
     that the patch index says holds bytes present (the CRC of each is checked when read)."""
     lengths = patch_lengths(streams["patch_index"], header["patches"], str(root))
-    try:
-        arr = group["patches"]
-    except KeyError:
-        raise IncompleteArchiveError(f"{root}: array 'patches' is missing") from None
-    except Exception as exc:
-        raise CorruptArchiveError(f"{root}/patches/zarr.json: unreadable array metadata ({exc})") from None
+    arr = _member(root, group, "patches")
     if arr.dtype != np.uint8 or arr.ndim != 2 or arr.shape[0] != header["patches"] \
             or arr.chunks[0] != 1 or max(lengths, default=0) > arr.shape[1]:
         raise FormatError(f"{root}: array 'patches' has shape {arr.shape} {arr.dtype} and chunks {arr.chunks}, "
@@ -342,9 +359,13 @@ def _chunk_keys(root, storage_options) -> set[str]:
         return {name[len("patches/c/"):] for name in sizes(str(root), storage_options)
                 if name.startswith("patches/c/")}
     base = Path(root) / "patches" / "c"
-    if not base.is_dir():
-        return set()
-    return {f.relative_to(base).as_posix() for f in base.glob("*/*") if f.is_file()}
+
+    def listing():
+        if not base.is_dir():
+            return set()
+        return {f.relative_to(base).as_posix() for f in base.glob("*/*") if f.is_file()}
+
+    return storage_call(listing, root, "listing array 'patches'")
 
 
 def stored_bits(path, storage_options: dict | None = None, contents: ArchiveContents | None = None) -> dict:
@@ -355,12 +376,16 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
     if is_url(root):
         total = sum(sizes(root, storage_options).values())
     else:
-        total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
+        total = storage_call(lambda: sum(p.stat().st_size for p in root.rglob("*") if p.is_file()),
+                             root, "listing its files")
     group = _open_group(root, storage_options)
     header = _read_header(root, group)
 
     def chunk_payload(name):
-        return int(group[name].nbytes) if name in group else 0
+        try:
+            return int(_member(root, group, name).nbytes)
+        except IncompleteArchiveError:  # an array this archive does not have
+            return 0
 
     stream_bytes = {name: header["streams"].get(name, [0, 0])[1] for name in STREAM_NAMES}
     parts = {name: 8 * stream_bytes[name] for name in ("connectivity", "order", "residuals", "basis", "mean")}

@@ -15,7 +15,8 @@ under a hidden temporary sibling name and renamed into place when complete, so a
 ingest leaves nothing at the output path, and a killed one only a hidden ``.NAME.*.tmp``
 directory that opens as incomplete.
 
-Only plain local paths are supported here (fsspec URLs are a later addition).
+Reads go through :func:`~coddyac_batch.remote.storage_call`: a failure of the storage is retried,
+then raised as StorageError, never taken for an invalid store (InputError).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numpy as np
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.atomic import atomic_directory
 from coddyac_batch.io.sinks import Sink, _Staging, check_faces
+from coddyac_batch.remote import exists, is_url, storage_call
 from coddyac_batch.io.sources import (
     DEFAULT_CHUNK_VERTICES,
     VertexSource,
@@ -274,6 +276,11 @@ def write_store(path, source, chunk_vertices: int = DEFAULT_CHUNK_VERTICES,
     return Path(path)
 
 
+def _unreadable(message: str):
+    """What a failed read that is not the storage's failure means: not a valid store."""
+    return lambda exc: InputError(f"{message}: {type(exc).__name__}: {_one_line(exc)}")
+
+
 def _int_field(root: Path, header: dict, key: str) -> int:
     value = header.get(key)
     if not isinstance(value, int) or isinstance(value, bool) or value < 1:
@@ -306,27 +313,25 @@ class StoreSource(VertexSource):
     def __init__(self, path, storage_options: dict | None = None) -> None:
         import zarr
 
-        from ..remote import filesystem, is_url
-
         remote = is_url(path)
         root = os.fspath(path) if remote else Path(os.fspath(path))
         self.source = str(root)
         self.storage_options = storage_options if remote else None
+        metadata = f"{root}/zarr.json"
         if remote:
-            fs, inner = filesystem(str(root), storage_options)
-            present = fs.exists(f"{inner}/zarr.json")
+            present = exists(metadata, storage_options)
         else:
-            present = (root / "zarr.json").is_file()
+            present = storage_call((root / "zarr.json").is_file, metadata, "looking it up")
         if not present:
             raise InputError(f"{root}: not a trajectory store (no zarr.json)")
-        try:
+
+        def open_group():
             group = zarr.open_group(str(root), mode="r", storage_options=self.storage_options)
-            header = group.attrs.get(STORE_ATTRIBUTE)
-        except Exception as exc:  # noqa: BLE001 - zarr raises many kinds for bad metadata
-            raise InputError(
-                f"{root}/zarr.json: not a readable zarr v3 group: {type(exc).__name__}: "
-                f"{_one_line(exc)}"
-            ) from None
+            return group, group.attrs.get(STORE_ATTRIBUTE)
+
+        # zarr raises many kinds for bad metadata: all of them mean an invalid store.
+        group, header = storage_call(open_group, root, "zarr.json",
+                                     _unreadable(f"{metadata}: not a readable zarr v3 group"))
         if not isinstance(header, dict):
             raise InputError(
                 f"{root}: not a trajectory store (no '{STORE_ATTRIBUTE}' group attribute)"
@@ -359,11 +364,9 @@ class StoreSource(VertexSource):
                 f"{root}: array 'vertices' has chunks {tuple(vertices.chunks)}, the header says "
                 f"({f}, {c}, 3)"
             )
-        try:
-            present, expected = vertices.nchunks_initialized, vertices.nchunks
-        except Exception as exc:  # noqa: BLE001
-            raise InputError(f"{root}: array 'vertices' cannot be listed: {_one_line(exc)}") \
-                from None
+        present = storage_call(lambda: vertices.nchunks_initialized, root, "array 'vertices'",
+                               _unreadable(f"{root}: array 'vertices' cannot be listed"))
+        expected = vertices.nchunks
         if present != expected:
             raise InputError(
                 f"{root}: array 'vertices' has {expected - present} of its {expected} chunks "
@@ -375,10 +378,8 @@ class StoreSource(VertexSource):
                 f"{root}: array 'faces' is {faces.dtype} {tuple(faces.shape)}, the header says "
                 f"int64 ({t}, 3)"
             )
-        try:
-            face_data = faces[...]
-        except Exception as exc:  # noqa: BLE001
-            raise InputError(f"{root}: array 'faces' cannot be read: {_one_line(exc)}") from None
+        face_data = storage_call(lambda: faces[...], root, "array 'faces'",
+                                 _unreadable(f"{root}: array 'faces' cannot be read"))
         self.faces = validate_faces(face_data, v, f"{root}/faces")
         self._vertices = vertices
 
@@ -386,14 +387,12 @@ class StoreSource(VertexSource):
     def _member(group, root: Path, name: str):
         import zarr
 
-        try:
-            member = group[name]
-        except KeyError:
-            raise InputError(f"{root}: array '{name}' is missing") from None
-        except Exception as exc:  # noqa: BLE001
-            raise InputError(
-                f"{root}/{name}/zarr.json: unreadable array metadata: {_one_line(exc)}"
-            ) from None
+        def unreadable(exc):
+            if isinstance(exc, KeyError):
+                return InputError(f"{root}: array '{name}' is missing")
+            return _unreadable(f"{root}/{name}/zarr.json: unreadable array metadata")(exc)
+
+        member = storage_call(lambda: group[name], root, f"array '{name}'", unreadable)
         if not isinstance(member, zarr.Array):
             raise InputError(f"{root}: '{name}' is a group, expected an array")
         return member
@@ -407,13 +406,11 @@ class StoreSource(VertexSource):
         return self._vertices
 
     def _read(self, start: int, stop: int) -> np.ndarray:
-        try:
-            block = self._array()[:, start:stop, :]
-        except Exception as exc:  # noqa: BLE001 - a corrupt chunk can raise anything
-            raise InputError(
-                f"{self.source}: array 'vertices' cannot be read at vertices {start}..{stop - 1}: "
-                f"{type(exc).__name__}: {_one_line(exc)}"
-            ) from None
+        where = f"array 'vertices' at vertices {start}..{stop - 1}"
+        # A corrupt chunk can raise anything: all of it but a storage failure means a bad store.
+        block = storage_call(lambda: self._array()[:, start:stop, :], self.source, where,
+                             _unreadable(f"{self.source}: array 'vertices' cannot be read at "
+                                         f"vertices {start}..{stop - 1}"))
         return np.ascontiguousarray(block, dtype=np.float32)
 
     def __getstate__(self) -> dict:

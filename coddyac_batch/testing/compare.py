@@ -1,6 +1,8 @@
-"""Comparisons tests need: faces as a multiset of oriented triangles."""
+"""Comparisons tests need: faces as a multiset of oriented triangles, directories byte for byte."""
 
 from __future__ import annotations
+
+from pathlib import Path
 
 import numpy as np
 
@@ -25,3 +27,10 @@ def canonical_faces(faces) -> np.ndarray:
 def same_oriented_faces(a, b) -> bool:
     ca, cb = canonical_faces(a), canonical_faces(b)
     return ca.shape == cb.shape and bool(np.array_equal(ca, cb))
+
+
+def archive_bytes(path) -> dict:
+    """Every file under a directory (an archive, a store, a frame directory), by relative path:
+    two directories hold the same bytes iff these are equal."""
+    root = Path(path)
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}

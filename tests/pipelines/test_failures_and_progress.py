@@ -1,11 +1,13 @@
 """Nothing lost on the way: a job killed mid-way leaves no complete-looking archive; stages log."""
 
+import errno
 import io
 
 import numpy as np
 import pytest
 
 from coddyac_batch import encoder
+from coddyac_batch.errors import StorageError
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
 from pipelines import scheduler
@@ -47,10 +49,10 @@ def test_a_failure_while_writing_leaves_no_archive(sample_npz, tmp_path, monkeyp
     from coddyac_batch.archive import store
 
     def broken(*args, **kwargs):
-        raise OSError("disk full (injected)")
+        raise OSError(errno.ENOSPC, "disk full (injected)")
 
     monkeypatch.setattr(store, "_array", broken)
-    with pytest.raises(OSError):
+    with pytest.raises(StorageError, match="disk full"):
         compress(sample_npz, tmp_path / "out.zarr", SETTINGS)
     # No archive and no temporary; the hidden work directory keeps the finished tasks.
     assert sorted(p.name for p in tmp_path.iterdir()) == [".out.zarr.work", "sample.npz"]
