@@ -62,9 +62,10 @@ bench: $(BENCH_STAMP)
 bench-scale: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.scale $(ARGS)
 
-# Regenerates the golden archives of the current format version (never run by tests or CI).
+# Regenerates the golden archives of the current format version (never run by tests or CI);
+# ARGS="--out DIR" writes them elsewhere, ARGS="NAME ..." only those cases.
 golden: $(STAMP)
-	CODDYAC_UPDATE_GOLDEN=1 $(BIN)/python -m pytest -q tests/archive/test_golden.py
+	$(BIN)/python tests/fixtures/regenerate.py $(ARGS)
 
 clean:
 	rm -rf out sample .pytest_cache

@@ -25,6 +25,7 @@ so no process holds anything the size of the mesh's trajectories or coefficients
 from __future__ import annotations
 
 import functools
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -531,7 +532,17 @@ def _quantize_all(source, spans, parts, settings: Settings, rate: _RateControl, 
         results = None
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
-        if not auto_step or error["kg"] <= settings.target_kg or rate.eig.truncation_error(n) >= budget:
+        excess = _excess(error, settings.target_kg, budget, rate.rows * rate.n_vertices)
+        if not auto_step or excess <= 1.0 or rate.eig.truncation_error(n) >= budget:
             break
-        step = grid_step(grid_index(step * 0.97 * min(1.0, settings.target_kg / max(error["kg"], 1e-300))))
+        step = grid_step(grid_index(step * 0.97 / excess))
     return stored, step, error, rows_of
+
+
+def _excess(error: dict, target_kg: float, budget: float, values: int) -> float:
+    """How far the error overshoots the target, as a ratio of lengths (<= 1: it does not). An
+    animation that never leaves its frames' centroids has an infinite KG for any error: there
+    the budget it was given, a squared error, is the target."""
+    if math.isfinite(error["kg"]):
+        return error["kg"] / target_kg
+    return math.sqrt(error["mse"] * values / budget)

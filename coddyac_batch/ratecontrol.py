@@ -125,12 +125,13 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
     truncation = lambda n: float(tails[n]) if n < len(tails) else 0.0  # noqa: E731
     if basis_size is not None and step is not None:
         return basis_size, step
-    if basis_size is not None:
-        n = basis_size
-        room = budget - truncation(n)
+    def room(n: int) -> float:
         # An N too small for the target still gets a step: one that adds 5% to its truncation error.
-        room = room if room > 0 else 0.05 * max(truncation(n), 1e-300)
-        return basis_size, step_for_budget(coefficients[:, :n], coefficient_share * room)
+        left = budget - truncation(n)
+        return left if left > 0 else 0.05 * max(truncation(n), 1e-300)
+
+    if basis_size is not None:
+        return basis_size, step_for_budget(coefficients[:, :basis_size], coefficient_share * room(basis_size))
     candidates = [n for n in range(1, n_max + 1) if truncation(n) < budget] or [n_max]
     tried: dict[int, tuple[int, float]] = {}
 
@@ -143,7 +144,7 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
                     return
                 q = step
             else:
-                q = step_for_budget(coefficients[:, :n], coefficient_share * (budget - truncation(n)))
+                q = step_for_budget(coefficients[:, :n], coefficient_share * room(n))
             tried[n] = (measure_bits(n, q), q)
 
     def best() -> int:

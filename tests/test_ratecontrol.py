@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 from hypothesis import given, strategies as st
 
-from coddyac_batch.ratecontrol import choose_basis_and_step, quantization_error, step_for_budget
+from coddyac_batch.ratecontrol import (choose_basis_and_step, grid_index, grid_step, quantization_error,
+                                      step_for_budget)
 
 
 @given(st.integers(0, 2**32 - 1), st.floats(1e-6, 10.0))
@@ -12,8 +13,14 @@ def test_step_for_budget_is_feasible_and_nearly_maximal(seed, budget_scale):
     budget = budget_scale * coeffs.size * 1e-3
     q = step_for_budget(coeffs, budget)
     assert quantization_error(coeffs, q) <= budget
-    # 10% coarser breaks the budget or is irrelevant (error saturates at the data's energy)
-    assert quantization_error(coeffs, 1.25 * q) > budget or quantization_error(coeffs, 1e9) <= budget
+    k = grid_index(q)
+    assert grid_step(k) == q, "a step of the grid"
+    if quantization_error(coeffs, 1e9) <= budget:
+        return  # any step fits: the error saturates at the data's energy
+    # What step_for_budget promises: the next grid step (0.27% coarser) breaks the budget; and as
+    # the error grows with the step but for small wiggles (a few percent), so does 10% coarser.
+    assert quantization_error(coeffs, grid_step(k + 1)) > budget
+    assert quantization_error(coeffs, 1.1 * q) > budget
 
 
 def test_choice_respects_the_error_budget_and_prefers_fewer_bits():

@@ -77,6 +77,36 @@ def test_decompress_npz_and_frame_directories(archive, sample_npz, tmp_path):
     assert proc.returncode == 0, proc.stderr
 
 
+def numpy_errors(original, decoded) -> dict:
+    """KG = 100 ||A - A'||_F / ||A - E(A)||_F (E(A): each frame's centroid repeated over its
+    vertices), MSE and max error, computed here from the arrays, not by the library."""
+    a, d = np.asarray(original, np.float64), np.asarray(decoded, np.float64)
+    centroids = a.mean(axis=1, keepdims=True)
+    return {"kg": 100 * np.linalg.norm(a - d) / np.linalg.norm(a - centroids),
+            "mse": float(np.mean((a - d) ** 2)),
+            "max_error": float(np.sqrt(((a - d) ** 2).sum(axis=2)).max())}
+
+
+@pytest.mark.parametrize("target", [0.25, 1.0, 4.0])
+def test_the_decoded_files_meet_the_target_kg(archive, sample_npz, tmp_path, target):
+    """compress --target-kg E, then decompress, through the real command: the KG of the decoded
+    file, computed here, is within E, and inspect reports the error the file really has."""
+    if target == 1.0:
+        compressed = archive  # the module's archive is compressed with --target-kg 1.0
+    else:
+        compressed = tmp_path / "a.zarr"
+        proc = run("compress", sample_npz, compressed, "--target-kg", target, "--quiet")
+        assert proc.returncode == 0, proc.stderr
+    info = json.loads(run("inspect", compressed, "--json").stdout)
+    proc = run("decompress", compressed, tmp_path / "back.npz", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    with np.load(sample_npz) as original, np.load(tmp_path / "back.npz") as decoded:
+        measured = numpy_errors(original["vertices"], decoded["vertices"])
+    assert 0 < measured["kg"] <= target
+    for key in ("kg", "mse", "max_error"):
+        assert measured[key] == pytest.approx(info[key], rel=1e-4), key
+
+
 def test_existing_output_is_refused_unless_overwrite(archive, sample_npz):
     before = sorted(p.name for p in archive.rglob("*"))
     assert_clean_error(run("compress", sample_npz, archive), str(archive), "exists")

@@ -76,7 +76,24 @@ def animated_meshes(draw):
 def test_generated_meshes_round_trip(mesh, profile):
     vertices, faces = mesh
     _, measured = roundtrip(vertices, faces, Settings(profile=profile, target_kg=1.0))
-    assert measured["kg"] <= 1.0 or not np.isfinite(measured["kg"])
+    # Their vertices spread around each frame's centroid (random rest positions), so KG is finite.
+    assert measured["kg"] <= 1.0
+
+
+@pytest.mark.parametrize("profile", ["default", "paper"])
+@pytest.mark.parametrize("frames", [1, 4, 5])
+def test_a_mesh_that_never_leaves_its_centroid_round_trips_almost_exactly(profile, frames):
+    """Every vertex at its frame's centroid: the KG denominator ||A - E(A)|| is 0, so KG is 0 for
+    an exact decode and infinite otherwise (metrics), and no target can be met but exactly. The
+    encoder aims for a tiny error instead (1e-12 of the animation's energy)."""
+    from coddyac_batch.testing.strategies import octahedron
+    faces, n = octahedron()
+    motion = np.random.default_rng(1).normal(size=(frames, 1, 3))
+    vertices = np.repeat(motion, n, axis=1).astype(np.float32)
+    _, measured = roundtrip(vertices, np.asarray(faces, np.int64), Settings(profile=profile, target_kg=1.0))
+    assert measured["kg"] in (0.0, np.inf)
+    squared_error = measured["mse"] * vertices.size
+    assert squared_error <= 1e-12 * float(np.sum(vertices.astype(np.float64) ** 2)) * 1.01
 
 
 REAL = dataset_names() or ["(no data)"]

@@ -1,23 +1,31 @@
 import numpy as np
 
-from coddyac_batch.archive import read_archive
+from coddyac_batch import encoder
+from coddyac_batch.api import inspect_archive
+from coddyac_batch.archive import write_archive
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
+from coddyac_batch.testing.compare import archive_bytes
 from pipelines.batch import compress_many, main
 
 
 def test_batch_compresses_every_input_like_the_library(tmp_path):
     v, f = sample_animation(6)
+    settings = Settings(target_kg=1.0)
     inputs = []
     for i in range(3):
         path = tmp_path / f"anim{i}.npz"
         np.savez(path, vertices=v * (1 + i), faces=f)
         inputs.append(str(path))
-    results = compress_many(inputs, tmp_path / "out", Settings(target_kg=1.0), scheduler="threads")
+    results = compress_many(inputs, tmp_path / "out", settings, scheduler="threads")
     assert [r["path"] for r in results] == [str(tmp_path / "out" / f"anim{i}.zarr") for i in range(3)]
-    for r in results:
+    for i, r in enumerate(results):
+        # The library's own compress of the same input, with the same settings.
+        reference = tmp_path / f"library{i}.zarr"
+        write_archive(reference, encoder.encode(v * (1 + i), f, settings).contents)
+        assert archive_bytes(r["path"]) == archive_bytes(reference), f"input {i}"
+        assert r == dict(inspect_archive(reference), path=r["path"])
         assert r["kg"] <= 1.0
-        read_archive(r["path"])
 
 
 def test_batch_cli_reports_bad_input_in_one_line(tmp_path, capsys):

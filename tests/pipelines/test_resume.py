@@ -1,5 +1,12 @@
 """A killed job resumes what it finished; a changed input or setting recomputes."""
 
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,14 +15,11 @@ from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
 from coddyac_batch import metrics
 from coddyac_batch.patches import PatchCoding
+from coddyac_batch.testing.compare import archive_bytes
 from pipelines.compress import compress
 from pipelines.resume import work_directory
 
 SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
-
-
-def archive_bytes(path):
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
 
 
 def _counting(monkeypatch, owner, name, fail_at=None):
@@ -71,7 +75,77 @@ def test_a_changed_setting_does_not_reuse_results(tmp_path, monkeypatch):
     _blob_calls(monkeypatch, fail_at=2)
     with pytest.raises(RuntimeError):
         compress(npz, tmp_path / "o.zarr", SETTINGS, workers=1)
+    assert work_directory(tmp_path / "o.zarr").is_dir()
     monkeypatch.undo()
+    changed = Settings(target_kg=2.0, chunk_vertices=300, patch_vertices=700)
     finals = _counting(monkeypatch, metrics, "error_chunk")
-    compress(npz, tmp_path / "o.zarr", Settings(target_kg=2.0, chunk_vertices=300, patch_vertices=700), workers=1)
+    compress(npz, tmp_path / "o.zarr", changed, workers=1)
     assert finals, "another target gives other tasks"
+    compress(npz, tmp_path / "clean.zarr", changed, workers=1)
+    assert archive_bytes(tmp_path / "o.zarr") == archive_bytes(tmp_path / "clean.zarr")
+
+
+# A real kill: the `coddyac compress` command, two worker threads, SIGKILLed once its work
+# directory holds finished task results. Small patches and reads make many short tasks, so the
+# job is still running when the kill comes.
+COMMAND = Path(sys.executable).parent / "coddyac"
+KILL_SETTINGS = Settings(target_kg=1.0, chunk_vertices=100, patch_vertices=100)
+KILL_ARGS = ["--target-kg", "1.0", "--chunk-vertices", "100", "--read-vertices", "100", "--workers", "2", "--quiet"]
+
+
+def _sample_npz(path, scale=1.0):
+    v, f = sample_animation(12)
+    np.savez(path, vertices=(v * scale).astype(np.float32), faces=f)
+    return path
+
+
+def _kill_mid_way(npz, out):
+    """Run `coddyac compress npz out` and SIGKILL it once patch coding has begun (every pass
+    before it is saved): as soon as the archive being built holds a first patch."""
+    work = work_directory(out)
+    for _ in range(3):  # a job that beat the kill (a starved test process) is run again
+        proc = subprocess.Popen([str(COMMAND), "compress", str(npz), str(out), *KILL_ARGS],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 120
+        while proc.poll() is None and time.monotonic() < deadline:
+            if any(work.glob("archive-*.zarr/patches/c/*")):
+                proc.send_signal(signal.SIGKILL)
+                break
+            time.sleep(0.001)
+        _, err = proc.communicate(timeout=120)
+        if proc.returncode == -signal.SIGKILL:
+            break
+        assert proc.returncode == 0, err.decode()
+        shutil.rmtree(out)
+    assert proc.returncode == -signal.SIGKILL, "the job finished before it could be killed"
+    assert not out.exists() and any(work.glob("*.pkl"))
+    return work
+
+
+def _rerun(npz, out):
+    proc = subprocess.run([str(COMMAND), "compress", str(npz), str(out), *KILL_ARGS], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert not work_directory(out).exists()
+
+
+def test_a_killed_command_resumes_to_the_same_bytes_and_recomputes_a_truncated_result(tmp_path):
+    npz = _sample_npz(tmp_path / "s.npz")
+    out = tmp_path / "out.zarr"
+    work = _kill_mid_way(npz, out)
+    # A task result cut short (a full disk, a copy interrupted): detected, and computed again.
+    largest = max(work.glob("*.pkl"), key=lambda p: p.stat().st_size)
+    largest.write_bytes(largest.read_bytes()[:largest.stat().st_size // 2])
+    _rerun(npz, out)
+    compress(npz, tmp_path / "clean.zarr", KILL_SETTINGS)
+    assert archive_bytes(out) == archive_bytes(tmp_path / "clean.zarr")
+
+
+def test_an_input_changed_after_a_kill_is_recomputed(tmp_path):
+    npz = _sample_npz(tmp_path / "s.npz")
+    out = tmp_path / "out.zarr"
+    _kill_mid_way(npz, out)
+    _sample_npz(npz, scale=1.5)  # the same file, rewritten: same size, other values
+    _rerun(npz, out)
+    compress(npz, tmp_path / "clean.zarr", KILL_SETTINGS)
+    assert archive_bytes(out) == archive_bytes(tmp_path / "clean.zarr")

@@ -6,36 +6,49 @@ import subprocess
 import sys
 from pathlib import Path
 
+import fsspec
 import numpy as np
 import pytest
+# Test dependencies (the 'test' extra make installs): a broken install fails, it does not skip.
+import s3fs  # noqa: F401  (fsspec's "s3" protocol)
+from moto.server import ThreadedMotoServer
 
+from coddyac_batch import decoder, metrics
+from coddyac_batch.archive import read_archive
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
+from coddyac_batch.testing.compare import archive_bytes
 from pipelines.compress import compress
 from pipelines.decompress import decompress
 from pipelines.ingest import ingest
-
-moto_server = pytest.importorskip("moto.server", reason="moto[server] is a test dependency (make install)")
-pytest.importorskip("s3fs", reason="s3fs is a test dependency")
 
 SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
 
 
 @pytest.fixture(scope="module")
 def s3():
-    server = moto_server.ThreadedMotoServer(ip_address="127.0.0.1", port=0)
+    server = ThreadedMotoServer(ip_address="127.0.0.1", port=0)
     server.start()
     host, port = server.get_host_and_port()
     options = {"key": "testing", "secret": "testing", "endpoint_url": f"http://{host}:{port}"}
-    import fsspec
     fs = fsspec.filesystem("s3", **options)
     fs.call_s3("create_bucket", Bucket="coddyac")
     yield options
     server.stop()
 
 
-def archive_bytes(path: Path) -> dict:
-    return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*")) if p.is_file()}
+def assert_decoded(npz, local_archive, original, info, target=SETTINGS.target_kg):
+    """The decompressed ``npz`` holds what a local decode of the same archive gives, and its error
+    against the input is the one the archive records (KG within the target)."""
+    expected, _ = decoder.decode(read_archive(local_archive))
+    with np.load(npz) as d:
+        got = d["vertices"]
+    assert got.shape == original.shape
+    assert np.allclose(got, expected, rtol=0, atol=1e-6 * float(np.abs(expected).max()))
+    measured = metrics.error_report(original, got)
+    for key in ("kg", "mse", "max_error"):
+        assert measured[key] == pytest.approx(info[key], rel=1e-4), key
+    assert measured["kg"] <= target
 
 
 def test_store_and_archive_on_s3_match_the_local_run(s3, tmp_path):
@@ -46,13 +59,11 @@ def test_store_and_archive_on_s3_match_the_local_run(s3, tmp_path):
     info = compress("s3://coddyac/sample-store.zarr", "s3://coddyac/sample.zarr", SETTINGS, storage_options=s3)
     assert info["kg"] <= 1.0 and info["path"] == "s3://coddyac/sample.zarr"
     compress(npz, tmp_path / "local.zarr", SETTINGS)
-    import fsspec
     fs = fsspec.filesystem("s3", **s3)
     fs.get("coddyac/sample.zarr", str(tmp_path / "fetched.zarr"), recursive=True)
     assert archive_bytes(tmp_path / "fetched.zarr") == archive_bytes(tmp_path / "local.zarr")
     decompress("s3://coddyac/sample.zarr", tmp_path / "back.npz", storage_options=s3)
-    with np.load(tmp_path / "back.npz") as d:
-        assert d["vertices"].shape == v.shape
+    assert_decoded(tmp_path / "back.npz", tmp_path / "local.zarr", v, info)
     # An existing remote archive is refused, or replaced whole (nothing of the old one left).
     from coddyac_batch.errors import OutputExistsError
     with pytest.raises(OutputExistsError):
@@ -75,6 +86,10 @@ def test_cli_with_storage_options(s3, tmp_path):
     assert out.returncode == 0, out.stderr
     info = json.loads(run("inspect", "s3://coddyac/cli.zarr", "--json", *options).stdout)
     assert info["vertices"] == v.shape[1]
+    back = run("decompress", "s3://coddyac/cli.zarr", tmp_path / "back.npz", "--quiet", *options)
+    assert back.returncode == 0, back.stderr
+    fsspec.filesystem("s3", **s3).get("coddyac/cli.zarr", str(tmp_path / "fetched.zarr"), recursive=True)
+    assert_decoded(tmp_path / "back.npz", tmp_path / "fetched.zarr", v, info, target=0.5)  # the CLI's default
     again = run("compress", npz, "s3://coddyac/cli.zarr", "--quiet", *options)
     assert again.returncode == 2 and "exists" in again.stderr
     missing = run("inspect", "s3://coddyac/none.zarr", *options)
@@ -86,8 +101,8 @@ def test_file_urls_work_like_paths(tmp_path):
     npz = tmp_path / "s.npz"
     np.savez(npz, vertices=v, faces=f)
     url = (tmp_path / "nested" / "a.zarr").as_uri()
-    compress(npz, url, SETTINGS)
+    info = compress(npz, url, SETTINGS)
     compress(npz, tmp_path / "b.zarr", SETTINGS)
     assert archive_bytes(tmp_path / "nested" / "a.zarr") == archive_bytes(tmp_path / "b.zarr")
     decompress(url, tmp_path / "back.npz")
-    assert (tmp_path / "back.npz").is_file()
+    assert_decoded(tmp_path / "back.npz", tmp_path / "b.zarr", v, info)

@@ -86,6 +86,17 @@ def test_multi_parallelogram_uses_every_available_parallelogram():
     triples = np.array([[-1, -1, -1], [0, -1, -1], [0, 1, -1], [0, 2, 1], [0, 3, 2]])
     slots, _ = coding_slots(np.arange(5), 5)
     plan = multi_parallelogram_plan(faces, triples, slots, 5)
-    terms = plan.ptr[4 + 1] - plan.ptr[4]
-    assert plan.den[4] == terms // 3 >= 2
-    assert set(plan.refs[plan.ptr[4]:plan.ptr[5]]) <= {0, 1, 2, 3}
+    assert plan.den[4] == 2
+    q = np.array([[7, -3], [-12, 5], [4, 9], [-5, -8], [0, 0]], dtype=np.int64)
+    q0, q1, q2, q3 = q[:4]
+
+    def rounded(total, den):  # round(x / den) as the integer predictor defines it
+        return (total + den // 2) // den
+
+    # Vertex 4 (triangles 0-3-4 and 0-4-1): the parallelograms across edge 0-3 (opposite 2) and
+    # across edge 0-1 (opposite 2), averaged. Vertex 3: only the one across edge 0-2 (opposite 1)
+    # is complete when it is decoded. Vertex 2: none, the gate midpoint; vertex 1: the gate vertex.
+    expected = np.array([np.zeros(2, np.int64), q0, rounded(q0 + q1, 2), q0 + q2 - q1,
+                         rounded((q0 + q3 - q2) + (q0 + q1 - q2), 2)])
+    assert np.array_equal(q - residuals_from_coefficients(q, plan), expected)
+    assert np.array_equal(coefficients_from_residuals(residuals_from_coefficients(q, plan), plan), q)
