@@ -14,7 +14,7 @@ from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
 from coddyac_batch.atomic import scratch_directory
 from coddyac_batch.io import open_sink
-from coddyac_batch.io.sinks import sink_kind
+from coddyac_batch.io.dispatch import sink_kind
 from coddyac_batch.pca import reconstruct
 from coddyac_batch.scratch import CoefficientScratch
 

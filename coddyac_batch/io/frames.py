@@ -1,15 +1,14 @@
 """Animations as a directory of mesh files, one OBJ or PLY file per frame.
 
-Reading goes through trimesh with ``process=False, maintain_order=True`` (and no texture fixing),
-which keeps every vertex in file order: trimesh's defaults merge duplicate vertices, drop
-unreferenced ones and split OBJ vertices at texture seams, which would break the frame-to-frame
-vertex correspondence.  Frames are taken in natural order (``frame_2`` before ``frame_10``); hidden
-files (``.name``) and files with other extensions are ignored.
+Reading goes through trimesh in a way that keeps every vertex in file order (:mod:`.mesh`).
+Frames are taken in natural order (``frame_2`` before ``frame_10``); hidden files (``.name``) and
+files with other extensions are ignored.
 
-Writing does not go through trimesh: the writers here emit exactly the given vertices (in order,
-unreferenced ones included) and faces (degenerate and duplicate ones included), OBJ coordinates with
-9 significant digits (enough for every float32 to read back bit-exactly) and PLY as binary
-little-endian float32 / int32.
+Writing does not go through trimesh: the writers here (:func:`write_frames`, and
+:class:`FramesSink`, which receives frames block by block) emit exactly the given vertices (in
+order, unreferenced ones included) and faces (degenerate and duplicate ones included), OBJ
+coordinates with 9 significant digits (enough for every float32 to read back bit-exactly) and PLY
+as binary little-endian float32 / int32.
 """
 
 from __future__ import annotations
@@ -23,6 +22,8 @@ import numpy as np
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.atomic import atomic_directory
 from coddyac_batch.io.animation import Animation
+from coddyac_batch.io.base import Sink, Staging, check_faces
+from coddyac_batch.io.mesh import FRAME_FORMATS, load_mesh
 from coddyac_batch.validate import (
     _one_line,
     validate_compatible_frames,
@@ -32,15 +33,13 @@ from coddyac_batch.validate import (
 
 __all__ = [
     "FRAME_FORMATS",
+    "FramesSink",
     "frame_file_names",
     "list_frame_files",
     "natural_sort_key",
     "read_frames",
     "write_frames",
 ]
-
-#: Frame file formats, by lower-case extension without the dot.
-FRAME_FORMATS = ("obj", "ply")
 
 _DIGITS = re.compile(r"(\d+)")
 
@@ -104,35 +103,6 @@ def list_frame_files(directory: str | os.PathLike) -> tuple[list[Path], str]:
     return [Path(source) / n for n in names], fmt
 
 
-def _load_frame(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
-    """One frame file as (vertices (V, 3) float64, faces (T, 3) int64)."""
-    import trimesh  # deferred: importing trimesh costs ~0.5 s and most commands never need it
-
-    kwargs = {"process": False, "maintain_order": True}
-    if fmt == "ply":
-        kwargs["fix_texture"] = False  # would split vertices along texture seams
-    try:
-        scene = trimesh.load_scene(os.fspath(path), file_type=fmt, **kwargs)
-    except Exception as exc:  # noqa: BLE001 - trimesh raises anything from its parsers
-        raise InputError(
-            f"{path}: cannot read {fmt.upper()} frame: {type(exc).__name__}: {_one_line(exc)}"
-        ) from None
-    geometries = list(scene.geometry.values())
-    if not geometries:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64)
-    if len(geometries) > 1:
-        raise InputError(
-            f"{path}: holds {len(geometries)} separate meshes (OBJ objects, groups or materials); "
-            "expected one mesh per frame file"
-        )
-    (geometry,) = geometries
-    if isinstance(geometry, trimesh.Trimesh):
-        return np.asarray(geometry.vertices), np.asarray(geometry.faces, dtype=np.int64)
-    if isinstance(geometry, trimesh.PointCloud):
-        return np.asarray(geometry.vertices), np.zeros((0, 3), dtype=np.int64)
-    raise InputError(f"{path}: holds a {type(geometry).__name__}, not a triangle mesh")
-
-
 def _store(vertices: np.ndarray, frame: int, values: np.ndarray) -> None:
     # A coordinate beyond float32's range becomes inf here and is reported by validate_vertices.
     with np.errstate(over="ignore", invalid="ignore"):
@@ -164,7 +134,7 @@ def read_frames(directory: str | os.PathLike) -> Animation:
     """
     source = os.fspath(directory)
     files, fmt = list_frame_files(source)
-    first_vertices, faces = _load_frame(files[0], fmt)
+    first_vertices, faces = load_mesh(files[0], fmt)
     if first_vertices.shape[0] == 0:
         raise InputError(f"{files[0]}: frame 0 has no vertices (empty mesh)")
     faces = validate_faces(faces, first_vertices.shape[0], os.fspath(files[0]))
@@ -172,7 +142,7 @@ def read_frames(directory: str | os.PathLike) -> Animation:
     vertices = np.empty((len(files), first_vertices.shape[0], 3), dtype=np.float32)
     _store(vertices, 0, first_vertices)
     for i in range(1, len(files)):
-        frame_vertices, frame_faces = _load_frame(files[i], fmt)
+        frame_vertices, frame_faces = load_mesh(files[i], fmt)
         validate_compatible_frames(
             first_vertices.shape[0],
             faces,
@@ -247,9 +217,9 @@ def _check_replaceable(directory: Path) -> None:
 class _FrameFileWriter:
     """Writes frame files one at a time, all with the same connectivity.
 
-    Shared by :func:`write_frames` and the frame-directory sink of :mod:`coddyac_batch.io.sinks`
-    (which receives frames block by block): the face text / PLY header and face records are
-    built once, each :meth:`write` emits one complete, fsynced file.
+    Shared by :func:`write_frames` and :class:`FramesSink` (which receives frames block by
+    block): the face text / PLY header and face records are built once, each :meth:`write`
+    emits one complete, fsynced file.
 
     Parameters
     ----------
@@ -342,3 +312,35 @@ def write_frames(
         for name, frame in zip(names, animation.vertices):
             writer.write(tmp / name, frame)
     return names
+
+
+class FramesSink(Sink):
+    """A directory of OBJ or PLY frame files (as :func:`write_frames`).
+
+    Each frame file is written as soon as its frame arrives; the directory is renamed into place
+    by :meth:`close`. With ``overwrite``, an existing directory is only replaced when it holds
+    nothing but frame files.
+    """
+
+    axis = "frames"
+
+    def __init__(self, path, n_frames, n_vertices, faces, fmt: str = "obj", *,
+                 overwrite: bool = False) -> None:
+        super().__init__(path, n_frames, n_vertices)
+        self.faces = check_faces(faces, self.n_vertices)
+        self._writer = _FrameFileWriter(fmt, self.faces, self.n_vertices)
+        self.fmt = self._writer.fmt
+        self._names = frame_file_names(self.n_frames, self.fmt)
+        if overwrite:
+            _check_replaceable(Path(self.path))
+        self._staging = Staging(atomic_directory(self.path, overwrite=overwrite))
+
+    def _write(self, start, stop, block) -> None:
+        for i in range(start, stop):
+            self._writer.write(self._staging.target / self._names[i], block[i - start])
+
+    def _finish(self) -> None:
+        self._staging.commit()
+
+    def _discard(self) -> None:
+        self._staging.discard()

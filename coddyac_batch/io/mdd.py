@@ -17,7 +17,7 @@ The writer never writes a rest frame.
 
 A point cache holds no faces: the connectivity comes from a mesh file (``faces=`` of
 :class:`MDDSource`, ``--faces MESH`` on the command line). The frame-major reading and writing
-machinery is shared with :mod:`.pc2`.
+machinery is shared with :mod:`.pc2` (:mod:`.frame_major`).
 """
 
 from __future__ import annotations
@@ -29,19 +29,20 @@ from dataclasses import dataclass
 import numpy as np
 
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.pc2 import (
+from coddyac_batch.io.base import open_input
+from coddyac_batch.io.frame_major import (
+    POINT_BYTES,
     FrameMajorSource,
     FrameMajorWriter,
-    _open_input,
-    _read_exactly,
     check_data_size,
     check_int32,
+    read_exactly,
+    write_array,
 )
 
 __all__ = ["MDDInfo", "MDDSource", "MDDWriter", "read_mdd_header", "write_mdd"]
 
 _COUNTS = struct.Struct(">2i")
-_POINT_BYTES = 12
 
 
 @dataclass(frozen=True, eq=False)
@@ -82,8 +83,8 @@ def read_mdd_header(path: str | os.PathLike) -> MDDInfo:
         message names the file and the field.
     """
     name = os.fspath(path)
-    with _open_input(name, "MDD") as fh:
-        raw = _read_exactly(fh, _COUNTS.size)
+    with open_input(name, "a MDD file", buffering=0) as fh:
+        raw = read_exactly(fh, _COUNTS.size)
         size = os.fstat(fh.fileno()).st_size
         if len(raw) < _COUNTS.size:
             raise InputError(
@@ -101,8 +102,8 @@ def read_mdd_header(path: str | os.PathLike) -> MDDInfo:
                 f"{name}: truncated: field 'times' needs {4 * frames} bytes for {frames} frames, "
                 f"the file has {max(size - _COUNTS.size, 0)} after the header"
             )
-        times = np.frombuffer(_read_exactly(fh, 4 * frames), dtype=">f4").astype(np.float32)
-    frame_bytes = _POINT_BYTES * points
+        times = np.frombuffer(read_exactly(fh, 4 * frames), dtype=">f4").astype(np.float32)
+    frame_bytes = POINT_BYTES * points
     plain = times_end + frame_bytes * frames
     rest_frame = size == plain + frame_bytes
     if not rest_frame:
@@ -116,7 +117,7 @@ def read_mdd_header(path: str | os.PathLike) -> MDDInfo:
 
 
 class MDDSource(FrameMajorSource):
-    """An MDD file as a :class:`~.sources.VertexSource` (the rest frame, if any, dropped).
+    """An MDD file as a :class:`~.base.VertexSource` (the rest frame, if any, dropped).
 
     Parameters
     ----------
@@ -178,9 +179,4 @@ def write_mdd(path, vertices, *, times=None, overwrite: bool = False) -> None:
     times : (F,) array_like of float, optional
     overwrite : bool
     """
-    arr = np.asarray(vertices)
-    if arr.ndim != 3 or arr.shape[2] != 3:
-        raise ValueError(f"vertices must be (F, P, 3), got shape {arr.shape}")
-    with MDDWriter(path, arr.shape[0], arr.shape[1], times=times, overwrite=overwrite) as sink:
-        for f in range(arr.shape[0]):
-            sink.write(f, f + 1, arr[f : f + 1])
+    write_array(lambda f, p: MDDWriter(path, f, p, times=times, overwrite=overwrite), vertices)

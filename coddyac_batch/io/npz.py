@@ -2,7 +2,8 @@
 
 This is the layout of the evaluation data (``../shared/data/NAME/NAME.npz``: float32 vertices,
 int32 faces, 0-based).  Other arrays in the archive are ignored; object (pickled) arrays are never
-loaded.
+loaded. An archive is read whole (:func:`read_npz`) and written whole (:func:`write_npz`, and
+:class:`NpzSink`, which gathers its blocks in memory first).
 """
 
 from __future__ import annotations
@@ -10,15 +11,17 @@ from __future__ import annotations
 import os
 import zipfile
 import zlib
+from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.errors import InputError
-from coddyac_batch.atomic import atomic_file
+from coddyac_batch.errors import InputError, OutputExistsError
+from coddyac_batch.atomic import _prepare, atomic_file
 from coddyac_batch.io.animation import Animation
+from coddyac_batch.io.base import Sink, check_faces, open_input
 from coddyac_batch.validate import _one_line, validate_animation
 
-__all__ = ["read_npz", "write_npz"]
+__all__ = ["NpzSink", "read_npz", "write_npz"]
 
 # Local file header, or the end-of-central-directory record of an empty archive.
 _ZIP_MAGICS = (b"PK\x03\x04", b"PK\x05\x06")
@@ -48,15 +51,7 @@ def read_npz(path: str | os.PathLike) -> Animation:
         the one-line message names the file and the field.
     """
     source = os.fspath(path)
-    try:
-        fh = open(source, "rb")
-    except FileNotFoundError:
-        raise InputError(f"{source}: no such file") from None
-    except IsADirectoryError:
-        raise InputError(f"{source}: is a directory, not an .npz file") from None
-    except OSError as exc:
-        raise InputError(f"{source}: cannot open: {_one_line(exc.strerror or exc)}") from None
-    with fh:
+    with open_input(source, "an .npz file") as fh:
         head = fh.read(8)
         if head.startswith(_NPY_MAGIC):
             raise InputError(
@@ -125,3 +120,33 @@ def write_npz(
     save = np.savez_compressed if compress else np.savez
     with atomic_file(path, overwrite=overwrite) as fh:
         save(fh, vertices=animation.vertices, faces=faces)
+
+
+class NpzSink(Sink):
+    """An ``.npz`` output (see :func:`write_npz`), gathered in memory.
+
+    ``.npz`` cannot be written by parts, so the whole ``(F, V, 3)`` float32 array is held until
+    :meth:`close`: only for outputs that fit in memory.
+    """
+
+    axis = "frames"
+
+    def __init__(self, path, n_frames, n_vertices, faces, *, overwrite: bool = False) -> None:
+        super().__init__(path, n_frames, n_vertices)
+        self.faces = check_faces(faces, self.n_vertices)
+        self._overwrite = bool(overwrite)
+        _prepare(Path(self.path), self._overwrite)  # OutputExistsError now, not at the end
+        if os.path.isdir(self.path):
+            raise OutputExistsError(f"{self.path}: output exists and is a directory, not a file")
+        self._vertices = np.zeros((self.n_frames, self.n_vertices, 3), dtype=np.float32)
+
+    def _write(self, start, stop, block) -> None:
+        self._vertices[start:stop] = block
+
+    def _finish(self) -> None:
+        write_npz(self.path, Animation(self._vertices, self.faces, self.path),
+                  overwrite=self._overwrite)
+        self._vertices = None
+
+    def _discard(self) -> None:
+        self._vertices = None

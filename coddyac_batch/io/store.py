@@ -29,13 +29,16 @@ import numpy as np
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.atomic import atomic_directory
-from coddyac_batch.io.sinks import Sink, _Staging, check_faces
-from coddyac_batch.remote import exists, is_url, storage_call
-from coddyac_batch.io.sources import (
+from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
+    Sink,
+    Staging,
     VertexSource,
+    check_faces,
+    first_gap,
     validate_block,
 )
+from coddyac_batch.remote import exists, is_url, storage_call
 from coddyac_batch.validate import _one_line, validate_faces
 
 __all__ = [
@@ -73,15 +76,6 @@ def _header(n_frames, n_vertices, n_triangles, chunk_vertices, source, complete)
         "source": str(source),
         "complete": bool(complete),
     }
-
-
-def _covers(spans: list[tuple[int, int]], length: int) -> bool:
-    covered = 0
-    for a, b in sorted(spans):
-        if a > covered:
-            return False
-        covered = max(covered, b)
-    return covered >= length
 
 
 def _is_store(path: Path) -> bool:
@@ -148,7 +142,7 @@ class StoreWriter(Sink):
                 f"{target}: output exists and is not a trajectory store; not replacing it "
                 "(remove it yourself or choose another output)"
             )
-        self._staging = _Staging(atomic_directory(target, overwrite=overwrite))
+        self._staging = Staging(atomic_directory(target, overwrite=overwrite))
         try:
             root = str(self._staging.target)
             self._group = zarr.open_group(root, mode="w", zarr_format=3)
@@ -211,7 +205,7 @@ class StoreWriter(Sink):
             buffer, spans = self._pending[k]
             buffer[:, a - c0 : b - c0] = block[:, a - start : b - start]
             spans.append((a - c0, b - c0))
-            if _covers(spans, c1 - c0):
+            if first_gap(spans, c1 - c0) is None:
                 del self._pending[k]
                 self._store_chunks(c0, c1, buffer)
 
@@ -239,7 +233,7 @@ def write_store(path, source, chunk_vertices: int = DEFAULT_CHUNK_VERTICES,
         The store directory to create (conventionally ``NAME.zarr``).
     source : VertexSource
         Anything with ``n_frames``, ``n_vertices``, ``faces``, ``source`` and
-        ``read(start, stop)`` (see :func:`~coddyac_batch.io.sources.open_source`).
+        ``read(start, stop)`` (see :func:`~coddyac_batch.io.dispatch.open_source`).
     chunk_vertices : int
         ``C``, vertices per chunk (capped at ``V``).
     overwrite : bool
@@ -291,7 +285,7 @@ def _int_field(root: Path, header: dict, key: str) -> int:
 
 
 class StoreSource(VertexSource):
-    """A trajectory store as a :class:`~.sources.VertexSource`.
+    """A trajectory store as a :class:`~.base.VertexSource`.
 
     Opening checks the header attribute (version, ``complete``), the arrays' shapes, dtypes and
     chunking, that every chunk of ``vertices`` is present, and validates the faces.

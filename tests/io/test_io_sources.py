@@ -27,8 +27,8 @@ from coddyac_batch.io import (
     write_pc2,
     write_store,
 )
-from coddyac_batch.io.sinks import sink_kind
-from coddyac_batch.io.sources import validate_block
+from coddyac_batch.io.dispatch import sink_kind
+from coddyac_batch.io.base import validate_block
 
 F, V = 4, 157
 KINDS = ["pc2", "mdd", "mdd-rest", "store", "npz", "obj", "ply"]

@@ -27,7 +27,7 @@ from zarr.storage import LocalStore
 from coddyac_batch import cli, remote
 from coddyac_batch.errors import CorruptArchiveError, FormatError, StorageError
 from coddyac_batch.io import write_store
-from coddyac_batch.io.sources import open_source
+from coddyac_batch.io import open_source
 from coddyac_batch.testing.compare import archive_bytes
 from pipelines.compress import compress
 from pipelines.decompress import decompress

@@ -1,0 +1,501 @@
+"""The base classes of every input and output kind: vertex sources and sinks.
+
+**Sources.** The out-of-core path reads an animation as a stream of vertex blocks ``(F, n, 3)``:
+every frame of ``n`` consecutive vertices (the trajectories of those vertices), so that memory
+depends on the block size and the frame count, never on the vertex count. Every block a source
+returns is validated (NaN / infinite coordinates are an :class:`~coddyac_batch.errors.InputError`
+naming the frame and the *global* vertex index), and the faces are validated once, when the source
+is opened. Sources hold no open file or memory map between reads (a memory map of a whole multi-GB
+file would count its touched pages as resident memory), so they are cheap to keep and can be
+pickled to worker processes.
+
+**Sinks.** A sink is opened with the shape of the animation (and its faces), receives blocks, and
+is then either closed (the output is renamed into place, complete) or aborted (the temporary is
+removed). Every sink builds its output under a hidden temporary sibling name
+(:mod:`coddyac_batch.atomic`), so an interrupted decompression never leaves a complete-looking
+output. ``axis`` says which blocks a sink takes: ``"frames"``: ``write(start, stop, block)`` with
+``block`` (stop - start, V, 3), frames ``start .. stop - 1``; ``"vertices"``: ``block``
+(F, stop - start, 3), every frame of vertices ``start .. stop - 1`` (for the store, ranges
+aligned to ``sink.chunk_vertices`` are the cheapest; see :class:`~.store.StoreWriter`). Blocks
+may come in any order and may be rewritten; :meth:`Sink.close` refuses (and aborts) unless every
+frame / vertex was written. Sinks are not thread-safe: one writer at a time.
+
+The kinds themselves live with their formats (:mod:`.npz`, :mod:`.frames`, :mod:`.pc2`,
+:mod:`.mdd`, :mod:`.store`); :mod:`.dispatch` picks one from a path.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterator
+
+import numpy as np
+
+from coddyac_batch.errors import InputError
+from coddyac_batch.io.animation import Animation
+from coddyac_batch.validate import _one_line, _shape_text, validate_faces, validate_vertices
+
+__all__ = [
+    "AXES",
+    "DEFAULT_CHUNK_VERTICES",
+    "AnimationSource",
+    "Sink",
+    "Staging",
+    "VertexSource",
+    "check_dimensions",
+    "check_faces",
+    "first_gap",
+    "iter_chunks",
+    "open_input",
+    "validate_block",
+]
+
+#: Block size (vertices) of the sources without a natural chunking of their own, and the default
+#: ``chunk_vertices`` of the trajectory store: 8192 vertices x 200 frames x 12 bytes = 19 MiB, so a
+#: task holding a chunk and its float64 work stays near 100 MB.
+DEFAULT_CHUNK_VERTICES = 8192
+
+#: The values of :attr:`Sink.axis`.
+AXES = ("frames", "vertices")
+
+# The wording of validate_vertices' coordinate messages ("SOURCE: frame F, vertex V: ..."); the
+# vertex it names is local to the block it was given.
+_FRAME_VERTEX = re.compile(r"^: frame (\d+), vertex (\d+):")
+
+
+def open_input(path: str, what: str, buffering: int = -1):
+    """Open an input file for binary reading, or raise a one-line InputError naming it.
+
+    Parameters
+    ----------
+    path : str
+    what : str
+        What the file should be, for the message about a directory (``"a PC2 file"``).
+    buffering : int
+        As for :func:`open`.
+    """
+    try:
+        return open(path, "rb", buffering=buffering)
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a directory, not {what}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot open: {_one_line(exc.strerror or exc)}") from None
+
+
+def validate_block(block, source: str, start: int) -> np.ndarray:
+    """Validate a vertex block read from ``source`` and return it as float32.
+
+    The checks are those of :func:`coddyac_batch.validate.validate_vertices`; a message about a
+    coordinate names the global vertex index ``start + i`` rather than the index in the block.
+
+    Parameters
+    ----------
+    block : (F, n, 3) array_like of real numbers
+        Every frame of the vertices ``start .. start + n - 1``.
+    source : str
+        Name of the input, used in messages.
+    start : int
+        Global index of the block's first vertex.
+
+    Returns
+    -------
+    block : (F, n, 3) float32, C-contiguous
+        The input object itself when it already is float32 and C-contiguous.
+
+    Raises
+    ------
+    InputError
+        NaN or infinite coordinate (naming frame and global vertex), wrong shape or dtype.
+    """
+    source = str(source)
+    arr = np.asarray(block)
+    if arr.ndim == 3 and arr.shape[1] == 0:
+        # validate_vertices rejects zero vertices (an empty mesh); an empty range is fine here.
+        return np.ascontiguousarray(arr, dtype=np.float32)
+    try:
+        return validate_vertices(arr, source)
+    except InputError as exc:
+        message = str(exc)
+        rest = message[len(source) :] if message.startswith(source) else ""
+        match = _FRAME_VERTEX.match(rest)
+        if start == 0 or match is None:
+            raise
+        frame, vertex = int(match.group(1)), int(match.group(2)) + int(start)
+        raise InputError(f"{source}: frame {frame}, vertex {vertex}:{rest[match.end():]}") from None
+
+
+def _check_range(start, stop, n_vertices: int) -> tuple[int, int]:
+    try:
+        a, b = int(start), int(stop)
+    except (TypeError, ValueError):
+        raise ValueError(f"vertex range must be two integers, got {start!r}, {stop!r}") from None
+    if not 0 <= a <= b <= n_vertices:
+        raise ValueError(
+            f"vertex range [{a}, {b}) is not within [0, {n_vertices}] with start <= stop"
+        )
+    return a, b
+
+
+class VertexSource:
+    """An animation read by vertex ranges (base class of every source).
+
+    Attributes
+    ----------
+    n_frames : int
+        Frames ``F``.
+    n_vertices : int
+        Vertices ``V`` per frame.
+    faces : (T, 3) int64, C-contiguous
+        Triangles, validated against ``n_vertices``.
+    source : str
+        Where the animation comes from (a path), used in messages.
+    chunk_vertices : int
+        The natural block size: the store's chunk size, else :data:`DEFAULT_CHUNK_VERTICES`.
+        Reads aligned to multiples of it are the cheapest.
+
+    Notes
+    -----
+    Subclasses set the attributes and implement ``_read(start, stop)``, returning the raw
+    ``(F, stop - start, 3)`` block; :meth:`read` checks the range and validates the block.
+    """
+
+    n_frames: int
+    n_vertices: int
+    faces: np.ndarray
+    source: str
+    chunk_vertices: int = DEFAULT_CHUNK_VERTICES
+
+    @property
+    def n_faces(self) -> int:
+        """Number of triangles ``T``."""
+        return int(self.faces.shape[0])
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        """Read every frame of the vertices ``start .. stop - 1``.
+
+        Only the bytes of that range are read (except for the in-memory kinds).
+
+        Parameters
+        ----------
+        start, stop : int
+            ``0 <= start <= stop <= n_vertices``.
+
+        Returns
+        -------
+        block : (F, stop - start, 3) float32, C-contiguous
+            A new array the caller owns.
+
+        Raises
+        ------
+        ValueError
+            The range is out of bounds.
+        InputError
+            The data is unreadable, or has a NaN / infinite coordinate (the message names the
+            frame and the global vertex index).
+        """
+        start, stop = _check_range(start, stop, self.n_vertices)
+        return validate_block(self._read(start, stop), self.source, start)
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release what the source holds (nothing for most kinds; reads reopen the input)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(frames={self.n_frames}, vertices={self.n_vertices}, "
+            f"faces={self.n_faces}, source={self.source!r})"
+        )
+
+
+class AnimationSource(VertexSource):
+    """A source over an animation held in memory (``.npz`` inputs, frame directories, tests).
+
+    Parameters
+    ----------
+    animation : Animation
+        Its arrays are used as they are (already validated when it came from a reader or from
+        :meth:`Animation.from_arrays`; :meth:`read` validates each block again).
+    """
+
+    def __init__(self, animation: Animation) -> None:
+        if not isinstance(animation, Animation):
+            raise TypeError(f"AnimationSource needs an Animation, got {type(animation).__name__}")
+        self.animation = animation
+        self.n_frames = animation.n_frames
+        self.n_vertices = animation.n_vertices
+        self.faces = validate_faces(animation.faces, animation.n_vertices, animation.source)
+        self.source = animation.source
+        self.chunk_vertices = DEFAULT_CHUNK_VERTICES
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        # A copy, so that a caller modifying the block cannot modify the animation.
+        return np.array(self.animation.vertices[:, start:stop, :], dtype=np.float32, order="C")
+
+
+def iter_chunks(
+    source: VertexSource, chunk_vertices: int | None = None
+) -> Iterator[tuple[int, int, np.ndarray]]:
+    """Read a source block by block, in vertex order.
+
+    Parameters
+    ----------
+    source : VertexSource
+    chunk_vertices : int, optional
+        Vertices per block (the last block may be shorter); ``source.chunk_vertices`` by default.
+
+    Yields
+    ------
+    start, stop : int
+        The vertex range of the block.
+    block : (F, stop - start, 3) float32
+        ``source.read(start, stop)``.
+    """
+    size = int(source.chunk_vertices if chunk_vertices is None else chunk_vertices)
+    if size <= 0:
+        raise ValueError(f"chunk_vertices must be positive, got {size}")
+    for start in range(0, source.n_vertices, size):
+        stop = min(source.n_vertices, start + size)
+        yield start, stop, source.read(start, stop)
+
+
+class _Aborted(Exception):
+    """Thrown into a staging context manager to make it discard its temporary."""
+
+
+class Staging:
+    """Drives an ``atomic_file`` / ``atomic_directory`` context manager by hand.
+
+    A sink's life spans many calls, so the ``with`` block of the atomic helpers is opened in the
+    constructor and ended in :meth:`commit` (rename into place) or :meth:`discard` (remove).
+
+    Parameters
+    ----------
+    manager : context manager
+        ``atomic_file(...)`` or ``atomic_directory(...)``, not yet entered.
+
+    Attributes
+    ----------
+    target
+        What the manager's ``__enter__`` gave: the open temporary file or the temporary
+        directory's path.
+    """
+
+    def __init__(self, manager) -> None:
+        self._manager = manager
+        self.target = manager.__enter__()
+        self._open = True
+
+    def commit(self) -> None:
+        """Rename the temporary into place."""
+        self._open = False
+        self._manager.__exit__(None, None, None)
+
+    def discard(self) -> None:
+        """Remove the temporary. Idempotent."""
+        if self._open:
+            self._open = False
+            # The helpers remove their temporary and re-raise what they are given; a context
+            # manager re-raising the very exception passed in returns False instead.
+            exc = _Aborted()
+            self._manager.__exit__(_Aborted, exc, None)
+
+
+def check_dimensions(n_frames, n_vertices) -> tuple[int, int]:
+    """Check an output shape: positive integers (ValueError otherwise)."""
+    try:
+        f, v = int(n_frames), int(n_vertices)
+    except (TypeError, ValueError):
+        raise ValueError(f"n_frames and n_vertices must be integers, got {n_frames!r}, "
+                         f"{n_vertices!r}") from None
+    if f <= 0 or v <= 0:
+        raise ValueError(f"an output needs at least one frame and one vertex, got {f} x {v}")
+    return f, v
+
+
+def check_faces(faces, n_vertices: int) -> np.ndarray:
+    """Faces a caller hands a sink: (T >= 1, 3) integers within ``[0, n_vertices)``.
+
+    Returns
+    -------
+    faces : (T, 3) int64, C-contiguous
+
+    Raises
+    ------
+    ValueError
+        Naming the shape, dtype or the first bad index.
+    """
+    arr = np.asarray(faces)
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0 or arr.dtype.kind not in "iu":
+        raise ValueError(
+            f"faces must be a (T, 3) integer array with T >= 1, got shape {_shape_text(arr.shape)}"
+            f" and dtype {arr.dtype}"
+        )
+    bad = (arr < 0) | (arr >= n_vertices)
+    if bad.any():
+        t = int(np.argmax(bad.any(axis=1)))
+        raise ValueError(
+            f"faces[{t}] = {tuple(int(i) for i in arr[t])} refers to a vertex outside "
+            f"[0, {n_vertices})"
+        )
+    return np.ascontiguousarray(arr, dtype=np.int64)
+
+
+def first_gap(spans, length: int) -> tuple[int, int] | None:
+    """The first range of ``[0, length)`` that no span covers, or None when they cover it all.
+
+    Parameters
+    ----------
+    spans : iterable of (int, int)
+        Half-open ranges ``[a, b)``, in any order, possibly overlapping.
+    length : int
+
+    Notes
+    -----
+    O(spans) in memory, not O(length): a sink tracks what was written as a list of ranges.
+    """
+    covered = 0
+    for a, b in sorted(spans):
+        if a > covered:
+            return covered, a
+        covered = max(covered, b)
+    return None if covered >= length else (covered, length)
+
+
+class Sink:
+    """An output written block by block (base class of every sink).
+
+    Attributes
+    ----------
+    path : str
+        The final output path (nothing is there until :meth:`close`).
+    n_frames, n_vertices : int
+        Shape of the animation being written.
+    axis : {"frames", "vertices"}
+        Which blocks :meth:`write` takes (see the module documentation).
+
+    Notes
+    -----
+    Subclasses set ``axis``, call ``Sink.__init__`` and implement ``_write(start, stop, block)``
+    (``block`` already checked, float32 C-contiguous), ``_finish()`` (make the output complete
+    and rename it into place) and ``_discard()`` (remove the temporary).
+    """
+
+    axis: str = "frames"
+
+    def __init__(self, path, n_frames: int, n_vertices: int) -> None:
+        self.path = os.fspath(path)
+        self.n_frames, self.n_vertices = check_dimensions(n_frames, n_vertices)
+        self._written: list[tuple[int, int]] = []
+        self._state = "open"
+
+    @property
+    def _length(self) -> int:
+        return self.n_frames if self.axis == "frames" else self.n_vertices
+
+    def _block_shape(self, n: int) -> tuple[int, int, int]:
+        return (n, self.n_vertices, 3) if self.axis == "frames" else (self.n_frames, n, 3)
+
+    def write(self, start: int, stop: int, block) -> None:
+        """Write one block.
+
+        Parameters
+        ----------
+        start, stop : int
+            Frame range (``axis == "frames"``) or vertex range (``axis == "vertices"``),
+            ``0 <= start < stop <= length``.
+        block : (stop - start, V, 3) or (F, stop - start, 3) array_like of real numbers
+            Converted to float32.
+
+        Raises
+        ------
+        ValueError
+            The sink is closed, the range is out of bounds, or the block has the wrong shape.
+        """
+        if self._state != "open":
+            raise ValueError(f"{self.path}: sink is {self._state}; no more blocks can be written")
+        try:
+            a, b = int(start), int(stop)
+        except (TypeError, ValueError):
+            raise ValueError(f"block range must be two integers, got {start!r}, {stop!r}") from None
+        if not 0 <= a < b <= self._length:
+            raise ValueError(
+                f"{self.path}: {self.axis} range [{a}, {b}) is empty or not within "
+                f"[0, {self._length}]"
+            )
+        arr = np.asarray(block)
+        if arr.shape != self._block_shape(b - a) or arr.dtype.kind not in "fiu":
+            raise ValueError(
+                f"{self.path}: block for {self.axis} [{a}, {b}) must be a real array of shape "
+                f"{_shape_text(self._block_shape(b - a))}, got shape {_shape_text(arr.shape)} "
+                f"and dtype {arr.dtype}"
+            )
+        self._write(a, b, np.ascontiguousarray(arr, dtype=np.float32))
+        self._written.append((a, b))
+
+    def close(self) -> None:
+        """Finish the output and rename it into place.
+
+        Raises
+        ------
+        ValueError
+            Some frames / vertices were never written: the output is aborted (nothing is left
+            at ``path``) and the message names the first missing range.
+        """
+        if self._state == "closed":
+            return
+        if self._state != "open":
+            raise ValueError(f"{self.path}: sink is {self._state}; it cannot be closed")
+        missing = first_gap(self._written, self._length)
+        if missing is not None:
+            self.abort()
+            raise ValueError(
+                f"{self.path}: {self.axis} [{missing[0]}, {missing[1]}) were never written; "
+                "output discarded"
+            )
+        try:
+            self._finish()
+        except BaseException:
+            self.abort()
+            raise
+        self._state = "closed"
+
+    def abort(self) -> None:
+        """Remove everything written so far; nothing is left at ``path``. Idempotent."""
+        if self._state == "open":
+            self._state = "aborted"
+            self._discard()
+
+    def _write(self, start: int, stop: int, block: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _finish(self) -> None:
+        raise NotImplementedError
+
+    def _discard(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}({self.path!r}, frames={self.n_frames}, "
+            f"vertices={self.n_vertices}, axis={self.axis!r}, state={self._state!r})"
+        )

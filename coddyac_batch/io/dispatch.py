@@ -1,0 +1,336 @@
+"""Choosing the reader or the writer from a path: the one module that knows every kind.
+
+Inputs (:func:`open_source`, every kind read by vertex ranges; :func:`read_animation`, the kinds
+read whole into memory):
+
+- ``NAME.pc2`` (:class:`~.pc2.PC2Source`) and ``NAME.mdd`` (:class:`~.mdd.MDDSource`): one seek
+  and one read per frame; the faces come from ``faces=MESH``;
+- a directory holding ``zarr.json``, the trajectory store (:class:`~.store.StoreSource`): the
+  zarr chunks that overlap the range;
+- ``NAME.npz`` and directories of OBJ / PLY frames (:class:`~.base.AnimationSource`): read whole
+  into memory once (an ``.npz`` cannot be streamed; large frame sequences should be ingested into
+  a store).
+
+Outputs (:func:`open_sink`, written block by block; :func:`write_animation`, written whole):
+
+- ``NAME.pc2`` (:class:`~.pc2.PC2Writer`) and ``NAME.mdd`` (:class:`~.mdd.MDDWriter`): point
+  caches (faces are not stored), ``axis == "frames"``;
+- ``NAME.npz`` (:class:`~.npz.NpzSink`): gathered in memory and written at
+  :meth:`~.base.Sink.close`, ``axis == "frames"``;
+- ``NAME.zarr`` (:class:`~.store.StoreWriter`): a trajectory store (docs/format/store.md),
+  ``axis == "vertices"``;
+- any other path (:class:`~.frames.FramesSink`): a directory of OBJ (default) or PLY frame
+  files, ``axis == "frames"``.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+from pathlib import Path
+
+from coddyac_batch.errors import InputError
+from coddyac_batch.io.animation import Animation
+from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, AnimationSource, Sink, VertexSource
+from coddyac_batch.io.frames import FRAME_FORMATS, FramesSink, read_frames, write_frames
+from coddyac_batch.io.mdd import MDDSource, MDDWriter
+from coddyac_batch.io.npz import NpzSink, read_npz, write_npz
+from coddyac_batch.io.pc2 import PC2Source, PC2Writer
+from coddyac_batch.io.store import StoreSource, StoreWriter
+from coddyac_batch.remote import is_url
+from coddyac_batch.validate import _one_line
+
+__all__ = [
+    "input_kind",
+    "open_sink",
+    "open_source",
+    "read_animation",
+    "sink_kind",
+    "stat_input",
+    "write_animation",
+]
+
+# What the "unknown input" message says is expected, by whether the streamed kinds (point caches,
+# trajectory stores: open_source only) are accepted.
+_EXPECTED = {
+    True: "expected a .pc2 or .mdd point cache, a .npz file, a trajectory store (a zarr "
+          "directory) or a directory of .obj or .ply frame files",
+    False: "expected a .npz file or a directory of .obj or .ply frame files",
+}
+
+# The input kinds of input_kind, as messages name them.
+_INPUT_NAMES = {
+    "pc2": "PC2",
+    "mdd": "MDD",
+    "npz": ".npz file",
+    "store": "trajectory store",
+    "frames": "directory of frame files",
+}
+
+_SUFFIX_KINDS = {".pc2": "pc2", ".mdd": "mdd", ".npz": "npz", ".zarr": "zarr"}
+
+
+def stat_input(path) -> tuple[str, int]:
+    """(path as str, st_mode) of an input, or a one-line InputError naming it."""
+    name = os.fspath(path)
+    try:
+        return name, os.stat(name).st_mode
+    except FileNotFoundError:
+        raise InputError(f"{name}: no such file or directory") from None
+    except OSError as exc:
+        raise InputError(f"{name}: cannot access: {_one_line(exc.strerror or exc)}") from None
+
+
+def input_kind(path, streamed: bool = True) -> tuple[str, str]:
+    """What a local input is, from its suffix and whether it is a file or a directory.
+
+    Parameters
+    ----------
+    path : str or path-like
+    streamed : bool
+        Whether the kinds only :func:`open_source` reads (point caches, trajectory stores) are
+        recognised; when false (:func:`read_animation`) every directory is a frame directory.
+
+    Returns
+    -------
+    name : str
+        ``path`` as a string.
+    kind : {"pc2", "mdd", "npz", "store", "frames"}
+
+    Raises
+    ------
+    InputError
+        ``path`` does not exist, is a single OBJ / PLY mesh, or is of an unknown kind; the
+        message names it (and, when unknown, what is expected).
+    """
+    name, mode = stat_input(path)
+    suffix = Path(name).suffix.lower()
+    if stat.S_ISDIR(mode):
+        if streamed and (os.path.exists(os.path.join(name, "zarr.json")) or suffix == ".zarr"):
+            return name, "store"
+        return name, "frames"
+    regular = stat.S_ISREG(mode)
+    if regular and (suffix == ".npz" or (streamed and suffix in (".pc2", ".mdd"))):
+        return name, suffix[1:]
+    if regular and suffix[1:] in FRAME_FORMATS:
+        hint = " (or use it as --faces of a point cache)" if streamed else ""
+        raise InputError(
+            f"{name}: a single {suffix} mesh is not an animation; give the directory holding "
+            f"one such file per frame{hint}"
+        )
+    what = f"'{suffix}' file" if regular and suffix else "input"
+    raise InputError(f"{name}: unknown {what}; {_EXPECTED[streamed]}")
+
+
+def read_animation(path: str | os.PathLike) -> Animation:
+    """Read an animation, choosing the reader from what ``path`` is.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.npz`` file (see :func:`~.npz.read_npz`) or a directory of ``.obj`` or ``.ply``
+        frame files (see :func:`~.frames.read_frames`).
+
+    Returns
+    -------
+    Animation
+
+    Raises
+    ------
+    InputError
+        ``path`` does not exist, is of an unknown kind (naming it), or its reader rejects it.
+    """
+    name, kind = input_kind(path, streamed=False)
+    return read_npz(name) if kind == "npz" else read_frames(name)
+
+
+def open_source(
+    path: str | os.PathLike, faces=None, storage_options: dict | None = None
+) -> VertexSource:
+    """Open any input as a :class:`~.base.VertexSource`, choosing the reader from the path.
+
+    Parameters
+    ----------
+    path : str or path-like
+        A ``.pc2`` or ``.mdd`` point cache, a trajectory store (a directory holding
+        ``zarr.json``, see docs/format/store.md, or an fsspec URL of one), a ``.npz`` file, or a
+        directory of ``.obj`` or ``.ply`` frames. The last two are read whole into memory
+        (``.npz`` cannot be streamed; mesh text formats are slow to parse): ingest large frame
+        sequences into a store once (:func:`~coddyac_batch.io.store.write_store`) and read that.
+    faces : str or path-like, optional
+        Required for point caches (which hold no faces), refused for the kinds that carry their
+        own: an ``.obj`` or ``.ply`` mesh whose vertices are the cache's points, in the same order.
+        An integer ``(T, 3)`` array is also accepted.
+    storage_options : dict, optional
+        fsspec options of a store URL.
+
+    Returns
+    -------
+    VertexSource
+
+    Raises
+    ------
+    InputError
+        Missing or unknown input (naming it), ``faces`` missing for a point cache or given for
+        another kind, or any error of the kind's reader (one line, naming the file and field).
+    """
+    if is_url(path):
+        # Only trajectory stores are read through fsspec: they are the chunked, streamable kind.
+        name, kind = os.fspath(path), "store"
+    else:
+        name, kind = input_kind(path)
+    if kind in ("pc2", "mdd"):
+        if faces is None:
+            raise InputError(
+                f"{name}: a {_INPUT_NAMES[kind]} point cache holds no faces; give the "
+                "connectivity with --faces MESH (an .obj or .ply file with the same vertices)"
+            )
+        return (PC2Source if kind == "pc2" else MDDSource)(name, faces)
+    if faces is not None:
+        raise InputError(
+            f"{name}: a {_INPUT_NAMES[kind]} carries its own faces; --faces is only for .pc2 and "
+            ".mdd point caches"
+        )
+    if kind == "store":
+        return StoreSource(name, storage_options)
+    return AnimationSource(read_npz(name) if kind == "npz" else read_frames(name))
+
+
+def _frames_need_a_directory(name: str, fmt: str, suffix: str) -> ValueError:
+    return ValueError(
+        f"{name}: format {fmt!r} writes a directory of frames, but the path ends in {suffix}"
+    )
+
+
+def write_animation(
+    path: str | os.PathLike,
+    animation: Animation,
+    fmt: str | None = None,
+    *,
+    overwrite: bool = False,
+) -> None:
+    """Write an animation, choosing the format from ``fmt`` or the output path.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output. With ``fmt=None``: a path ending in ``.npz`` gets an archive
+        (:func:`~.npz.write_npz`), any other path a directory of OBJ frames
+        (:func:`~.frames.write_frames`).
+    animation : Animation
+    fmt : {None, "npz", "obj", "ply"}
+    overwrite : bool
+        Replace an existing output.
+
+    Raises
+    ------
+    OutputExistsError
+        The output exists and ``overwrite`` is false.
+    ValueError
+        Unknown ``fmt``, or a frame format asked for a path ending in ``.npz``.
+    """
+    is_npz_path = Path(os.fspath(path)).suffix.lower() == ".npz"
+    if fmt is None:
+        fmt = "npz" if is_npz_path else "obj"
+    fmt = str(fmt).lower()
+    if fmt == "npz":
+        write_npz(path, animation, overwrite=overwrite)
+    elif fmt in FRAME_FORMATS:
+        if is_npz_path:
+            raise _frames_need_a_directory(os.fspath(path), fmt, ".npz")
+        write_frames(path, animation, fmt, overwrite=overwrite)
+    else:
+        raise ValueError(f"unknown animation format {fmt!r}, expected 'npz', 'obj' or 'ply'")
+
+
+def sink_kind(path, fmt: str | None = None) -> str:
+    """The kind of output :func:`open_sink` writes at ``path``: pc2, mdd, npz, zarr, obj or ply.
+
+    Raises
+    ------
+    ValueError
+        ``fmt`` is unknown or contradicts the path's suffix, or the path ends in ``.obj`` /
+        ``.ply`` (a single mesh file cannot hold an animation).
+    """
+    name = os.fspath(path)
+    suffix = Path(name.rstrip("/\\") or name).suffix.lower()
+    by_path = _SUFFIX_KINDS.get(suffix, "frames")
+    if by_path == "frames" and suffix[1:] in FRAME_FORMATS:
+        raise ValueError(
+            f"{name}: a single {suffix} file cannot hold an animation; give a directory for the "
+            f"frames (fmt={suffix[1:]!r})"
+        )
+    if fmt is None:
+        return "obj" if by_path == "frames" else by_path
+    kind = str(fmt).lower()
+    if kind in FRAME_FORMATS:
+        if by_path != "frames":
+            raise _frames_need_a_directory(name, kind, suffix)
+        return kind
+    if kind in _SUFFIX_KINDS.values():
+        if by_path != kind:
+            raise ValueError(f"{name}: format {kind!r} needs a path ending in .{kind}")
+        return kind
+    raise ValueError(
+        f"unknown output format {fmt!r}, expected one of pc2, mdd, npz, zarr, obj, ply"
+    )
+
+
+def open_sink(
+    path,
+    n_frames: int,
+    n_vertices: int,
+    faces,
+    fmt: str | None = None,
+    overwrite: bool = False,
+    *,
+    chunk_vertices: int | None = None,
+    source: str = "<memory>",
+) -> Sink:
+    """Open an output to be written block by block, choosing its kind from the path.
+
+    Parameters
+    ----------
+    path : str or path-like
+        ``.pc2``, ``.mdd``, ``.npz``, ``.zarr`` (a trajectory store), or any other path: a
+        directory of frame files. Missing parents are created.
+    n_frames, n_vertices : int
+        Shape ``(F, V, 3)`` of the animation to write.
+    faces : (T, 3) array_like of integers, or None
+        Triangles; ignored (may be None) for point caches, which store none.
+    fmt : {None, "obj", "ply", "pc2", "mdd", "npz", "zarr"}
+        For a frame directory, ``"obj"`` (default) or ``"ply"``; other values must agree with
+        the path.
+    overwrite : bool
+        Replace an existing output (only once the new one is complete).
+    chunk_vertices : int, optional
+        Store outputs only: vertices per chunk (default 8192).
+    source : str
+        Store outputs only: the ``source`` recorded in the store's attributes.
+
+    Returns
+    -------
+    Sink
+        Use as a context manager (close on success, abort on an exception) or call
+        :meth:`~.base.Sink.close` / :meth:`~.base.Sink.abort`.
+
+    Raises
+    ------
+    OutputExistsError
+        ``path`` exists and ``overwrite`` is false (raised here, before anything is written).
+    ValueError
+        Bad shape, faces, ``fmt`` or ``chunk_vertices``.
+    """
+    kind = sink_kind(path, fmt)
+    if kind in ("pc2", "mdd"):
+        writer = PC2Writer if kind == "pc2" else MDDWriter
+        return writer(path, n_frames, n_vertices, overwrite=overwrite)
+    if kind == "npz":
+        return NpzSink(path, n_frames, n_vertices, faces, overwrite=overwrite)
+    if kind == "zarr":
+        return StoreWriter(
+            path, n_frames, n_vertices, faces,
+            chunk_vertices=DEFAULT_CHUNK_VERTICES if chunk_vertices is None else chunk_vertices,
+            source=source, overwrite=overwrite,
+        )
+    return FramesSink(path, n_frames, n_vertices, faces, kind, overwrite=overwrite)

@@ -1,0 +1,272 @@
+"""What the PC2 and MDD point caches share: a header, then ``F x P x 3`` float32 in one byte order.
+
+Reading a vertex range takes one seek and one read per frame into the output block (no memory
+map, no whole-file buffer); writing a frame block is one seek and one write, into a temporary
+sibling renamed into place when complete. A point cache holds no faces: the connectivity comes
+from a mesh file (:func:`load_faces_mesh`). The formats themselves, their headers and their
+byte orders, are in :mod:`.pc2` and :mod:`.mdd`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from coddyac_batch.atomic import atomic_file
+from coddyac_batch.errors import InputError
+from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, Sink, Staging, VertexSource, open_input
+from coddyac_batch.io.mesh import FRAME_FORMATS, load_mesh
+from coddyac_batch.validate import validate_faces
+
+__all__ = [
+    "INT32_MAX",
+    "POINT_BYTES",
+    "FrameMajorSource",
+    "FrameMajorWriter",
+    "check_data_size",
+    "check_int32",
+    "load_faces_mesh",
+    "read_exactly",
+    "read_frame_major",
+    "write_array",
+]
+
+#: Bytes of one point: x, y, z float32.
+POINT_BYTES = 12
+#: The largest count an int32 header field holds.
+INT32_MAX = int(np.iinfo(np.int32).max)
+
+
+def read_exactly(fh, n: int) -> bytes:
+    """``n`` bytes of ``fh``, fewer only where the file ends (an unbuffered read may be short)."""
+    parts, left = [], n
+    while left > 0:
+        chunk = fh.read(left)
+        if not chunk:
+            break
+        parts.append(chunk)
+        left -= len(chunk)
+    return b"".join(parts)
+
+
+def check_data_size(path: str, size: int, expected: int, fields: str) -> None:
+    """Raise a one-line InputError when a point cache's size is not the one its header implies."""
+    if size < expected:
+        raise InputError(
+            f"{path}: truncated: {fields} need {expected} bytes, the file has {size}"
+        )
+    if size > expected:
+        raise InputError(
+            f"{path}: wrong size: {fields} need {expected} bytes, the file has {size} "
+            f"({size - expected} bytes too many)"
+        )
+
+
+def check_int32(name: str, value: int, what: str) -> None:
+    """Raise ValueError when a count to be written does not fit an int32 header field."""
+    if value > INT32_MAX:
+        raise ValueError(f"{name}: {what} {value} does not fit the int32 header field")
+
+
+def read_frame_major(
+    path: str,
+    data_offset: int,
+    n_frames: int,
+    n_points: int,
+    dtype: str,
+    start: int,
+    stop: int,
+) -> np.ndarray:
+    """Every frame of points ``start .. stop - 1`` of a frame-major float32 point cache.
+
+    One seek and one read per frame, straight into the output array: memory is the block
+    itself, whatever the file size.
+
+    Parameters
+    ----------
+    path : str
+    data_offset : int
+        Byte offset of frame 0, point 0.
+    n_frames, n_points : int
+        ``F`` and ``P`` of the file.
+    dtype : {"<f4", ">f4"}
+        Byte order of the coordinates.
+    start, stop : int
+        Point range, ``0 <= start <= stop <= P``.
+
+    Returns
+    -------
+    block : (F, stop - start, 3) float32 (native byte order), C-contiguous, not validated
+
+    Raises
+    ------
+    InputError
+        The file cannot be opened or ends early (it shrank since its header was checked).
+    """
+    row = (stop - start) * POINT_BYTES
+    raw = np.empty(n_frames * row, dtype=np.uint8)
+    if row:
+        frame_bytes = n_points * POINT_BYTES
+        view = memoryview(raw)
+        with open_input(path, "a point cache file", buffering=0) as fh:
+            for f in range(n_frames):
+                fh.seek(data_offset + f * frame_bytes + start * POINT_BYTES)
+                got, end = f * row, (f + 1) * row
+                while got < end:
+                    n = fh.readinto(view[got:end])
+                    if not n:
+                        raise InputError(
+                            f"{path}: truncated at frame {f}: the file ended while reading "
+                            f"points {start}..{stop - 1} (it changed after it was opened)"
+                        )
+                    got += n
+    out = raw.view(np.dtype(dtype)).reshape(n_frames, stop - start, 3)
+    if not out.dtype.isnative:
+        out.byteswap(inplace=True)
+        out = out.view(out.dtype.newbyteorder("="))
+    return out
+
+
+def load_faces_mesh(mesh, n_points: int, cache: str) -> np.ndarray:
+    """The connectivity of a point cache, from a mesh file (``--faces MESH``).
+
+    The mesh is read like a frame file (:func:`~.mesh.load_mesh`: no vertex is merged, dropped
+    or reordered); only its faces are kept, and its vertex count must equal the cache's point
+    count.
+
+    Parameters
+    ----------
+    mesh : str or path-like, or (T, 3) array_like of integers
+        An ``.obj`` or ``.ply`` file; an integer array is taken as the faces themselves.
+    n_points : int
+        Point count of the cache.
+    cache : str
+        The cache's path, used in messages.
+
+    Returns
+    -------
+    faces : (T, 3) int64, validated against ``n_points``
+
+    Raises
+    ------
+    InputError
+        Not an OBJ/PLY file, unreadable, no faces, or a vertex count other than ``n_points``
+        (naming both files and both counts).
+    """
+    if not isinstance(mesh, (str, os.PathLike)):
+        return validate_faces(mesh, n_points, cache)
+    name = os.fspath(mesh)
+    suffix = Path(name).suffix.lower()
+    if suffix[1:] not in FRAME_FORMATS:
+        raise InputError(
+            f"{name}: the faces mesh must be an .obj or .ply file, got '{suffix or name}'"
+        )
+    if not os.path.isfile(name):
+        raise InputError(f"{name}: no such faces mesh file")
+    vertices, faces = load_mesh(Path(name), suffix[1:])
+    if vertices.shape[0] != n_points:
+        raise InputError(
+            f"{name}: the faces mesh has {vertices.shape[0]} vertices but the point cache "
+            f"{cache} has {n_points} points; they must be equal"
+        )
+    return validate_faces(faces, n_points, name)
+
+
+class FrameMajorSource(VertexSource):
+    """Base of :class:`~.pc2.PC2Source` and :class:`~.mdd.MDDSource`: a frame-major float32 file.
+
+    Reads seek per frame (see :func:`read_frame_major`); nothing is kept open between reads.
+
+    Parameters
+    ----------
+    path : str
+    n_frames, n_points : int
+        From the header, already checked against the file size.
+    data_offset : int
+        Byte offset of frame 0, point 0.
+    dtype : {"<f4", ">f4"}
+    faces : str or path-like, or (T, 3) array_like of integers
+        See :func:`load_faces_mesh`.
+
+    Attributes
+    ----------
+    faces_source : str or None
+        The faces mesh's path, None when the faces were given as an array.
+    """
+
+    def __init__(self, path: str, n_frames: int, n_points: int, data_offset: int, dtype: str,
+                 faces) -> None:
+        self.source = path
+        self.n_frames = int(n_frames)
+        self.n_vertices = int(n_points)
+        self.chunk_vertices = DEFAULT_CHUNK_VERTICES
+        self._data_offset = int(data_offset)
+        self._dtype = dtype
+        self.faces = load_faces_mesh(faces, self.n_vertices, path)
+        self.faces_source = os.fspath(faces) if isinstance(faces, (str, os.PathLike)) else None
+
+    def _read(self, start: int, stop: int) -> np.ndarray:
+        return read_frame_major(self.source, self._data_offset, self.n_frames, self.n_vertices,
+                                self._dtype, start, stop)
+
+
+class FrameMajorWriter(Sink):
+    """Base of :class:`~.pc2.PC2Writer` and :class:`~.mdd.MDDWriter`: header, then frame blocks.
+
+    The file is built under a temporary sibling name and renamed into place by :meth:`close`.
+
+    Parameters
+    ----------
+    path : str or path-like
+    n_frames, n_points : int
+    header : bytes
+        Everything before frame 0, point 0, written at once.
+    dtype : {"<f4", ">f4"}
+        Byte order of the coordinates.
+    overwrite : bool
+    """
+
+    axis = "frames"
+
+    def __init__(self, path, n_frames: int, n_points: int, header: bytes, dtype: str,
+                 overwrite: bool) -> None:
+        super().__init__(path, n_frames, n_points)
+        self._dtype = np.dtype(dtype)
+        self._data_offset = len(header)
+        self._staging = Staging(atomic_file(self.path, overwrite=overwrite))
+        try:
+            self._staging.target.write(header)
+        except BaseException:
+            self.abort()
+            raise
+
+    def _write(self, start: int, stop: int, block: np.ndarray) -> None:
+        fh = self._staging.target
+        fh.seek(self._data_offset + start * self.n_vertices * POINT_BYTES)
+        data = block if block.dtype == self._dtype else block.astype(self._dtype)
+        fh.write(memoryview(data).cast("B"))
+
+    def _finish(self) -> None:
+        self._staging.commit()
+
+    def _discard(self) -> None:
+        self._staging.discard()
+
+
+def write_array(open_writer, vertices) -> None:
+    """Write an in-memory ``(F, P, 3)`` array through a frame-major writer, frame by frame.
+
+    Parameters
+    ----------
+    open_writer : callable
+        ``open_writer(n_frames, n_points)`` returns the :class:`FrameMajorWriter`.
+    vertices : (F, P, 3) array_like of real numbers
+    """
+    arr = np.asarray(vertices)
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise ValueError(f"vertices must be (F, P, 3), got shape {arr.shape}")
+    with open_writer(arr.shape[0], arr.shape[1]) as sink:
+        for f in range(arr.shape[0]):
+            sink.write(f, f + 1, arr[f : f + 1])
