@@ -78,7 +78,7 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     info = json.loads(subprocess.run([coddyac, "inspect", str(store), "--json"], capture_output=True,
                                      text=True, check=True).stdout)
     row.update(vertices=info["vertices"], frames=info["frames"], store_gb=info["bytes"] / 1e9)
-    patches = ["--chunk-vertices", str(PATCH_VERTICES)]
+    patches = ["--patch-vertices", str(PATCH_VERTICES)]
     twos = [_timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--json", "--workers", "2",
                     *patches]) for _ in range(REPEATS)]
     two = _median(twos)
@@ -89,7 +89,7 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     if row["vertices"] <= ONE_PATCH_LIMIT:
         single = scratch / f"{name}-L{levels}.one-patch.zarr"
         one_patch = _timed([coddyac, "compress", str(store), str(single), "--overwrite", "--quiet", "--json",
-                            "--chunk-vertices", str(10 ** 9)])
+                            "--patch-vertices", str(10 ** 9)])
         whole = json.loads(one_patch["stdout"])
         row["one_patch_bpvf"] = whole["bpvf"]
         # What the patches cost, part by part, in % of the one-patch archive.

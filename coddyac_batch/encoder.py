@@ -355,7 +355,7 @@ def encode_source(source, settings: Settings = Settings(), map_fn=_serial_map, b
     profile = PROFILES[settings.profile]
     frames, n_vertices, faces = source.n_frames, source.n_vertices, np.asarray(source.faces, np.int64)
     rows = 3 * frames
-    spans = _chunks(n_vertices, settings.chunk_vertices)
+    spans = _chunks(n_vertices, settings.read_vertices)
     # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
     # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
     # faces on a thread while the mesh is coded, then the restored faces are assigned to them.

@@ -36,7 +36,7 @@ import numpy as np
 from ._metrics_kernels import error_chunk_kernel
 
 __all__ = [
-    "DEFAULT_CHUNK_VERTICES",
+    "REPORT_BLOCK_VERTICES",
     "ErrorAccumulator",
     "error_aggregate",
     "error_chunk",
@@ -49,7 +49,7 @@ __all__ = [
 
 #: Vertices per chunk read at once by :func:`error_report` (from a memory map or zarr array, a
 #: chunk is what is held in memory; the kernel itself allocates only (F, 3) arrays).
-DEFAULT_CHUNK_VERTICES = 16384
+REPORT_BLOCK_VERTICES = 16384
 
 
 def _check_pair(original, decoded, what: str) -> tuple[int, int]:
@@ -318,7 +318,7 @@ class ErrorAccumulator:
 
 
 def error_report(
-    original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES
+    original, decoded, *, block_vertices: int = REPORT_BLOCK_VERTICES
 ) -> dict[str, float]:
     """KG error, MSE and max error of a decoded animation, in one chunked pass.
 
@@ -327,7 +327,7 @@ def error_report(
     original, decoded : (F, V, 3) array_like of real numbers
         Anything with ``.shape`` and ``[:, a:b]`` slicing (numpy arrays, memory maps, zarr
         arrays); each chunk is read once and converted to float64.
-    chunk_vertices : int
+    block_vertices : int
         Vertices per chunk (bounds memory; the result does not depend on it beyond rounding).
 
     Returns
@@ -339,16 +339,16 @@ def error_report(
     Raises
     ------
     ValueError
-        Shapes differ or are not (F, V, 3), no frames or vertices, bad ``chunk_vertices``.
+        Shapes differ or are not (F, V, 3), no frames or vertices, bad ``block_vertices``.
     """
     if not hasattr(original, "shape"):
         original = np.asarray(original)
     if not hasattr(decoded, "shape"):
         decoded = np.asarray(decoded)
     _, n_vertices = _check_pair(original, decoded, "error_report")
-    chunk = int(chunk_vertices)
+    chunk = int(block_vertices)
     if chunk < 1:
-        raise ValueError(f"chunk_vertices must be at least 1, got {chunk_vertices!r}")
+        raise ValueError(f"block_vertices must be at least 1, got {block_vertices!r}")
     acc = ErrorAccumulator()
     for start in range(0, n_vertices, chunk):
         stop = min(start + chunk, n_vertices)
@@ -356,16 +356,16 @@ def error_report(
     return acc.result()
 
 
-def kg_error(original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES) -> float:
+def kg_error(original, decoded, *, block_vertices: int = REPORT_BLOCK_VERTICES) -> float:
     """KG error ``100 * ||A - A'||_F / ||A - E(A)||_F`` (see :func:`error_report`)."""
-    return error_report(original, decoded, chunk_vertices=chunk_vertices)["kg"]
+    return error_report(original, decoded, block_vertices=block_vertices)["kg"]
 
 
-def mse(original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES) -> float:
+def mse(original, decoded, *, block_vertices: int = REPORT_BLOCK_VERTICES) -> float:
     """Mean over frames, vertices and coordinates of the squared error (see ``error_report``)."""
-    return error_report(original, decoded, chunk_vertices=chunk_vertices)["mse"]
+    return error_report(original, decoded, block_vertices=block_vertices)["mse"]
 
 
-def max_error(original, decoded, *, chunk_vertices: int = DEFAULT_CHUNK_VERTICES) -> float:
+def max_error(original, decoded, *, block_vertices: int = REPORT_BLOCK_VERTICES) -> float:
     """Largest Euclidean distance from a decoded vertex to its original (see ``error_report``)."""
-    return error_report(original, decoded, chunk_vertices=chunk_vertices)["max_error"]
+    return error_report(original, decoded, block_vertices=block_vertices)["max_error"]

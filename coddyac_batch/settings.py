@@ -43,16 +43,18 @@ class Settings:
     target_kg : float -- upper bound on the achieved KG error when basis/step are chosen
     basis_size : int | None -- N, or None to choose it
     step : float | None -- quantization step q in coordinate units, or None to choose it
-    chunk_vertices : int -- vertices each task reads (the Gram reduction and projection chunks);
-        the same value gives the same archive bytes whatever the scheduler
+    read_vertices : int -- vertices each task reads at a time (the Gram reduction and projection
+        chunks; ``--read-vertices``); the same value gives the same archive bytes whatever the
+        scheduler
     patch_vertices : int -- most vertices per independently coded patch of the archive
+        (``--patch-vertices``; the header's ``chunk_vertices``)
     """
 
     profile: str = "default"
     target_kg: float = 0.5
     basis_size: int | None = None
     step: float | None = None
-    chunk_vertices: int = 8192
+    read_vertices: int = 8192
     patch_vertices: int = 65536
 
     def __post_init__(self):
@@ -64,5 +66,5 @@ class Settings:
             raise ValueError(f"basis size must be at least 1, got {self.basis_size}")
         if self.step is not None and not (self.step > 0):
             raise ValueError(f"step must be positive, got {self.step}")
-        if self.chunk_vertices < 1 or self.patch_vertices < 1:
-            raise ValueError("chunk_vertices and patch_vertices must be at least 1")
+        if self.read_vertices < 1 or self.patch_vertices < 1:
+            raise ValueError("read_vertices and patch_vertices must be at least 1")

@@ -1,9 +1,11 @@
-"""Batch job: compress many animations in parallel with dask.
+"""Batch job: compress many animations, one after the other, each as the compress job.
 
-Each input is one task running the library's file-level compression; the scheduler is dask's
-default (threads) unless a dask.distributed client is active or ``scheduler`` names one.
+Each input runs :func:`pipelines.compress.compress`, so it reads any input kind (npz, frames,
+PC2/MDD with ``--faces``, stores, URLs), resumes after a crash, and spreads its chunks and patches
+over the local pool or the cluster at ``--scheduler``: the parallelism is inside each job.
 
     python -m pipelines.batch OUTDIR INPUT [INPUT ...] [--target-kg E] [--profile P]
+                              [--faces MESH] [--scheduler ADDRESS] [--workers N] [--overwrite]
 """
 
 from __future__ import annotations
@@ -12,38 +14,40 @@ import argparse
 import sys
 from pathlib import Path
 
-import dask
-
-from coddyac_batch.api import compress_file
 from coddyac_batch.errors import CoddyacError
 from coddyac_batch.settings import Settings
+
+from .compress import compress
 
 
 def archive_name(source: str) -> str:
     return Path(source.rstrip("/")).stem + ".zarr"
 
 
-def compress_many(sources, outdir, settings: Settings, overwrite: bool = False, scheduler=None):
-    """Compress every source into ``outdir``; returns the inspect summaries in input order."""
+def compress_many(sources, outdir, settings: Settings, overwrite: bool = False, faces=None,
+                  address: str | None = None, workers: int | None = None) -> list[dict]:
+    """Compress every source into ``outdir/NAME.zarr``; returns the inspect summaries in input
+    order. ``faces``: the connectivity mesh of point-cache inputs (one for all)."""
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
-    tasks = [dask.delayed(compress_file)(src, outdir / archive_name(src), settings, overwrite)
-             for src in sources]
-    return list(dask.compute(*tasks, scheduler=scheduler))
+    return [compress(src, outdir / archive_name(str(src)), settings, faces=faces, overwrite=overwrite,
+                     address=address, workers=workers) for src in sources]
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pipelines.batch")
     parser.add_argument("outdir")
     parser.add_argument("inputs", nargs="+")
-    parser.add_argument("--target-kg", type=float, default=0.5)
-    parser.add_argument("--profile", choices=("default", "paper"), default="default")
+    parser.add_argument("--target-kg", type=float, default=Settings().target_kg)
+    parser.add_argument("--profile", choices=("default", "paper"), default=Settings().profile)
+    parser.add_argument("--faces", default=None, metavar="MESH", help="connectivity of point-cache inputs")
     parser.add_argument("--overwrite", action="store_true")
-    parser.add_argument("--scheduler", default=None, help="dask scheduler name (threads, processes, sync)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS", help="a dask.distributed scheduler")
+    parser.add_argument("--workers", type=int, default=None, help="local worker threads (default: every core)")
     args = parser.parse_args(argv)
     try:
         results = compress_many(args.inputs, args.outdir, Settings(profile=args.profile, target_kg=args.target_kg),
-                                args.overwrite, args.scheduler)
+                                args.overwrite, faces=args.faces, address=args.scheduler, workers=args.workers)
     except CoddyacError as exc:
         print(f"pipelines.batch: error: {exc}", file=sys.stderr)
         return 2

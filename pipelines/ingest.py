@@ -4,12 +4,12 @@ written locally and uploaded, its completion flag (in the root zarr.json) last."
 
 from __future__ import annotations
 
-from coddyac_batch.io import open_source, write_store
+from coddyac_batch.io import DEFAULT_CHUNK_VERTICES, open_source, write_store
 from coddyac_batch.remote import LocalStaging, is_url, upload_directory
 
 
-def ingest(source_path, store_path, faces=None, chunk_vertices: int = 8192, overwrite: bool = False,
-           storage_options: dict | None = None) -> dict:
+def ingest(source_path, store_path, faces=None, chunk_vertices: int = DEFAULT_CHUNK_VERTICES,
+           overwrite: bool = False, storage_options: dict | None = None) -> dict:
     """Write ``source_path`` as a trajectory store; returns its shape."""
     with open_source(source_path, faces=faces, storage_options=storage_options) as source:
         if is_url(store_path):

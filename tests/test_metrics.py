@@ -75,8 +75,8 @@ def test_matches_direct_formula(pair):
 @given(animation_pairs(), st.integers(1, 45))
 def test_chunked_equals_unchunked(pair, chunk):
     a, d = pair
-    whole = error_report(a, d, chunk_vertices=a.shape[1])
-    chunked = error_report(a, d, chunk_vertices=chunk)
+    whole = error_report(a, d, block_vertices=a.shape[1])
+    chunked = error_report(a, d, block_vertices=chunk)
     # The max is taken over identically computed per-vertex values: exactly equal. Sums are
     # regrouped: equal up to rounding.
     assert chunked["max_error"] == whole["max_error"]
@@ -130,8 +130,8 @@ def test_kg_is_translation_invariant_in_the_denominator():
     rng = np.random.default_rng(1)
     a = rng.standard_normal((4, 500, 3))
     d = a + rng.standard_normal(a.shape) * 1e-3
-    near = error_report(a, d, chunk_vertices=7)
-    far = error_report(a + 1e7, d + 1e7, chunk_vertices=7)
+    near = error_report(a, d, block_vertices=7)
+    far = error_report(a + 1e7, d + 1e7, block_vertices=7)
     assert far["kg"] == pytest.approx(near["kg"], rel=1e-6)
 
 
@@ -156,7 +156,7 @@ def test_nan_propagates():
     a[:, 1, 0] = 1.0
     d = a.copy()
     d[1, 2, 1] = np.nan
-    r = error_report(a, d, chunk_vertices=1)
+    r = error_report(a, d, block_vertices=1)
     assert all(math.isnan(r[k]) for k in ("kg", "mse", "max_error"))
 
 
@@ -165,7 +165,7 @@ def test_inputs_not_modified():
     a = rng.standard_normal((2, 50, 3))
     d = rng.standard_normal((2, 50, 3))
     a0, d0 = a.copy(), d.copy()
-    error_report(a, d, chunk_vertices=16)
+    error_report(a, d, block_vertices=16)
     np.testing.assert_array_equal(a, a0)
     np.testing.assert_array_equal(d, d0)
 
@@ -175,7 +175,7 @@ def test_memmap_and_lists(tmp_path):
                                   shape=(2, 9, 3))
     a[:] = np.arange(54).reshape(2, 9, 3)
     d = np.asarray(a) + 1
-    assert error_report(a, d, chunk_vertices=4) == pytest.approx(error_report(np.array(a), d))
+    assert error_report(a, d, block_vertices=4) == pytest.approx(error_report(np.array(a), d))
     assert error_report(a.tolist(), d.tolist())["mse"] == pytest.approx(1.0)
 
 
@@ -189,8 +189,8 @@ def test_bad_arguments():
         error_report(np.zeros((0, 3, 3)), np.zeros((0, 3, 3)))
     with pytest.raises(ValueError, match="no vertices"):
         error_report(np.zeros((2, 0, 3)), np.zeros((2, 0, 3)))
-    with pytest.raises(ValueError, match="chunk_vertices"):
-        error_report(a, a, chunk_vertices=0)
+    with pytest.raises(ValueError, match="block_vertices"):
+        error_report(a, a, block_vertices=0)
     acc = ErrorAccumulator()
     with pytest.raises(ValueError, match="no vertices"):
         acc.result()
@@ -209,7 +209,7 @@ def test_real_data_set():
         a = z["vertices"]
     rng = np.random.default_rng(0)
     d = (a + rng.standard_normal(a.shape) * 0.01).astype(np.float32)
-    got = error_report(a, d, chunk_vertices=37)
+    got = error_report(a, d, block_vertices=37)
     want = direct(a, d)
     assert got["kg"] == pytest.approx(want["kg"], rel=1e-9)
     assert got["mse"] == pytest.approx(want["mse"], rel=1e-12)

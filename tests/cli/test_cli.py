@@ -157,6 +157,16 @@ def test_usage_errors_exit_2():
     assert run("compress", "a", "b", "--profile", "nope").returncode == 2
 
 
+def test_the_old_spelling_of_patch_vertices_still_works(sample_npz, tmp_path):
+    from coddyac_batch.testing.compare import archive_bytes
+    for flag in ("--patch-vertices", "--chunk-vertices"):
+        proc = run("compress", sample_npz, tmp_path / f"{flag}.zarr", flag, "300", "--quiet")
+        assert proc.returncode == 0, proc.stderr
+    assert archive_bytes(tmp_path / "--chunk-vertices.zarr") == archive_bytes(tmp_path / "--patch-vertices.zarr")
+    header = json.loads((tmp_path / "--patch-vertices.zarr" / "zarr.json").read_text())["attributes"]["coddyac"]
+    assert header["chunk_vertices"] == 300 and header["patches"] > 1
+
+
 def test_decompress_a_frame_range(archive, tmp_path):
     out = tmp_path / "some.npz"
     proc = run("decompress", archive, out, "--frames", "2:5")

@@ -19,7 +19,7 @@ def test_an_animation_at_a_scale_the_codec_cannot_take_is_refused(tmp_path, scal
     np.savez(path, vertices=vertices.astype(dtype) * dtype(scale), faces=faces)
     before = path.read_bytes()
     out = tmp_path / "out.zarr"
-    done = subprocess.run([sys.executable, "-m", "coddyac_batch.cli", "compress", str(path), str(out), "--quiet"],
+    done = subprocess.run([sys.executable, "-m", "pipelines.cli", "compress", str(path), str(out), "--quiet"],
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()

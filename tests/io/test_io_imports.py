@@ -7,8 +7,9 @@ function, since a deferred import is how a cycle is usually smuggled back in.
 
 from __future__ import annotations
 
-import ast
 from pathlib import Path
+
+from tests.test_imports import find_cycle, import_graph
 
 PACKAGE = "coddyac_batch.io"
 IO_DIR = Path(__file__).resolve().parents[2] / "coddyac_batch" / "io"
@@ -21,78 +22,6 @@ FORMATS = {"npz", "frames", "pc2", "mdd", "store"}
 DISPATCH = {"dispatch"}
 #: What other code imports: the package (nothing inside it may import it).
 TOP = {"__init__"}
-
-
-def module_files(directory: Path, package: str) -> dict[str, tuple[Path, bool]]:
-    """Dotted name -> (file, is a package ``__init__``) of every ``.py`` under ``directory``."""
-    modules = {}
-    for path in sorted(directory.rglob("*.py")):
-        parts = [package, *path.relative_to(directory).with_suffix("").parts]
-        is_package = parts[-1] == "__init__"
-        if is_package:
-            parts.pop()
-        modules[".".join(parts)] = (path, is_package)
-    return modules
-
-
-def imported_modules(path: Path, module: str, is_package: bool, known) -> set[str]:
-    """The modules of ``known`` that ``module`` (the file ``path``) imports anywhere.
-
-    ``from X import name`` is a dependency on the submodule ``X.name`` when there is one, else
-    on ``X`` (for a package, its ``__init__``); relative imports are resolved against the
-    module's package.
-    """
-    package = module if is_package else module.rpartition(".")[0]
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"), filename=str(path))):
-        if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom):
-            target = node.module or ""
-            if node.level:
-                parts = package.split(".")
-                base = ".".join(parts[: len(parts) - node.level + 1])
-                target = f"{base}.{target}" if target else base
-            for alias in node.names:
-                submodule = f"{target}.{alias.name}"
-                found.add(submodule if submodule in known else target)
-    return {name for name in found if name in known and name != module}
-
-
-def import_graph(directory: Path, package: str) -> dict[str, set[str]]:
-    """Module -> the modules of the same package it imports."""
-    modules = module_files(directory, package)
-    return {
-        name: imported_modules(path, name, is_package, modules)
-        for name, (path, is_package) in modules.items()
-    }
-
-
-def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
-    """One cycle of ``graph`` as ``[a, b, ..., a]``, or None when it is acyclic."""
-    state: dict[str, str] = {}
-    stack: list[str] = []
-
-    def visit(node: str) -> list[str] | None:
-        state[node] = "open"
-        stack.append(node)
-        for successor in sorted(graph.get(node, ())):
-            if state.get(successor) == "open":
-                return stack[stack.index(successor):] + [successor]
-            if successor not in state:
-                cycle = visit(successor)
-                if cycle:
-                    return cycle
-        stack.pop()
-        state[node] = "done"
-        return None
-
-    for node in sorted(graph):
-        if node not in state:
-            cycle = visit(node)
-            if cycle:
-                return cycle
-    return None
 
 
 def _short(name: str) -> str:
@@ -137,29 +66,3 @@ def test_only_the_top_imports_the_dispatch_and_nothing_imports_the_top():
         assert not deps & TOP, f"{module} imports {sorted(deps & TOP)}"
         if module not in TOP:
             assert not deps & DISPATCH, f"{module} imports the dispatch module"
-
-
-def test_graph_resolution(tmp_path):
-    # The rules of imported_modules on a made-up package: `from . import b` is b (a submodule),
-    # `from . import VALUE` is the package, deferred and absolute imports count, outsiders do not.
-    pkg = tmp_path / "pkg"
-    (pkg / "sub").mkdir(parents=True)
-    files = {
-        "__init__.py": "VALUE = 1\nfrom . import a\n",
-        "a.py": "from . import b, VALUE\nimport os\n",
-        "b.py": "def f():\n    from pkg.sub import c\n",
-        "sub/__init__.py": "",
-        "sub/c.py": "from .. import b\nfrom ..a import x\nimport numpy\n",
-    }
-    for name, text in files.items():
-        (pkg / name).write_text(text)
-    graph = import_graph(pkg, "pkg")
-    assert graph == {
-        "pkg": {"pkg.a"},
-        "pkg.a": {"pkg.b", "pkg"},
-        "pkg.b": {"pkg.sub.c"},
-        "pkg.sub": set(),
-        "pkg.sub.c": {"pkg.b", "pkg.a"},
-    }
-    assert find_cycle(graph) == ["pkg", "pkg.a", "pkg"]
-    assert find_cycle({"x": {"y"}, "y": set()}) is None

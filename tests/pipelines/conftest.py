@@ -17,6 +17,6 @@ def sample_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("sample")
     vertices, faces = sample_animation(8)
     np.savez(root / "s.npz", vertices=vertices, faces=faces)
-    settings = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
+    settings = Settings(target_kg=1.0, read_vertices=300, patch_vertices=700)
     compress(root / "s.npz", root / "clean.zarr", settings)
     return SimpleNamespace(npz=root / "s.npz", archive=root / "clean.zarr", settings=settings)

@@ -7,6 +7,7 @@ from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
 from coddyac_batch.testing.compare import archive_bytes
 from pipelines.batch import compress_many, main
+from pipelines.ingest import ingest
 
 
 def test_batch_compresses_every_input_like_the_library(tmp_path):
@@ -17,7 +18,7 @@ def test_batch_compresses_every_input_like_the_library(tmp_path):
         path = tmp_path / f"anim{i}.npz"
         np.savez(path, vertices=v * (1 + i), faces=f)
         inputs.append(str(path))
-    results = compress_many(inputs, tmp_path / "out", settings, scheduler="threads")
+    results = compress_many(inputs, tmp_path / "out", settings, workers=2)
     assert [r["path"] for r in results] == [str(tmp_path / "out" / f"anim{i}.zarr") for i in range(3)]
     for i, r in enumerate(results):
         # The library's own compress of the same input, with the same settings.
@@ -26,6 +27,16 @@ def test_batch_compresses_every_input_like_the_library(tmp_path):
         assert archive_bytes(r["path"]) == archive_bytes(reference), f"input {i}"
         assert r == dict(inspect_archive(reference), path=r["path"])
         assert r["kg"] <= 1.0
+
+
+def test_batch_reads_what_compress_reads_and_resumes_like_it(tmp_path):
+    v, f = sample_animation(6)
+    np.savez(tmp_path / "anim.npz", vertices=v, faces=f)
+    ingest(tmp_path / "anim.npz", tmp_path / "anim-store.zarr", chunk_vertices=100)
+    settings = Settings(target_kg=1.0)
+    [from_store] = compress_many([tmp_path / "anim-store.zarr"], tmp_path / "out", settings)
+    [from_npz] = compress_many([tmp_path / "anim.npz"], tmp_path / "npz", settings)
+    assert archive_bytes(from_store["path"]) == archive_bytes(from_npz["path"])
 
 
 def test_batch_cli_reports_bad_input_in_one_line(tmp_path, capsys):

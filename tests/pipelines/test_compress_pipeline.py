@@ -21,7 +21,7 @@ from pipelines.compress import compress
 from pipelines.decompress import decompress
 from pipelines.ingest import ingest
 
-SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
+SETTINGS = Settings(target_kg=1.0, read_vertices=300, patch_vertices=700)
 COMMAND = Path(sys.executable).parent / "coddyac"
 
 
@@ -155,7 +155,7 @@ def test_real_data_through_a_store_in_small_chunks(tmp_path):
     vertices, faces = load_dataset("horse_gallop", frames=20)
     npz = tmp_path / "horse.npz"
     np.savez(npz, vertices=vertices, faces=faces)
-    settings = Settings(target_kg=0.5, chunk_vertices=512, patch_vertices=2048)
+    settings = Settings(target_kg=0.5, read_vertices=512, patch_vertices=2048)
     compress_file(npz, tmp_path / "memory.zarr", settings)
     ingest(npz, tmp_path / "horse-store.zarr", chunk_vertices=512)
     info = compress(tmp_path / "horse-store.zarr", tmp_path / "store.zarr", settings, workers=2)

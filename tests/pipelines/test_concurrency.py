@@ -22,7 +22,7 @@ from pipelines.compress import compress
 from pipelines.resume import LOCK_NAME, job_lock, work_directory
 
 #: The settings of the clean run (conftest.sample_run) on the command line.
-ARGS = ("--target-kg", "1", "--read-vertices", "300", "--chunk-vertices", "700", "--quiet")
+ARGS = ("--target-kg", "1", "--read-vertices", "300", "--patch-vertices", "700", "--quiet")
 COMMAND = str(Path(sys.executable).parent / "coddyac")
 TIMEOUT = 120
 

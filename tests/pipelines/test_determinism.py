@@ -90,8 +90,8 @@ def large_npz(tmp_path_factory):
 def _compress(source: Path, out: Path, blas_threads: int, *options) -> dict:
     env = {**os.environ, "OPENBLAS_NUM_THREADS": str(blas_threads), "OMP_NUM_THREADS": str(blas_threads),
            "MKL_NUM_THREADS": str(blas_threads)}
-    command = [sys.executable, "-m", "coddyac_batch.cli", "compress", str(source), str(out), "--quiet",
-               "--chunk-vertices", "32768", "--read-vertices", "8192", *options]
+    command = [sys.executable, "-m", "pipelines.cli", "compress", str(source), str(out), "--quiet",
+               "--patch-vertices", "32768", "--read-vertices", "8192", *options]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return {str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()}

@@ -13,7 +13,7 @@ from coddyac_batch.settings import Settings
 from pipelines import scheduler
 from pipelines.compress import compress
 
-SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
+SETTINGS = Settings(target_kg=1.0, read_vertices=300, patch_vertices=700)
 
 
 @pytest.fixture

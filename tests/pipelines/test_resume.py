@@ -19,7 +19,7 @@ from coddyac_batch.testing.compare import archive_bytes
 from pipelines.compress import compress
 from pipelines.resume import work_directory
 
-SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
+SETTINGS = Settings(target_kg=1.0, read_vertices=300, patch_vertices=700)
 
 
 def _counting(monkeypatch, owner, name, fail_at=None):
@@ -77,7 +77,7 @@ def test_a_changed_setting_does_not_reuse_results(tmp_path, monkeypatch):
         compress(npz, tmp_path / "o.zarr", SETTINGS, workers=1)
     assert work_directory(tmp_path / "o.zarr").is_dir()
     monkeypatch.undo()
-    changed = Settings(target_kg=2.0, chunk_vertices=300, patch_vertices=700)
+    changed = Settings(target_kg=2.0, read_vertices=300, patch_vertices=700)
     finals = _counting(monkeypatch, metrics, "error_chunk")
     compress(npz, tmp_path / "o.zarr", changed, workers=1)
     assert finals, "another target gives other tasks"
@@ -89,8 +89,8 @@ def test_a_changed_setting_does_not_reuse_results(tmp_path, monkeypatch):
 # directory holds finished task results. Small patches and reads make many short tasks, so the
 # job is still running when the kill comes.
 COMMAND = Path(sys.executable).parent / "coddyac"
-KILL_SETTINGS = Settings(target_kg=1.0, chunk_vertices=100, patch_vertices=100)
-KILL_ARGS = ["--target-kg", "1.0", "--chunk-vertices", "100", "--read-vertices", "100", "--workers", "2", "--quiet"]
+KILL_SETTINGS = Settings(target_kg=1.0, read_vertices=100, patch_vertices=100)
+KILL_ARGS = ["--target-kg", "1.0", "--patch-vertices", "100", "--read-vertices", "100", "--workers", "2", "--quiet"]
 
 
 def _sample_npz(path, scale=1.0):

@@ -22,7 +22,7 @@ from pipelines.compress import compress
 from pipelines.decompress import decompress
 from pipelines.ingest import ingest
 
-SETTINGS = Settings(target_kg=1.0, chunk_vertices=300, patch_vertices=700)
+SETTINGS = Settings(target_kg=1.0, read_vertices=300, patch_vertices=700)
 
 
 @pytest.fixture(scope="module")

@@ -10,8 +10,11 @@ import argparse
 import json
 import sys
 
-from .errors import CoddyacError, StorageError
-from .remote import storage_failure
+from coddyac_batch import api
+from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
+from coddyac_batch.io import DEFAULT_CHUNK_VERTICES
+from coddyac_batch.remote import storage_failure
+from coddyac_batch.settings import Settings
 
 EXIT_USAGE = 2
 #: The storage (file system, object store) failed after its retries: rerun later.
@@ -88,21 +91,26 @@ def _parser() -> argparse.ArgumentParser:
         epilog=EXIT_STATUSES, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
 
+    defaults = Settings()
     c = sub.add_parser("compress", help="compress an animation (npz, OBJ/PLY frames, PC2, MDD, store)")
     c.add_argument("input", help=".npz, a directory of OBJ/PLY frames, .pc2/.mdd (with --faces) or a "
                                  "trajectory store made by 'coddyac ingest'")
     c.add_argument("output", help="archive directory to create (a zarr v3 group)")
-    c.add_argument("--target-kg", type=_positive_float, default=0.5,
-                   help="largest KG error allowed when N and the step are chosen (default 0.5)")
+    c.add_argument("--target-kg", type=_positive_float, default=defaults.target_kg,
+                   help=f"largest KG error allowed when N and the step are chosen (default {defaults.target_kg})")
     c.add_argument("--basis", type=_positive_int, default=None, metavar="N",
                    help="number of basis vectors (default: chosen for the target)")
     c.add_argument("--step", type=_positive_float, default=None, metavar="Q",
                    help="quantization step of the coefficient residuals, in coordinate units")
     c.add_argument("--profile", choices=("default", "paper"), default="default")
-    c.add_argument("--chunk-vertices", type=_positive_int, default=65536, metavar="C",
-                   help="most vertices per independently coded patch (default 65536)")
-    c.add_argument("--read-vertices", type=_positive_int, default=8192, metavar="R",
-                   help="vertices each task reads at a time (default 8192; memory grows with it)")
+    # --chunk-vertices was this option's first spelling (the header still calls it chunk_vertices).
+    c.add_argument("--patch-vertices", "--chunk-vertices", dest="patch_vertices", type=_positive_int,
+                   default=defaults.patch_vertices, metavar="P",
+                   help=f"most vertices per independently coded patch (default {defaults.patch_vertices}; "
+                        "--chunk-vertices is the old spelling)")
+    c.add_argument("--read-vertices", type=_positive_int, default=defaults.read_vertices, metavar="R",
+                   help=f"vertices each task reads at a time (default {defaults.read_vertices}; memory "
+                        "grows with it)")
     c.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
     c.add_argument("--overwrite", action="store_true", help="replace an existing output")
@@ -125,8 +133,9 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("store", help="the store directory to create (NAME.zarr)")
     g.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
-    g.add_argument("--chunk-vertices", type=_positive_int, default=8192, metavar="N",
-                   help="vertices per chunk (every frame of a vertex in one chunk; default 8192)")
+    g.add_argument("--chunk-vertices", type=_positive_int, default=DEFAULT_CHUNK_VERTICES, metavar="N",
+                   help="vertices per chunk (every frame of a vertex in one chunk; default "
+                        f"{DEFAULT_CHUNK_VERTICES})")
     g.add_argument("--overwrite", action="store_true", help="replace an existing store")
     _storage_option(g)
 
@@ -172,14 +181,11 @@ def _table(info: dict) -> str:
 
 
 def _run(args) -> int:
-    from . import api
-    from .settings import Settings
-
     if args.command == "compress":
         settings = Settings(profile=args.profile, target_kg=args.target_kg,
-                            basis_size=args.basis, step=args.step, patch_vertices=args.chunk_vertices,
-                            chunk_vertices=args.read_vertices)
-        from pipelines.compress import compress
+                            basis_size=args.basis, step=args.step, patch_vertices=args.patch_vertices,
+                            read_vertices=args.read_vertices)
+        from .compress import compress
         info = compress(args.input, args.output, settings, faces=args.faces, overwrite=args.overwrite,
                         address=args.scheduler, workers=args.workers, quiet=args.quiet,
                         storage_options=dict(args.storage_option) or None)
@@ -190,14 +196,14 @@ def _run(args) -> int:
                   f"N={info['basis_size']}, step={info['step']:.4g}, KG {info['kg']:.4f}, "
                   f"MSE {info['mse']:.4g}, max error {info['max_error']:.4g}")
     elif args.command == "decompress":
-        from pipelines.decompress import decompress
+        from .decompress import decompress
         out = decompress(args.archive, args.output, fmt=args.format, overwrite=args.overwrite,
                          frames=args.frames, address=args.scheduler, workers=args.workers,
                          quiet=args.quiet, storage_options=dict(args.storage_option) or None)
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices, "
               f"{out['triangles']} triangles")
     elif args.command == "ingest":
-        from pipelines.ingest import ingest
+        from .ingest import ingest
         out = ingest(args.input, args.store, faces=args.faces, chunk_vertices=args.chunk_vertices,
                      overwrite=args.overwrite, storage_options=dict(args.storage_option) or None)
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices in chunks of "
@@ -211,12 +217,12 @@ def _run(args) -> int:
         else:
             print(_table(info))
     elif args.command == "sample":
-        from .io import Animation, write_animation
-        from .sample import sample_animation
+        from coddyac_batch.io import Animation, write_animation
+        from coddyac_batch.sample import sample_animation
         from pathlib import Path
         out = Path(args.output)
         if out.exists() and not args.overwrite:
-            raise api.OutputExistsError(f"{out}: output exists (use --overwrite to replace it)")
+            raise OutputExistsError(f"{out}: output exists (use --overwrite to replace it)")
         vertices, faces = sample_animation(args.frames)
         write_animation(out, Animation(vertices=vertices, faces=faces, source="sample"), overwrite=args.overwrite)
         print(f"wrote {out}: sample animation, {vertices.shape[0]} frames x {vertices.shape[1]} vertices")
