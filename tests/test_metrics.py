@@ -10,9 +10,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from tests.naive.metrics import error_chunk_reference
 from coddyac_batch.metrics import (
-    ErrorAccumulator,
-    _error_chunk_reference,
     error_aggregate,
     error_chunk,
     error_combine,
@@ -89,24 +88,17 @@ def test_chunked_equals_unchunked(pair, chunk):
 
 @SETTINGS
 @given(animation_pairs(), st.data())
-def test_accumulator_any_order_and_merge(pair, data):
+def test_chunks_combine_in_any_order(pair, data):
     a, d = pair
     n = a.shape[1]
     assume(n > 1)
     cuts = sorted(set(data.draw(st.lists(st.integers(1, n - 1), max_size=5))))
     bounds = list(zip([0, *cuts], [*cuts, n]))
     order = data.draw(st.permutations(bounds))
-    left, right = ErrorAccumulator(), ErrorAccumulator()
-    for i, (s, e) in enumerate(order):
-        (left if i % 2 else right).add(a[:, s:e], d[:, s:e])
-    left.merge(right)
-    assert left.n_vertices == n and left.n_frames == a.shape[0]
-    got, want = left.result(), error_report(a, d)
-    assert got["max_error"] == want["max_error"]
-    assert got["mse"] == pytest.approx(want["mse"], rel=1e-12)
-    assert got["kg"] == pytest.approx(want["kg"], rel=1e-10)
-
+    want = error_report(a, d)
     combined = error_aggregate(error_combine(error_chunk(a[:, s:e], d[:, s:e]) for s, e in order))
+    assert combined["max_error"] == want["max_error"]
+    assert combined["mse"] == pytest.approx(want["mse"], rel=1e-12)
     assert combined["kg"] == pytest.approx(want["kg"], rel=1e-10)
 
 
@@ -191,12 +183,8 @@ def test_bad_arguments():
         error_report(np.zeros((2, 0, 3)), np.zeros((2, 0, 3)))
     with pytest.raises(ValueError, match="block_vertices"):
         error_report(a, a, block_vertices=0)
-    acc = ErrorAccumulator()
-    with pytest.raises(ValueError, match="no vertices"):
-        acc.result()
-    acc.add(a, a)
     with pytest.raises(ValueError, match="frames"):
-        acc.add(np.zeros((3, 3, 3)), np.zeros((3, 3, 3)))
+        error_combine([error_chunk(a, a), error_chunk(np.zeros((3, 3, 3)), np.zeros((3, 3, 3)))])
     with pytest.raises(ValueError, match="at least one"):
         error_combine([])
 
@@ -217,7 +205,7 @@ def test_real_data_set():
 
 
 # ----------------------------------------------------------------------------- kernel vs reference
-# error_chunk runs a numba kernel; _error_chunk_reference is the numpy formulation it replaced.
+# error_chunk runs a numba kernel; error_chunk_reference is the numpy formulation it replaced.
 
 KERNEL_DTYPES = [np.float16, np.float32, np.float64, ">f8", "<f4", np.int16, np.int32, np.int64,
                  np.uint8, np.bool_, np.longdouble]
@@ -293,7 +281,7 @@ def test_kernel_matches_reference(pair):
     a, d = pair
     a0, d0 = a.copy(), d.copy()
     got = error_chunk(a, d)
-    want = _error_chunk_reference(a, d)
+    want = error_chunk_reference(a, d)
     _assert_partials_close(got, want, a)
     np.testing.assert_array_equal(a, a0)  # inputs are read in place, never modified
     np.testing.assert_array_equal(d, d0)
@@ -305,7 +293,7 @@ def test_kernel_chunks_combine_like_reference(pair, chunk):
     a, d = pair
     cuts = range(0, a.shape[1], chunk)
     got = error_combine(error_chunk(a[:, s:s + chunk], d[:, s:s + chunk]) for s in cuts)
-    want = error_combine(_error_chunk_reference(a[:, s:s + chunk], d[:, s:s + chunk]) for s in cuts)
+    want = error_combine(error_chunk_reference(a[:, s:s + chunk], d[:, s:s + chunk]) for s in cuts)
     _assert_partials_close(got, want, a)
 
 
@@ -333,7 +321,7 @@ def test_kernel_non_finite_like_reference(bad, where):
         a[0, 0, 1] = bad
     got = error_chunk(a, d)
     with np.errstate(invalid="ignore"):  # inf - inf in the reference's float64 temporaries
-        want = _error_chunk_reference(a, d)
+        want = error_chunk_reference(a, d)
     for key in ("sse", "max_sq"):
         assert got[key] == want[key] or (math.isnan(got[key]) and math.isnan(want[key])), key
     for key in ("shift", "mean", "m2"):
@@ -352,5 +340,5 @@ def test_kernel_empty_and_zarr_like():
             return self._x if dtype is None else self._x.astype(dtype)
 
     a = np.random.default_rng(4).standard_normal((2, 5, 3))
-    got, want = error_chunk(ArrayLike(a), ArrayLike(a + 1)), _error_chunk_reference(a, a + 1)
+    got, want = error_chunk(ArrayLike(a), ArrayLike(a + 1)), error_chunk_reference(a, a + 1)
     _assert_partials_close(got, want, a)

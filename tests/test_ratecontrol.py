@@ -53,12 +53,12 @@ def test_user_fixed_values_are_kept():
 
 @given(st.integers(0, 30), st.integers(0, 6), st.floats(1e-3, 10), st.integers(0, 2 ** 16), st.booleans())
 def test_quantization_error_kernel_matches_numpy(rows, cols, step, seed, fortran):
-    from coddyac_batch.ratecontrol import _quantization_error_reference
+    from tests.naive.ratecontrol import quantization_error_reference
     rng = np.random.default_rng(seed)
     c = rng.normal(scale=5, size=(rows, cols))
     halves = rng.random(c.shape) < 0.2
     c[halves] = step * (np.floor(c[halves]) + 0.5)  # ties: both must round half to even
     if fortran:
         c = np.asfortranarray(c)
-    got, want = quantization_error(c, step), _quantization_error_reference(c, step)
+    got, want = quantization_error(c, step), quantization_error_reference(c, step)
     assert got == pytest.approx(want, rel=1e-12, abs=1e-300)

@@ -104,9 +104,12 @@ class PatchWriter:
         path, options = _store_location(self.root, self.storage_options)
 
         def write():
-            arr = zarr.open_array(f"{path}/patches", mode="r+", storage_options=options)
-            if len(blob):
-                arr[p, :len(blob)] = np.frombuffer(blob, dtype=np.uint8)
+            # zarr skips a chunk equal to the fill value (a blob of zero bytes), which the
+            # reader's completeness check would take for a missing patch.
+            with zarr.config.set({"array.write_empty_chunks": True}):
+                arr = zarr.open_array(f"{path}/patches", mode="r+", storage_options=options)
+                if len(blob):
+                    arr[p, :len(blob)] = np.frombuffer(blob, dtype=np.uint8)
 
         storage_call(write, self.root, f"writing patch {p}")
         return len(blob)
@@ -306,7 +309,8 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
         raise FormatError(f"{root}: array 'streams' must be 1-D uint8")
     blob = blob.tobytes()
     quantized = header["basis_codec"] == "quantized"
-    expected = list(REQUIRED_STREAMS[header["format_version"]]) + (["basis"] + (["mean"] if header["mean"] else []) if quantized else [])
+    coded_basis = (["basis"] + (["mean"] if header["mean"] else [])) if quantized else []
+    expected = list(REQUIRED_STREAMS[header["format_version"]]) + coded_basis
     if sorted(header["streams"]) != sorted(expected):
         raise FormatError(f"{root}: header field 'streams' lists {sorted(header['streams'])}, "
                           f"expected {sorted(expected)}")
@@ -399,7 +403,8 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
         for fields in _blob_headers(contents, version, str(root)):
             parts["connectivity"] += 8 * fields.get("connectivity_bytes", 0)
             # Which vertices a patch owns, and its ghosts, are vertex-identity information too.
-            parts["order"] += 8 * sum(fields.get(f"{name}_bytes", 0) for name in ("order", "owned", "ghosts", "ghost_flags"))
+            parts["order"] += 8 * sum(fields.get(f"{name}_bytes", 0)
+                                      for name in ("order", "owned", "ghosts", "ghost_flags"))
             parts["residuals"] += 8 * fields["residuals_bytes"]
             ghosts += fields["ghosts"]
     parts["other"] = 8 * total - sum(parts.values())

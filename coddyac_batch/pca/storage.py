@@ -1,4 +1,5 @@
-"""How the basis and the mean trajectory are stored.
+"""How the basis and the mean trajectory are stored (:func:`store_basis` on the encoder's side,
+:func:`decode_columns` on the decoder's).
 
 ``float64`` and ``float32`` keep them as plain arrays. ``quantized`` (the default profile) rounds
 each column to a step of its own and codes the integers along time: basis vectors and the mean are
@@ -15,6 +16,7 @@ rounded basis, which recovers part of that error.
 from __future__ import annotations
 
 import struct
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -162,3 +164,60 @@ def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis") -> np.
         r = values[j * rows:(j + 1) * rows].reshape(-1, 3)
         out[:, j] = _from_residuals(r, int(orders[j])).ravel() * steps[j]
     return out
+
+
+@dataclass
+class StoredBasis:
+    """The basis and mean as the decoder will see them, and how they are stored.
+
+    Attributes
+    ----------
+    basis : (3F, N) float64 -- what the decoder multiplies by
+    mean : (3F,) float64 -- what the decoder adds (zeros without a mean)
+    arrays : dict -- "basis" / "mean" plain arrays for the archive (float codecs)
+    streams : dict -- "basis" / "mean" coded streams (quantized codec)
+    """
+
+    basis: np.ndarray
+    mean: np.ndarray
+    arrays: dict
+    streams: dict
+
+    @property
+    def bits(self) -> int:
+        return 8 * (sum(a.nbytes for a in self.arrays.values()) + sum(len(b) for b in self.streams.values()))
+
+
+def store_basis(codec: str, basis: np.ndarray, mean: np.ndarray | None, energies: np.ndarray,
+                n_vertices: int, budget: float) -> StoredBasis:
+    """Round the basis (and mean) the way ``codec`` stores them.
+
+    Parameters
+    ----------
+    codec : "float64", "float32" or "quantized"
+    basis : (3F, N) float64 orthonormal eigenvectors
+    mean : (3F,) float64 or None
+    energies : (N,) float64, sum of squared coefficients of each basis vector (its eigenvalue)
+    n_vertices : int, the mean multiplies every vertex: its energy is V
+    budget : float, squared error the quantized codec may add
+    """
+    rows = basis.shape[0]
+    zero = np.zeros(rows)
+    if codec != "quantized":
+        stored = basis.astype(codec)
+        arrays = {"basis": stored}
+        if mean is not None:
+            arrays["mean"] = mean.astype(np.float32)
+        stored_mean = arrays["mean"].astype(np.float64) if mean is not None else zero
+        return StoredBasis(stored.astype(np.float64), stored_mean, arrays, {})
+    columns = basis if mean is None else np.column_stack([basis, mean])
+    weights = np.concatenate([energies, [float(n_vertices)] if mean is not None else []])
+    largest = np.where(np.arange(columns.shape[1]) < basis.shape[1], MAX_STEP, np.inf)
+    steps = column_steps(rows, weights, max(budget, 1e-300), np.abs(columns).max(axis=0), largest)
+    stream, stored = encode_basis(basis, steps[:basis.shape[1]])
+    streams = {"basis": stream}
+    stored_mean = zero
+    if mean is not None:
+        streams["mean"], m = encode_columns(mean[:, None], steps[-1:])
+        stored_mean = m[:, 0]
+    return StoredBasis(stored, stored_mean, {}, streams)

@@ -123,3 +123,13 @@ def test_a_killed_writers_temporary_is_removed_by_the_next_write(tmp_path):
     assert not stale.exists(), "a dead writer's temporary must be cleaned up"
     assert live.exists(), "a live writer's temporary must be left alone"
     read_archive(tmp_path / "a.zarr")
+
+
+def test_a_patch_blob_of_zero_bytes_is_stored(tmp_path):
+    # zarr skips chunks equal to the fill value; the reader would call such a patch missing.
+    from coddyac_batch.archive.store import ArchiveBuilder, ArchivePatches, _chunk_keys
+    builder = ArchiveBuilder(tmp_path / "a.zarr")
+    writer = builder.start(2)
+    assert writer(0, bytes(7)) == 7 and writer(1, b"\x01\x00") == 2
+    assert {"0/0", "1/0"} <= _chunk_keys(str(tmp_path / "a.zarr"), None)
+    assert ArchivePatches(str(tmp_path / "a.zarr"), None, [7, 2])[0] == bytes(7)

@@ -7,7 +7,7 @@ from hypothesis import given, settings, strategies as st
 from coddyac_batch import decoder, encoder, metrics
 from coddyac_batch.settings import Settings
 from coddyac_batch.testing.compare import same_oriented_faces
-from coddyac_batch.testing.data import dataset_names, load_dataset
+from tests.shared_data import dataset_names, load_dataset
 
 
 def roundtrip(vertices, faces, settings):

@@ -30,7 +30,8 @@ def _patched(faces, n, chunk, seed):
 
 
 @settings(max_examples=40, deadline=None)
-@given(s.meshes(), st.integers(1, 40), st.integers(0, 2 ** 16), st.sampled_from(["parallelogram", "multi-parallelogram"]))
+@given(s.meshes(), st.integers(1, 40), st.integers(0, 2 ** 16),
+       st.sampled_from(["parallelogram", "multi-parallelogram"]))
 def test_patches_round_trip_and_cover_the_mesh(mesh, chunk, seed, predictor):
     faces, n = mesh
     faces = np.asarray(faces, np.int64)

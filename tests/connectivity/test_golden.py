@@ -1,4 +1,5 @@
-"""Golden streams of format version 1 (docs/format/connectivity.md), and of the vertex-order mode added by archive format version 4.
+"""Golden streams of format version 1 (docs/format/connectivity.md), and of the vertex-order mode
+added by archive format version 4.
 
 These bytes are the format: if a change to the code alters them, the change breaks every
 archive already written.  Only a new format version may add new golden streams; these stay.

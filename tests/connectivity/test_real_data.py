@@ -7,7 +7,7 @@ import pytest
 from _conn_helpers import round_trip
 
 from coddyac_batch.connectivity import encode_vertex_order
-from coddyac_batch.testing.data import dataset_names, load_dataset
+from tests.shared_data import dataset_names, load_dataset
 
 CLEAN_CLOSED = ("cow", "dance", "elephant_gallop")
 DATASETS = dataset_names()

@@ -16,7 +16,7 @@ from coddyac_batch.io import open_source
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
 from coddyac_batch.testing.compare import archive_bytes, same_oriented_faces
-from coddyac_batch.testing.data import load_dataset
+from tests.shared_data import load_dataset
 from pipelines.compress import compress
 from pipelines.decompress import decompress
 from pipelines.ingest import ingest

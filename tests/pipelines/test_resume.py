@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch import encoder
+from coddyac_batch import tasks
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
 from coddyac_batch import metrics
@@ -57,7 +57,7 @@ def test_a_rerun_resumes_the_finished_tasks(tmp_path, monkeypatch):
     done_before = len(blobs) - 1
 
     monkeypatch.undo()
-    grams = _counting(monkeypatch, encoder, "gram_chunk")
+    grams = _counting(monkeypatch, tasks, "gram_chunk")
     finals = _counting(monkeypatch, metrics, "error_chunk")
     blobs = _blob_calls(monkeypatch)
     compress(npz, out, SETTINGS, workers=1)

@@ -1,4 +1,4 @@
-"""Exact error metrics between an original and a decoded animation (GUIDE.md section 2).
+"""Exact error metrics between an original and a decoded animation.
 
 All three metrics come from one pass over vertex chunks, in float64:
 
@@ -20,10 +20,9 @@ difference of two chunk means, on which the update depends to first order, carri
 the size of the mesh's extent rather than of its distance from the origin.
 
 The pieces follow the dask chunk / combine / aggregate pattern: :func:`error_chunk`,
-:func:`error_combine`, :func:`error_aggregate`, with :class:`ErrorAccumulator` as the stateful
-wrapper that :func:`error_report` and the out-of-core pipeline use.  :func:`error_chunk` is a
-numba kernel (``_metrics_kernels.py``) that reads the chunk in place, in any dtype and strides;
-:func:`_error_chunk_reference` is its numpy twin, kept for the tests.
+:func:`error_combine`, :func:`error_aggregate`, which the encoder's tasks and
+:func:`error_report` use. :func:`error_chunk` is a numba kernel (``_kernels.py``) that reads the
+chunk in place, in any dtype and strides; tests/naive/metrics.py is its numpy twin.
 """
 
 from __future__ import annotations
@@ -33,11 +32,10 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ._metrics_kernels import error_chunk_kernel
+from ._kernels import error_chunk_kernel
 
 __all__ = [
     "REPORT_BLOCK_VERTICES",
-    "ErrorAccumulator",
     "error_aggregate",
     "error_chunk",
     "error_combine",
@@ -118,34 +116,6 @@ def _kernel_operand(x: np.ndarray) -> np.ndarray:
         return x.astype(np.float32)  # exact: at most 16 significant bits
     # Wider integers, long double, objects...: what the reference does.
     return np.asarray(x, dtype=np.float64)
-
-
-def _error_chunk_reference(original_chunk, decoded_chunk) -> dict:
-    """Pure-numpy twin of :func:`error_chunk` (slow: two float64 copies of the chunk); the
-    tests compare the kernel against it."""
-    if not hasattr(original_chunk, "shape"):
-        original_chunk = np.asarray(original_chunk)
-    if not hasattr(decoded_chunk, "shape"):
-        decoded_chunk = np.asarray(decoded_chunk)
-    n_frames, n = _check_pair(original_chunk, decoded_chunk, "error_chunk")
-    if n == 0:
-        return _empty_partial(n_frames)
-    # Copies, not views: the buffers are modified in place below, and float64 inputs would
-    # otherwise be the caller's arrays.
-    a = np.array(original_chunk, dtype=np.float64, copy=True)
-    d = np.array(decoded_chunk, dtype=np.float64, copy=True)
-    np.subtract(d, a, out=d)
-    np.multiply(d, d, out=d)
-    per_vertex = d.sum(axis=2)
-    sse = float(per_vertex.sum())
-    max_sq = float(per_vertex.max())
-    shift = a[:, 0, :].copy()
-    np.subtract(a, shift[:, None, :], out=a)
-    mean = a.mean(axis=1)
-    np.subtract(a, mean[:, None, :], out=a)
-    np.multiply(a, a, out=a)
-    m2 = a.sum(axis=1)
-    return {"n": n, "sse": sse, "max_sq": max_sq, "shift": shift, "mean": mean, "m2": m2}
 
 
 def _empty_partial(n_frames: int) -> dict:
@@ -237,86 +207,6 @@ def error_aggregate(partial: dict) -> dict[str, float]:
     }
 
 
-class ErrorAccumulator:
-    """Streaming error metrics over vertex chunks of an animation.
-
-    Feed every vertex of the animation exactly once, in any order and chunking, then read
-    :meth:`result`. Accumulators that saw disjoint vertex sets (e.g. on different workers) can be
-    joined with :meth:`merge`.
-
-    Examples
-    --------
-    >>> acc = ErrorAccumulator()
-    >>> for start in range(0, V, 4096):                      # doctest: +SKIP
-    ...     acc.add(original[:, start:start + 4096], decoded[:, start:start + 4096])
-    >>> acc.result()                                         # doctest: +SKIP
-    {'kg': ..., 'mse': ..., 'max_error': ...}
-    """
-
-    def __init__(self) -> None:
-        self._partial: dict | None = None
-
-    @property
-    def n_vertices(self) -> int:
-        """Vertices added so far."""
-        return 0 if self._partial is None else int(self._partial["n"])
-
-    @property
-    def n_frames(self) -> int | None:
-        """Frame count fixed by the first chunk (``None`` before any chunk)."""
-        return None if self._partial is None else int(self._partial["mean"].shape[0])
-
-    def add(self, original_chunk, decoded_chunk) -> None:
-        """Add one vertex chunk.
-
-        Parameters
-        ----------
-        original_chunk, decoded_chunk : (F, v, 3) array_like of real numbers
-            Same shape; ``F`` must equal that of earlier chunks.
-
-        Raises
-        ------
-        ValueError
-            Shapes differ, are not (F, v, 3), or ``F`` changed.
-        """
-        partial = error_chunk(original_chunk, decoded_chunk)
-        self._join(partial)
-
-    def merge(self, other: ErrorAccumulator) -> None:
-        """Fold in another accumulator that saw a disjoint set of vertices."""
-        if other._partial is not None:
-            self._join(other._partial)
-
-    def partial(self) -> dict:
-        """The current partial (see :func:`error_chunk`), for shipping between processes."""
-        if self._partial is None:
-            raise ValueError("no chunk has been added")
-        return self._partial
-
-    def _join(self, partial: dict) -> None:
-        if self._partial is None:
-            self._partial = partial
-            return
-        if partial["mean"].shape != self._partial["mean"].shape:
-            raise ValueError(
-                f"chunk has {partial['mean'].shape[0]} frames but earlier chunks had "
-                f"{self._partial['mean'].shape[0]}"
-            )
-        self._partial = _combine_two(self._partial, partial)
-
-    def result(self) -> dict[str, float]:
-        """The metrics ``{"kg": float, "mse": float, "max_error": float}`` so far.
-
-        Raises
-        ------
-        ValueError
-            No vertex has been added.
-        """
-        if self._partial is None:
-            raise ValueError("no vertices: the error of an empty animation is undefined")
-        return error_aggregate(self._partial)
-
-
 def error_report(
     original, decoded, *, block_vertices: int = REPORT_BLOCK_VERTICES
 ) -> dict[str, float]:
@@ -349,11 +239,11 @@ def error_report(
     chunk = int(block_vertices)
     if chunk < 1:
         raise ValueError(f"block_vertices must be at least 1, got {block_vertices!r}")
-    acc = ErrorAccumulator()
-    for start in range(0, n_vertices, chunk):
-        stop = min(start + chunk, n_vertices)
-        acc.add(original[:, start:stop], decoded[:, start:stop])
-    return acc.result()
+    if n_vertices == 0:
+        raise ValueError("no vertices: the error of an empty animation is undefined")
+    return error_aggregate(error_combine(
+        error_chunk(original[:, start:start + chunk], decoded[:, start:start + chunk])
+        for start in range(0, n_vertices, chunk)))
 
 
 def kg_error(original, decoded, *, block_vertices: int = REPORT_BLOCK_VERTICES) -> float:

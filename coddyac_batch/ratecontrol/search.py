@@ -18,7 +18,7 @@ from typing import Callable
 
 import numpy as np
 
-from ._ratecontrol_kernels import quantization_error_kernel
+from ._kernels import quantization_error_kernel
 
 
 def quantization_error(coefficients: np.ndarray, step: float) -> float:
@@ -28,11 +28,6 @@ def quantization_error(coefficients: np.ndarray, step: float) -> float:
     if c.ndim != 2:
         c = c.reshape(len(c), -1) if c.ndim else c.reshape(1, 1)
     return float(quantization_error_kernel(c, float(step)))
-
-
-def _quantization_error_reference(coefficients: np.ndarray, step: float) -> float:
-    c = np.asarray(coefficients, dtype=np.float64)
-    return float(np.sum((c - step * np.round(c / step)) ** 2))
 
 
 #: Steps the rate control chooses from: the powers of 2^(1/STEP_GRID), 0.27% apart. A step on a

@@ -1,4 +1,4 @@
-"""Access to the shared evaluation data from tests (it lives outside the repository)."""
+"""The shared evaluation data, for tests (it lives outside the repository, in ../shared/data)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-DATA = Path(__file__).resolve().parents[2].parent / "shared" / "data"
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
 def dataset_names() -> list[str]:

@@ -1,0 +1,107 @@
+"""The sample that chooses N and q, and the choice itself over it.
+
+The sample depends on the connectivity only (every k-th vertex for the error, the vertices of a
+few patches, coded for real, for the bits), so it is known before any trajectory is read and
+pass 1 keeps its trajectories on the way; pass 2 projects only them.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..pca.storage import StoredBasis, store_basis
+from ..settings import Settings
+from ..tasks import coding_task, quantize
+from .search import choose_basis_and_step, quantization_error
+
+#: Patches coded to measure the rate while choosing N and q: about this many vertices. (50 000
+#: and 100 000 choose the same N and q on elephant_gallop x4 and x16; the smaller sample takes
+#: 0.3-0.5 s less.)
+RATE_SAMPLE_VERTICES = 50_000
+#: Vertices whose coefficients estimate the quantization error while choosing N and q.
+ERROR_SAMPLE_VERTICES = 65_536
+
+
+def _rate_sample(n_patches: int, n_vertices: int) -> list[int]:
+    """Evenly spaced patches holding about RATE_SAMPLE_VERTICES vertices (all when fewer)."""
+    stride = max(1, round(n_vertices / RATE_SAMPLE_VERTICES))
+    return list(range(0, n_patches, stride))
+
+
+@dataclass
+class RateSample:
+    """The vertices that choose N and q: every k-th one for the error, the vertices of a few
+    patches (coded for real) for the bits. They depend on the connectivity only, so they are
+    known before any trajectory is read, and pass 1 keeps their trajectories on the way.
+
+    mask : (V,) bool, the sampled vertices; ids : their ids, increasing
+    error_rows : rows of ``ids`` in the error sample; codings : the rate patches' PatchCoding
+    """
+
+    mask: np.ndarray
+    ids: np.ndarray
+    error_rows: np.ndarray
+    codings: list
+
+    @classmethod
+    def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> "RateSample":
+        codings = map_fn(coding_task, [patch_items[p] for p in _rate_sample(n_patches, n_vertices)])
+        stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
+        mask = np.zeros(n_vertices, dtype=bool)
+        mask[::stride] = True
+        for g in codings:
+            mask[g.owned] = True
+        ids = np.flatnonzero(mask)
+        return cls(mask, ids, np.searchsorted(ids, np.arange(0, n_vertices, stride)), codings)
+
+
+class RateControl:
+    """N and q from the sample's coefficients (``full``: (sampled vertices, N_max) float32, in
+    the unrounded basis), and the basis as it will be stored for any (N, q)."""
+
+    def __init__(self, profile, eig, mean, sample: RateSample, full: np.ndarray, n_vertices: int, rows: int):
+        self.profile, self.eig, self.mean = profile, eig, mean
+        self.n_vertices, self.rows = n_vertices, rows
+        self.codings = sample.codings
+        # The error sample stands for all vertices: energies are scaled by its share of them.
+        self.share = len(sample.error_rows) / n_vertices
+        # Column-major float64: choosing N slices columns, and each slice is then used as it is.
+        self.error_sample = np.asfortranarray(full[sample.error_rows], dtype=np.float64)
+        # Each sampled patch's coefficients (in its coding order), gathered once for every (N, q).
+        self.patch_rows = [np.asfortranarray(full[np.searchsorted(sample.ids, g.owned)], dtype=np.float64)
+                           for g in self.codings]
+        self.coded_in_sample = sum(len(g.owned) for g in self.codings)
+
+    def stored_for(self, n: int, step: float) -> StoredBasis:
+        basis_budget = quantization_error(self.error_sample[:, :n], step) / self.share * self.rows / self.n_vertices
+        return store_basis(self.profile.basis_codec, self.eig.basis(n), self.mean, self.eig.values[:n],
+                           self.n_vertices, basis_budget)
+
+    def choose(self, budget: float, settings: Settings) -> tuple[int, float]:
+        # Rounding the basis costs bits per basis value (3F per vector), rounding coefficients
+        # per vertex (V per vector): at the rate optimum their errors stand in the ratio 3F : V.
+        basis_share = self.rows / (self.rows + self.n_vertices) if self.profile.basis_codec == "quantized" else 0.0
+
+        def patch_bytes(job) -> int:
+            g, rows_of_patch, n, step = job
+            return len(g.residual_stream(quantize(rows_of_patch[:, :n], step)))
+
+        def measure_bits(n: int, step: float) -> int:
+            # The driver's own work, a dozen times: the sampled patches are coded on threads (the
+            # coder's kernels release the GIL), not as tasks.
+            jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(self.codings, self.patch_rows)]
+            coded = sum(threads.map(patch_bytes, jobs))
+            return round(8 * coded * self.n_vertices / self.coded_in_sample) + self.stored_for(n, step).bits
+
+        with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
+            n, step = choose_basis_and_step(self.eig.values * self.share, self.error_sample, budget * self.share,
+                                            measure_bits, basis_size=settings.basis_size, step=settings.step,
+                                            coefficient_share=1.0 - basis_share)
+        # Only the chosen size sets basis steps from now on: release the rest of the sample.
+        self.error_sample = self.error_sample[:, :n].copy(order="F")
+        self.patch_rows = self.codings = None
+        return n, step
