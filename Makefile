@@ -19,7 +19,7 @@ OUT     ?= $(DEFAULT_OUT)
 ARCHIVE ?= $(DEFAULT_OUT)
 DECODED ?= out/$(NAME)-decoded.npz
 
-.PHONY: install test compress decompress inspect bench bench-scale golden clean
+.PHONY: install lint test compress decompress inspect bench bench-scale golden fuzz clean
 
 install: $(STAMP)
 
@@ -49,6 +49,9 @@ inspect: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q $(ARGS)
 
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
 BENCH_STAMP := $(VENV)/.installed-bench
 
 $(BENCH_STAMP): $(STAMP)
@@ -61,6 +64,36 @@ bench: $(BENCH_STAMP)
 # Large Loop-subdivided sequences out of core (several GB of scratch in /tmp; minutes).
 bench-scale: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.scale $(ARGS)
+
+# Fuzzing of every decoder under atheris (fuzz/targets.py): each target for FUZZ_SECONDS, or only
+# TARGET=name (connectivity clers vertex_order ints symbols patch_blob columns archive). The seed
+# corpus is rebuilt from the golden archives into fuzz/corpus/ (git-ignored; libFuzzer adds what
+# it finds there); failing inputs go to fuzz/artifacts/TARGET/. -len_control=0: the seeds are
+# whole streams of up to a few kB, which mutations must not cut short; -keep_seed=1: the kernels
+# are not instrumented, so seeds that differ only in what they feed them look redundant to
+# libFuzzer and would be dropped. The numba kernels run bounds-checked (with their own cache),
+# so that an index out of range is an IndexError, not memory corrupted in silence. ARGS: more
+# libFuzzer options (e.g. -runs=N, -seed=S).
+FUZZ_SECONDS ?= 60
+FUZZ_RSS_MB  ?= 2048
+FUZZ_TIMEOUT ?= 20
+FUZZ_TARGETS := connectivity clers vertex_order ints symbols patch_blob columns archive
+TARGET       ?=
+FUZZ_STAMP   := $(VENV)/.installed-fuzz
+
+$(FUZZ_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[test,fuzz]'
+	touch $(FUZZ_STAMP)
+
+fuzz: $(FUZZ_STAMP)
+	$(BIN)/python -m fuzz.corpus fuzz/corpus $(or $(TARGET),$(FUZZ_TARGETS))
+	@set -e; for t in $(or $(TARGET),$(FUZZ_TARGETS)); do \
+	  mkdir -p fuzz/artifacts/$$t; \
+	  echo "fuzz: $$t for $(FUZZ_SECONDS) s"; \
+	  NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=fuzz/artifacts/numba-boundscheck \
+	    $(BIN)/python -m fuzz.run_atheris $$t -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=$(FUZZ_RSS_MB) \
+	    -timeout=$(FUZZ_TIMEOUT) -len_control=0 -keep_seed=1 -artifact_prefix=fuzz/artifacts/$$t/ $(ARGS) fuzz/corpus/$$t; \
+	done
 
 # Regenerates the golden archives of the current format version (never run by tests or CI);
 # ARGS="--out DIR" writes them elsewhere, ARGS="NAME ..." only those cases.

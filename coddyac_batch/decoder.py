@@ -33,6 +33,15 @@ def _where(contents: ArchiveContents) -> str:
     return contents.path or "archive"
 
 
+def _step(contents: ArchiveContents) -> np.float64:
+    """The quantization step as float64: the header's number may be a JSON integer, and integer
+    coefficients times an integer would stay integers (and overflow)."""
+    try:
+        return np.float64(contents.header["step"])
+    except OverflowError:  # an integer beyond every float
+        raise CorruptArchiveError(f"{_where(contents)}: header field 'step' is out of range") from None
+
+
 def _coefficients_v1(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
     """Quantized coefficients (V, N) and faces of a version-1 archive (one traversal)."""
     h = contents.header
@@ -56,8 +65,10 @@ def _serial_map(function, items):
 def _decoded_mesh(contents: ArchiveContents):
     """The decoded connectivity and ``decoded_to_original`` of the archive's whole-mesh streams
     (versions 1 and 5)."""
-    decoded = connectivity.decode_connectivity(contents.streams["connectivity"])
-    order = connectivity.decode_vertex_order(contents.streams["order"], decoded, contents.header["vertices"])
+    version = contents.header["format_version"]
+    decoded = connectivity.decode_connectivity(contents.streams["connectivity"], version)
+    order = connectivity.decode_vertex_order(contents.streams["order"], decoded, contents.header["vertices"],
+                                             format_version=version)
     return decoded, order
 
 
@@ -83,7 +94,7 @@ def patch_task(item):
     if version >= 5:
         return decode_patch_v5(blob, *mesh, n, predictor, what)
     decode = decode_patch if version >= 3 else decode_patch_v2
-    return decode(blob, n_vertices, n, predictor, what)
+    return decode(blob, n_vertices, n, predictor, what, format_version=version)
 
 
 def _blob_refs(contents: ArchiveContents) -> list:
@@ -99,14 +110,27 @@ def _blob_refs(contents: ArchiveContents) -> list:
     return [(patches, p) for p in range(len(patches))]
 
 
+def _check_vertex_count(contents: ArchiveContents, refs: list) -> None:
+    """Refuse a header whose vertex count the patch blobs cannot hold, before anything is
+    allocated for it: every vertex is owned by a patch, whose residual stream codes N values a
+    vertex, at most entropy.INTS_PER_BYTE a byte."""
+    h = contents.header
+    stored = sum(len(ref) if isinstance(ref, bytes) else ref[0].lengths[ref[1]] for ref in refs)
+    if h["vertices"] * h["basis_size"] > entropy.INTS_PER_BYTE * stored:
+        raise CorruptArchiveError(f"{_where(contents)}: the header's {h['vertices']} vertices of "
+                                  f"{h['basis_size']} coefficients do not fit in {stored} bytes of patches")
+
+
 def _patch_items(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
     """One :func:`patch_task` item per patch, and (version 5) the mesh's faces."""
     h = contents.header
+    refs = _blob_refs(contents)
+    _check_vertex_count(contents, refs)
     faces, mesh = _mesh_v5(contents) if h["format_version"] >= 5 else (None, None)
     # The patch index lists header["patches"] blobs, and the mesh cuts into as many patches.
     fields = (h["format_version"], h["vertices"], h["basis_size"], h["predictor"])
     items = [(ref, *fields, f"{_where(contents)}: patch {p}", *(mesh[p] if mesh is not None else ()))
-             for p, ref in enumerate(_blob_refs(contents))]
+             for p, ref in enumerate(refs)]
     return items, faces
 
 
@@ -132,17 +156,18 @@ def _check_triangles(contents: ArchiveContents, faces: np.ndarray) -> None:
 DECODE_GROUP_VERTICES = 262_144
 
 
-def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map,
+                          scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Coefficients (V, N) and faces of a patched (version 2 to 5) archive, decoded in groups of
     patches so that only one group's results are held besides the (V, N) array: quantized
     integers (int32 unless some value needs more), or with ``scaled`` float32 values times the
     step."""
     h = contents.header
     n_vertices, n = h["vertices"], h["basis_size"]
+    items, mesh_faces = _patch_items(contents)  # first: it checks the vertex count
     coefficients = np.empty((n_vertices, n), dtype=np.float32 if scaled else np.int32)
     seen = np.zeros(n_vertices, dtype=bool)
     faces = []
-    items, mesh_faces = _patch_items(contents)
     per_group = max(1, DECODE_GROUP_VERTICES // max(h["chunk_vertices"], 1))
     for first in range(0, len(items), per_group):
         for p, patch in enumerate(map_fn(patch_task, items[first:first + per_group]), start=first):
@@ -150,7 +175,7 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map, scaled:
                 raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
             seen[patch.owned] = True
             if scaled:
-                coefficients[patch.owned] = patch.quantized * h["step"]
+                coefficients[patch.owned] = patch.quantized * _step(contents)
             else:
                 if coefficients.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
                     coefficients = coefficients.astype(np.int64)
@@ -201,7 +226,7 @@ def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c:
         raise CorruptArchiveError(f"{_where(contents)}: vertex {start + bad} is owned by {int(owners[bad])} "
                                   f"patches, not one")
     out = np.empty((stop - start, h["basis_size"]), dtype=np.float32)
-    out[local] = rows[:, 1:] * h["step"]
+    out[local] = rows[:, 1:] * _step(contents)
     return out
 
 
@@ -227,7 +252,7 @@ def coefficients(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = F
     quantized, faces = _coefficients_v1(contents)
     _check_triangles(contents, faces)
     if scaled:
-        quantized = (quantized * h["step"]).astype(np.float32)
+        quantized = (quantized * _step(contents)).astype(np.float32)
     return quantized, faces
 
 
@@ -249,5 +274,5 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     quantized, faces = coefficients(contents)
     basis, mean = stored_basis(contents)
     rows = slice(3 * start, 3 * stop)
-    vertices = reconstruct(quantized * h["step"], basis[rows], mean[rows])
+    vertices = reconstruct(quantized * _step(contents), basis[rows], mean[rows])
     return vertices, faces

@@ -186,7 +186,8 @@ def decode_patch_v5(blob: bytes, faces: np.ndarray, owned: np.ndarray, n_basis: 
     return DecodedPatch(coding.owned, np.zeros((0, 3), np.int64), quantized)
 
 
-def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str) -> DecodedPatch:
+def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str,
+                 format_version: int | None = None) -> DecodedPatch:
     """Inverse of :meth:`PatchGeometry.blob` (format versions 3 and 4).
 
     Parameters
@@ -196,12 +197,14 @@ def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, wha
     n_basis : N
     predictor : from the header
     what : name of the patch in error messages
+    format_version : the archive's (3 or 4): stream features newer than it are refused
     """
     f, streams = unpack_blob(blob, what, version=3)
     if f["owned"] + f["ghosts"] > n_vertices:
         raise CorruptArchiveError(f"{what}: more vertices than the mesh has")
-    decoded = connectivity.decode_connectivity(streams["connectivity"])
-    global_of_decoded = connectivity.decode_vertex_order(streams["order"], decoded, n_vertices, complete=False)
+    decoded = connectivity.decode_connectivity(streams["connectivity"], format_version)
+    global_of_decoded = connectivity.decode_vertex_order(streams["order"], decoded, n_vertices, complete=False,
+                                                         format_version=format_version)
     view = _local_view(decoded, global_of_decoded)
     n_local = f["owned"] + f["ghosts"]
     if len(view.ids) != n_local:
@@ -222,6 +225,8 @@ def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, wha
 
 def _ids_from_stream(data: bytes, count: int, limit: int, what: str) -> np.ndarray:
     """Version 2: increasing global ids coded as gaps minus one."""
+    if count > entropy.INTS_PER_BYTE * len(data):  # before building a context per id
+        raise CorruptArchiveError(f"{what}: {len(data)} bytes cannot hold {count} ids")
     gaps = entropy.decode_ints(data, np.zeros(count, np.int32), 1)
     if count and gaps.min() < 0:
         raise CorruptArchiveError(f"{what}: vertex ids not increasing")
@@ -231,8 +236,10 @@ def _ids_from_stream(data: bytes, count: int, limit: int, what: str) -> np.ndarr
     return ids
 
 
-def decode_patch_v2(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str) -> DecodedPatch:
-    """A version-2 patch blob (owned and ghost id lists, order over local ids)."""
+def decode_patch_v2(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str,
+                    format_version: int | None = 2) -> DecodedPatch:
+    """A version-2 patch blob (owned and ghost id lists, order over local ids); its streams may
+    use only the features of ``format_version`` 2."""
     f, streams = unpack_blob(blob, what, version=2)
     if f["owned"] > n_vertices or f["ghosts"] > n_vertices:
         raise CorruptArchiveError(f"{what}: more vertices than the mesh has")
@@ -241,8 +248,8 @@ def decode_patch_v2(blob: bytes, n_vertices: int, n_basis: int, predictor: str, 
     if np.intersect1d(owned, ghosts).size:
         raise CorruptArchiveError(f"{what}: a vertex is both owned and a ghost")
     n_owned, n_local = len(owned), len(owned) + len(ghosts)
-    decoded = connectivity.decode_connectivity(streams["connectivity"])
-    d2o = connectivity.decode_vertex_order(streams["order"], decoded, n_local)
+    decoded = connectivity.decode_connectivity(streams["connectivity"], format_version)
+    d2o = connectivity.decode_vertex_order(streams["order"], decoded, n_local, format_version=format_version)
     try:
         plan, original_of_slot = _prediction(decoded, np.where(d2o < n_owned, d2o, -1), n_owned, predictor)
     except ValueError as exc:

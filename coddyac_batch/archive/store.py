@@ -281,12 +281,29 @@ def _member(path, group, name: str):
     return storage_call(lambda: group[name], path, f"array '{name}'", unreadable)
 
 
-def _read_array(path: Path, group, name: str) -> np.ndarray:
+def _read_array(path: Path, group, name: str, storage_options: dict | None = None) -> np.ndarray:
     arr = _member(path, group, name)
     corrupt = _corrupt(f"{path}: array '{name}' is corrupt")
     if storage_call(lambda: arr.nchunks_initialized, path, f"array '{name}'", corrupt) != arr.nchunks:
         raise IncompleteArchiveError(f"{path}: array '{name}' has missing chunks")
+    # No checksum covers the shape zarr.json declares: before anything that size is allocated, it
+    # must be what the one stored chunk holds (its bytes, then 4 of crc32c).
+    stored = _chunk_bytes(path, f"{name}/c/" + "/".join(["0"] * arr.ndim), storage_options)
+    if tuple(arr.chunks) != tuple(arr.shape) or stored != arr.nbytes + CRC_BYTES:
+        raise CorruptArchiveError(f"{path}: array '{name}' declares shape {arr.shape} {arr.dtype} "
+                                  f"({arr.nbytes} bytes), but its chunk holds {stored - CRC_BYTES}")
     return storage_call(lambda: arr[...], path, f"array '{name}'", corrupt)
+
+
+#: What the crc32c codec appends to a chunk.
+CRC_BYTES = 4
+
+
+def _chunk_bytes(root, key: str, storage_options: dict | None) -> int:
+    """Size on the storage of the chunk ``key`` (e.g. 'streams/c/0') of the archive at ``root``."""
+    if is_url(root):
+        return sizes(f"{str(root).rstrip('/')}/{key}", storage_options).get("", 0)
+    return storage_call(lambda: (Path(root) / key).stat().st_size, root, f"chunk '{key}'")
 
 
 def _location(path):
@@ -304,7 +321,7 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
     root = _location(path)
     group = _open_group(root, storage_options)
     header = _read_header(root, group)
-    blob = _read_array(root, group, "streams")
+    blob = _read_array(root, group, "streams", storage_options)
     if blob.dtype != np.uint8 or blob.ndim != 1:
         raise FormatError(f"{root}: array 'streams' must be 1-D uint8")
     blob = blob.tobytes()
@@ -324,12 +341,12 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
     basis = mean = None
     frames, n = header["frames"], header["basis_size"]
     if not quantized:
-        basis = _read_array(root, group, "basis")
+        basis = _read_array(root, group, "basis", storage_options)
         if basis.shape != (3 * frames, n) or basis.dtype != np.dtype(header["basis_codec"]):
             raise FormatError(f"{root}: array 'basis' has shape {basis.shape} {basis.dtype}, "
                               f"expected ({3 * frames}, {n}) {header['basis_codec']}")
         if header["mean"]:
-            mean = _read_array(root, group, "mean")
+            mean = _read_array(root, group, "mean", storage_options)
             if mean.shape != (3 * frames,) or mean.dtype != np.float32:
                 raise FormatError(f"{root}: array 'mean' has shape {mean.shape} {mean.dtype}, "
                                   f"expected ({3 * frames},) float32")

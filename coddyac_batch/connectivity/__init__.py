@@ -3,11 +3,11 @@
 Public API
 ----------
 encode_connectivity(faces, n_vertices) -> ConnectivityEncoding
-decode_connectivity(stream) -> DecodedConnectivity
+decode_connectivity(stream, format_version=None) -> DecodedConnectivity
 restore_faces(decoded, decoded_to_original) -> (T, 3) int64
 traverse(faces, n_vertices) -> (DecodedConnectivity, decoded_to_original)
 encode_vertex_order(decoded_to_original, n_original) -> bytes
-decode_vertex_order(data, decoded, n_original) -> (V',) int64
+decode_vertex_order(data, decoded, n_original, complete=True, format_version=None) -> (V',) int64
 
 Byte format: ``docs/format/connectivity.md`` (format version 1).
 """

@@ -33,6 +33,10 @@ MAX_ITEMS_PER_BYTE = 64
 #: a patch's traversal front follows its border, and the previous 5 symbols capture the repeats
 #: its corners leave in the string: -19% on the patches of Loop-subdivided meshes).
 CLERS_MAX_ORDER = 6
+#: Highest CLERS context order of archive format versions 1 to 3.
+CLERS_BASE_MAX_ORDER = 2
+#: Archive format version from which a CLERS stream may use orders above CLERS_BASE_MAX_ORDER.
+CLERS_HIGH_ORDERS_SINCE = 4
 #: Orders tried on strings of CLERS_LONG symbols or more (the low orders never win there).
 CLERS_LONG = 200_000
 CLERS_LONG_ORDERS = (2, 3, 4, 5, 6)
@@ -72,6 +76,8 @@ ORDER_MODE_ABS = 2  # none: the id itself (best for a shuffled order)
 #: meshes number their vertices: old vertices, then each level's edge points).
 ORDER_MODE_RECENT = 3
 N_ORDER_MODES = 4
+#: Archive format version from which a vertex-order stream may use mode RECENT.
+ORDER_RECENT_SINCE = 4
 #: Slot counts M and "near" thresholds t (|delta - 1| < 2**t) the encoder tries in mode RECENT;
 #: a stream may name any M in [ORDER_MIN_SLOTS, ORDER_MAX_SLOTS] and t in [0, ORDER_MAX_EXP + 1].
 ORDER_RECENT_SLOTS = (3, 4, 6, 8)

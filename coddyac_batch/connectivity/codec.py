@@ -17,6 +17,8 @@ from ..errors import CorruptArchiveError, InputError
 from ..varint import get_varint, put_varint
 from . import _kernels as K
 from ._constants import (
+    CLERS_BASE_MAX_ORDER,
+    CLERS_HIGH_ORDERS_SINCE,
     CLERS_LONG,
     CLERS_LONG_ORDERS,
     CLERS_MAX_ORDER,
@@ -52,6 +54,7 @@ __all__ = [
     "decode_connectivity",
     "restore_faces",
     "clers_string",
+    "require_archive_version",
 ]
 
 _STATUS = {
@@ -394,6 +397,29 @@ def _header(values: dict) -> bytes:
 
 
 # ----------------------------------------------------------------------------- decoder
+def require_archive_version(format_version: int | None, since: int, what: str, feature: str) -> None:
+    """Refuse a stream feature that the archive's format version predates.
+
+    Parameters
+    ----------
+    format_version : int or None
+        Format version of the archive the stream comes from; None when there is no archive
+        (a stream decoded on its own may use every feature this reader knows).
+    since : int
+        First archive format version in which ``feature`` may appear.
+    what, feature : str
+        The stream and the feature, for the message.
+
+    Raises
+    ------
+    CorruptArchiveError
+        When ``format_version < since``: no writer of that version could have written it.
+    """
+    if format_version is not None and format_version < since:
+        raise CorruptArchiveError(f"{what}: {feature} appears from archive format version {since} on, "
+                                  f"this archive is version {format_version}")
+
+
 def _parse_header(buf: bytes) -> tuple[dict, int]:
     what = "connectivity stream"
     if len(buf) < len(CONN_MAGIC) + 2 or buf[: len(CONN_MAGIC)] != CONN_MAGIC:
@@ -412,12 +438,15 @@ def _parse_header(buf: bytes) -> tuple[dict, int]:
     return values, pos
 
 
-def decode_connectivity(stream) -> DecodedConnectivity:
+def decode_connectivity(stream, format_version: int | None = None) -> DecodedConnectivity:
     """Decode a stream written by :func:`encode_connectivity`.
 
     Parameters
     ----------
     stream : bytes
+    format_version : int, optional
+        Format version of the archive holding the stream: CLERS context orders above 2 are
+        refused before version 4. None (a stream on its own): every order is allowed.
 
     Returns
     -------
@@ -447,6 +476,9 @@ def decode_connectivity(stream) -> DecodedConnectivity:
     n_iso = v["n_isolated"]
     if n_comp > n_ops or v["clers_order"] > CLERS_MAX_ORDER or n_extra > v["n_faces"]:
         raise CorruptArchiveError(f"{what}: inconsistent header counts")
+    if v["clers_order"] > CLERS_BASE_MAX_ORDER:
+        require_archive_version(format_version, CLERS_HIGH_ORDERS_SINCE, what,
+                                f"CLERS context order {v['clers_order']}")
     parts = []
     for s in sizes:
         parts.append(buf[pos : pos + s])

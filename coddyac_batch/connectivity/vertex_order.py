@@ -21,6 +21,7 @@ from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_s
 from ..errors import CorruptArchiveError
 from . import _kernels as K
 from ..varint import get_varint, put_varint
+from .codec import require_archive_version
 from ._constants import (
     N_ORDER_MODES,
     ORDER_CLASSES,
@@ -32,6 +33,7 @@ from ._constants import (
     ORDER_MODE_PREV2,
     ORDER_MODE_RECENT,
     ORDER_RECENT_NEAR_BITS,
+    ORDER_RECENT_SINCE,
     ORDER_RECENT_SLOTS,
     ORDER_VERSION,
 )
@@ -214,7 +216,8 @@ def _best_recent_split(ids: np.ndarray) -> _RecentSplit:
     return best
 
 
-def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.ndarray:
+def decode_vertex_order(data, decoded, n_original, complete: bool = True,
+                        format_version: int | None = None) -> np.ndarray:
     """Decode the map written by :func:`encode_vertex_order`.
 
     Parameters
@@ -227,6 +230,9 @@ def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.
     complete : bool
         Every id in ``[0, n_original)`` must occur (a whole mesh); False for a patch, which
         names a subset of a larger mesh's ids.
+    format_version : int, optional
+        Format version of the archive holding the stream: mode RECENT is refused before
+        version 4. None (a stream on its own): every mode is allowed.
 
     Returns
     -------
@@ -252,6 +258,7 @@ def decode_vertex_order(data, decoded, n_original, complete: bool = True) -> np.
     if len(buf) < 4 or buf[0] != ORDER_VERSION or buf[1] >= N_ORDER_MODES:
         raise CorruptArchiveError(f"{_WHAT}: bad version or mode")
     if buf[1] == ORDER_MODE_RECENT:
+        require_archive_version(format_version, ORDER_RECENT_SINCE, _WHAT, "mode RECENT")
         ids = _decode_recent(buf, n_real)
     else:
         ids = _decode_mode(buf, n_real)

@@ -56,6 +56,7 @@ RES_CONTEXTS = RES_K_CLASSES * RES_BUCKETS
 # --- symbol streams --------------------------------------------------------------------------
 SYM_MAX_ALPHABET = 256
 SYM_MAX_ORDER = 6
-#: Largest model table of a symbol stream, ``alphabet_size ** (order + 1)`` frequencies (64 MiB, as order 2 of 256 symbols):
-#: orders above 2 are for small alphabets (the 8 EdgeBreaker ops: up to order 6).
+#: Largest model table of a symbol stream, ``alphabet_size ** (order + 1)`` frequencies (64 MiB,
+#: as order 2 of 256 symbols): orders above 2 are for small alphabets (the 8 EdgeBreaker ops: up
+#: to order 6).
 SYM_MAX_MODEL = 1 << 24

@@ -25,6 +25,8 @@ from ._constants import (
 )
 
 __all__ = [
+    "INTS_PER_BYTE",
+    "SYMBOLS_PER_BYTE",
     "encode_ints",
     "decode_ints",
     "encode_residual_matrix",
@@ -156,9 +158,10 @@ def _check_count(n: int, nbytes: int, per_byte: int, what: str) -> None:
         )
 
 
-#: Upper bounds of values per stream byte (see _check_count).
-_INTS_PER_BYTE = 4096
-_SYMBOLS_PER_BYTE = 65536
+#: Upper bounds of values per stream byte (see _check_count). Public: a caller that must build
+#: per-value contexts checks its count against them before allocating those.
+INTS_PER_BYTE = 4096
+SYMBOLS_PER_BYTE = 65536
 
 
 def _encode_capacity(n: int) -> int:
@@ -224,7 +227,7 @@ def decode_ints(data, contexts, n_contexts) -> np.ndarray:
         if buf.size:
             raise CorruptArchiveError(f"int stream: {buf.size} bytes for 0 values")
         return np.empty(0, dtype=np.int64)
-    _check_count(c.size, buf.size, _INTS_PER_BYTE, "int stream")
+    _check_count(c.size, buf.size, INTS_PER_BYTE, "int stream")
     out = np.empty(c.size, dtype=np.int64)
     st, idx = K._decode_ints(buf, c, 0, *_int_models(n_contexts), out)
     _raise_decode(st, idx, "int stream", c.size)
@@ -287,7 +290,7 @@ def decode_residual_matrix(data, M: int, N: int) -> np.ndarray:
         if buf.size:
             raise CorruptArchiveError(f"residual stream: {buf.size} bytes for a ({M}, {N}) matrix")
         return np.empty((M, N), dtype=np.int64)
-    _check_count(M * N, buf.size, _INTS_PER_BYTE, f"residual stream ({M} x {N})")
+    _check_count(M * N, buf.size, INTS_PER_BYTE, f"residual stream ({M} x {N})")
     out = np.empty((M, N), dtype=np.int64)
     st, idx = K._decode_ints(buf, _NO_CONTEXTS, N, *_int_models(RES_CONTEXTS), out.reshape(-1))
     _raise_decode(st, idx, "residual stream", out.size)
@@ -383,7 +386,7 @@ def decode_symbols(data, n: int, alphabet_size: int, order: int) -> np.ndarray:
             raise CorruptArchiveError(f"symbol stream: {buf.size} bytes for 0 symbols")
         return np.empty(0, dtype=np.uint8)
     if alphabet_size >= 2:  # a 1-symbol alphabet costs nothing per symbol: no bound
-        _check_count(n, buf.size, _SYMBOLS_PER_BYTE, "symbol stream")
+        _check_count(n, buf.size, SYMBOLS_PER_BYTE, "symbol stream")
     out = np.empty(n, dtype=np.uint8)
     st, idx = K._decode_symbols(buf, alphabet_size, order, *_sym_models(alphabet_size, order), out)
     _raise_decode(st, idx, "symbol stream", n)

@@ -1,0 +1,33 @@
+"""Fuzzing the integer and residual-matrix decoders (``decode_ints``, ``decode_residual_matrix``).
+
+Any input must decode or raise CoddyacError, within the memory bound of fuzz.targets.memory_bound;
+what decodes has the shape asked for. ``make fuzz TARGET=ints`` runs the same target
+(fuzz/targets.py) under atheris; the inputs it found bugs with are in regressions/ints/.
+"""
+
+import pytest
+from hypothesis import given, settings
+
+from fuzz import targets
+from fuzz.corpus import regressions, seeds
+from fuzz.strategies import fuzz_inputs
+
+TARGET = "ints"
+
+
+@settings(max_examples=400)
+@given(fuzz_inputs(TARGET))
+def test_any_input_decodes_or_is_refused(data):
+    targets.fuzz_ints(data)
+
+
+@pytest.mark.parametrize("name,data", regressions(TARGET), ids=[name for name, _ in regressions(TARGET)])
+def test_inputs_that_found_bugs(name, data):
+    targets.fuzz_ints(data)
+
+
+def test_every_seed_decodes(monkeypatch):
+    # A seed its decoder refuses would only ever fuzz the first checks: make refusals fail.
+    monkeypatch.setattr(targets, "CoddyacError", type("NeverRaised", (Exception,), {}))
+    for seed in seeds(TARGET):
+        targets.fuzz_ints(seed)

@@ -1,0 +1,35 @@
+"""Fuzzing the vertex-order decoder (``decode_vertex_order``), told the decoded connectivity of a
+golden archive's mesh or patch.
+
+Any input must decode or raise CoddyacError, within the memory bound of fuzz.targets.memory_bound;
+what decodes is checked: one id per decoded vertex, -1 exactly at dummies, ids below the vertex
+count. ``make fuzz TARGET=vertex_order`` runs the same target (fuzz/targets.py) under atheris; the
+inputs it found bugs with are in regressions/vertex_order/.
+"""
+
+import pytest
+from hypothesis import given, settings
+
+from fuzz import targets
+from fuzz.corpus import regressions, seeds
+from fuzz.strategies import fuzz_inputs
+
+TARGET = "vertex_order"
+
+
+@settings(max_examples=400)
+@given(fuzz_inputs(TARGET))
+def test_any_input_decodes_or_is_refused(data):
+    targets.fuzz_vertex_order(data)
+
+
+@pytest.mark.parametrize("name,data", regressions(TARGET), ids=[name for name, _ in regressions(TARGET)])
+def test_inputs_that_found_bugs(name, data):
+    targets.fuzz_vertex_order(data)
+
+
+def test_every_seed_decodes(monkeypatch):
+    # A seed its decoder refuses would only ever fuzz the first checks: make refusals fail.
+    monkeypatch.setattr(targets, "CoddyacError", type("NeverRaised", (Exception,), {}))
+    for seed in seeds(TARGET):
+        targets.fuzz_vertex_order(seed)
