@@ -25,7 +25,7 @@ import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 
 from ..atomic import atomic_directory
-from ..remote import exists, is_url, sizes, storage_call, url_options
+from ..remote import exists, filesystem, is_url, sizes, storage_call, url_options
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       StorageError, UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
@@ -288,7 +288,7 @@ def _read_array(path: Path, group, name: str, storage_options: dict | None = Non
         raise IncompleteArchiveError(f"{path}: array '{name}' has missing chunks")
     # No checksum covers the shape zarr.json declares: before anything that size is allocated, it
     # must be what the one stored chunk holds (its bytes, then 4 of crc32c).
-    stored = _chunk_bytes(path, f"{name}/c/" + "/".join(["0"] * arr.ndim), storage_options)
+    stored = _chunk_bytes(path, name, f"{name}/c/" + "/".join(["0"] * arr.ndim), storage_options)
     if tuple(arr.chunks) != tuple(arr.shape) or stored != arr.nbytes + CRC_BYTES:
         raise CorruptArchiveError(f"{path}: array '{name}' declares shape {arr.shape} {arr.dtype} "
                                   f"({arr.nbytes} bytes), but its chunk holds {stored - CRC_BYTES}")
@@ -299,11 +299,12 @@ def _read_array(path: Path, group, name: str, storage_options: dict | None = Non
 CRC_BYTES = 4
 
 
-def _chunk_bytes(root, key: str, storage_options: dict | None) -> int:
-    """Size on the storage of the chunk ``key`` (e.g. 'streams/c/0') of the archive at ``root``."""
+def _chunk_bytes(root, name: str, key: str, storage_options: dict | None) -> int:
+    """Size on the storage of the chunk ``key`` (e.g. 'streams/c/0') of array ``name``."""
     if is_url(root):
-        return sizes(f"{str(root).rstrip('/')}/{key}", storage_options).get("", 0)
-    return storage_call(lambda: (Path(root) / key).stat().st_size, root, f"chunk '{key}'")
+        fs, path = filesystem(str(root), storage_options)
+        return storage_call(lambda: int(fs.size(f"{path.rstrip('/')}/{key}")), root, f"array '{name}'")
+    return storage_call(lambda: (Path(root) / key).stat().st_size, root, f"array '{name}'")
 
 
 def _location(path):

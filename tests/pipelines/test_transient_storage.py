@@ -286,7 +286,8 @@ def test_a_lasting_s3_failure_ends_in_one_line_and_exit_3(faulty_s3):
     assert done.returncode == 3, done.stderr
     line = only_line(done.stderr)
     assert line.startswith(f"coddyac: error: {url}: array 'streams': the storage failed 4 times")
-    assert "injected by the test proxy" in line and "corrupt" not in line.lower()
+    # The storage's own reason: the proxy's message (a GET) or its status (a HEAD has no body).
+    assert ("injected by the test proxy" in line or "Service Unavailable" in line) and "corrupt" not in line.lower()
     assert proxy.failed >= 4  # every try, each of a HEAD and a GET when the HEAD passes
 
 
