@@ -72,7 +72,7 @@ def inspect_store(path) -> dict:
 def inspect_path(path, storage_options: dict | None = None) -> dict:
     """:func:`inspect_store` for a trajectory store, else :func:`inspect_archive`."""
     from .io.store import STORE_ATTRIBUTE
-    from .remote import is_url
+    from .storage.remote import is_url
     if is_url(path):
         return inspect_archive(path, storage_options)
     meta = Path(path) / "zarr.json"

@@ -9,8 +9,7 @@ from . import connectivity, entropy
 from .archive import ArchiveContents
 from .archive.blob import patch_spans
 from .errors import CorruptArchiveError, FormatError
-from .partition import partition
-from .patches import decode_patch, decode_patch_v2, decode_patch_v5, mesh_patches
+from .patches import decode_patch, decode_patch_v2, decode_patch_v5, mesh_patches, partition
 from .pca import reconstruct
 from .pca.storage import decode_columns
 from .predict import coding_slots, coefficients_from_residuals, plan_for

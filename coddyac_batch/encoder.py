@@ -18,7 +18,7 @@ restores them into patches and pick the sample that chooses N and q (from the fa
 pass 1 sums the Gram matrix and keeps the sample's trajectories; pass 2 projects the sample;
 N and q are chosen; pass 3 refits, quantizes and measures the error; then every patch is coded.
 Given an archive builder, what passes from task to task goes through scratches beside the
-archive (:mod:`coddyac_batch.scratch`) and each patch task writes its own part of the archive,
+archive (:mod:`coddyac_batch.storage.scratch`) and each patch task writes its own part of the archive,
 so no process holds anything the size of the mesh's trajectories or coefficients.
 """
 
@@ -37,14 +37,13 @@ from . import metrics
 from .archive import FORMAT_VERSION, ArchiveBuilder, ArchiveContents, read_archive
 from .archive.blob import patch_index
 from .io import Animation, AnimationSource
-from .partition import bisection_cells, partition
-from .patches import code_mesh, mesh_patches
+from .patches import bisection_cells, code_mesh, mesh_patches, partition
 from .pca import eigenbasis, gram_combine, gram_finalize
 from .pca.gram import centered_energy
 from .ratecontrol import grid_index, grid_step
 from .ratecontrol.sample import RateControl, RateSample
-from .remote import remove_location
-from .scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
+from .storage.remote import remove_location
+from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
 from .tasks import blob_task, final_pass_to_scratch, gram_pass, projection_pass
 from .validate import check_scale

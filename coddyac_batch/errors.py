@@ -36,7 +36,7 @@ class UnsupportedVersionError(FormatError):
 class StorageError(CoddyacError):
     """The storage (a file system or an object store) failed a read or a write: an I/O error, a
     timeout, a lost connection, a server error or a refused access. It says nothing about the
-    data; it is raised after the retries of :func:`coddyac_batch.remote.storage_call`, naming the
+    data; it is raised after the retries of :func:`coddyac_batch.storage.remote.storage_call`, naming the
     location and the part."""
 
 

@@ -11,7 +11,7 @@ from . import metrics
 from .errors import InputError
 from .patches import patch_coding
 from .pca import Projection, gram_chunk, gram_combine, reconstruct
-from .scratch import ScratchRows
+from .storage.scratch import ScratchRows
 
 #: Largest |quantized coefficient| allowed, far inside int64 so predictor sums never overflow.
 MAX_QUANTIZED = 2 ** 40

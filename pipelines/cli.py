@@ -13,7 +13,7 @@ import sys
 from coddyac_batch import api
 from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
 from coddyac_batch.io import DEFAULT_CHUNK_VERTICES
-from coddyac_batch.remote import storage_failure
+from coddyac_batch.storage.remote import storage_failure
 from coddyac_batch.settings import Settings
 
 EXIT_USAGE = 2

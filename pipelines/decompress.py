@@ -12,11 +12,11 @@ from pathlib import Path
 from coddyac_batch import decoder
 from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
-from coddyac_batch.atomic import scratch_directory
+from coddyac_batch.storage.atomic import scratch_directory
 from coddyac_batch.io import open_sink
 from coddyac_batch.io.dispatch import sink_kind
 from coddyac_batch.pca import reconstruct
-from coddyac_batch.scratch import CoefficientScratch
+from coddyac_batch.storage.scratch import CoefficientScratch
 
 from .scheduler import dask_map
 

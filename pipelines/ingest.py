@@ -5,7 +5,7 @@ written locally and uploaded, its completion flag (in the root zarr.json) last."
 from __future__ import annotations
 
 from coddyac_batch.io import DEFAULT_CHUNK_VERTICES, open_source, write_store
-from coddyac_batch.remote import LocalStaging, is_url, upload_directory
+from coddyac_batch.storage.remote import LocalStaging, is_url, upload_directory
 
 
 def ingest(source_path, store_path, faces=None, chunk_vertices: int = DEFAULT_CHUNK_VERTICES,

@@ -1,4 +1,4 @@
-"""Recursive geodesic bisection of the mesh into patches (coddyac_batch.partition)."""
+"""Recursive geodesic bisection of the mesh into patches (coddyac_batch.patches.partition)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
-from coddyac_batch import _partition_kernels as kernels
-from coddyac_batch.partition import Partition, _adjacency, _assign, _bisect, bisection_cells, partition
+from coddyac_batch.patches import _kernels as kernels
+from coddyac_batch.patches.partition import Partition, _adjacency, _assign, _bisect, bisection_cells, partition
 from coddyac_batch.testing.strategies import (
     concat,
     grid,

@@ -5,7 +5,7 @@ import tempfile
 import numpy as np
 from hypothesis import given, settings, strategies as st
 
-from coddyac_batch.scratch import CoefficientScratch, ScratchRows
+from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows
 
 
 @settings(max_examples=25, deadline=None)

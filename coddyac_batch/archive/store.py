@@ -4,10 +4,10 @@ An archive is built by an :class:`ArchiveBuilder`: the patch blobs first (each w
 that coded it, through a picklable :class:`PatchWriter`), then the global streams and arrays, and
 the root group's ``zarr.json`` with the header last, so a partial archive never opens as
 complete. :func:`write_archive` builds a local one in a hidden temporary sibling directory and
-renames it into place (:mod:`coddyac_batch.atomic`). Every array carries a CRC32C codec; the
+renames it into place (:mod:`coddyac_batch.storage.atomic`). Every array carries a CRC32C codec; the
 header attribute carries a CRC32C of its own canonical JSON.
 
-Every read and write goes through :func:`~coddyac_batch.remote.storage_call`: a failure of the
+Every read and write goes through :func:`~coddyac_batch.storage.remote.storage_call`: a failure of the
 storage is retried, then raised as StorageError; any other failure of a read means bad bytes
 (CorruptArchiveError) and a missing part stays IncompleteArchiveError.
 """
@@ -24,8 +24,8 @@ import numpy as np
 import zarr
 from zarr.codecs import Crc32cCodec, ZstdCodec
 
-from ..atomic import atomic_directory
-from ..remote import exists, filesystem, is_url, sizes, storage_call, url_options
+from ..storage.atomic import atomic_directory
+from ..storage.remote import exists, filesystem, is_url, sizes, storage_call, url_options
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       StorageError, UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob

@@ -12,7 +12,7 @@ pickled to worker processes.
 **Sinks.** A sink is opened with the shape of the animation (and its faces), receives blocks, and
 is then either closed (the output is renamed into place, complete) or aborted (the temporary is
 removed). Every sink builds its output under a hidden temporary sibling name
-(:mod:`coddyac_batch.atomic`), so an interrupted decompression never leaves a complete-looking
+(:mod:`coddyac_batch.storage.atomic`), so an interrupted decompression never leaves a complete-looking
 output. ``axis`` says which blocks a sink takes: ``"frames"``: ``write(start, stop, block)`` with
 ``block`` (stop - start, V, 3), frames ``start .. stop - 1``; ``"vertices"``: ``block``
 (F, stop - start, 3), every frame of vertices ``start .. stop - 1`` (for the store, ranges

@@ -37,7 +37,7 @@ from coddyac_batch.io.mdd import MDDSource, MDDWriter
 from coddyac_batch.io.npz import NpzSink, read_npz, write_npz
 from coddyac_batch.io.pc2 import PC2Source, PC2Writer
 from coddyac_batch.io.store import StoreSource, StoreWriter
-from coddyac_batch.remote import is_url
+from coddyac_batch.storage.remote import is_url
 from coddyac_batch.validate import _one_line
 
 __all__ = [

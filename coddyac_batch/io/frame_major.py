@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.atomic import atomic_file
+from coddyac_batch.storage.atomic import atomic_file
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, Sink, Staging, VertexSource, open_input
 from coddyac_batch.io.mesh import FRAME_FORMATS, load_mesh

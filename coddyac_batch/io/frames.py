@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.atomic import atomic_directory
+from coddyac_batch.storage.atomic import atomic_directory
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import Sink, Staging, check_faces
 from coddyac_batch.io.mesh import FRAME_FORMATS, load_mesh

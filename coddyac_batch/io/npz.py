@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.atomic import _prepare, atomic_file
+from coddyac_batch.storage.atomic import _prepare, atomic_file
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import Sink, check_faces, open_input
 from coddyac_batch.validate import _one_line, validate_animation

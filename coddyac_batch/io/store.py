@@ -15,7 +15,7 @@ under a hidden temporary sibling name and renamed into place when complete, so a
 ingest leaves nothing at the output path, and a killed one only a hidden ``.NAME.*.tmp``
 directory that opens as incomplete.
 
-Reads go through :func:`~coddyac_batch.remote.storage_call`: a failure of the storage is retried,
+Reads go through :func:`~coddyac_batch.storage.remote.storage_call`: a failure of the storage is retried,
 then raised as StorageError, never taken for an invalid store (InputError).
 """
 
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.atomic import atomic_directory
+from coddyac_batch.storage.atomic import atomic_directory
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
     Sink,
@@ -38,7 +38,7 @@ from coddyac_batch.io.base import (
     first_gap,
     validate_block,
 )
-from coddyac_batch.remote import exists, is_url, storage_call
+from coddyac_batch.storage.remote import exists, is_url, storage_call
 from coddyac_batch.validate import _one_line, validate_faces
 
 __all__ = [

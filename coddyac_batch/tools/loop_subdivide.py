@@ -436,7 +436,7 @@ def write_subdivided_store(
     import zarr
     from zarr.codecs import ZstdCodec
 
-    from coddyac_batch.atomic import atomic_directory
+    from coddyac_batch.storage.atomic import atomic_directory
     from coddyac_batch.io.npz import read_npz
 
     levels = operator.index(levels)

@@ -11,9 +11,9 @@ from hypothesis import given, settings, strategies as st
 from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
 from coddyac_batch.errors import FormatError
-from coddyac_batch.partition import partition
+from coddyac_batch.patches.partition import partition
 from coddyac_batch.patches import decode_patch, decode_patch_v5, mesh_patches, patch_coding
-from coddyac_batch.scratch import CoefficientScratch
+from coddyac_batch.storage.scratch import CoefficientScratch
 from coddyac_batch.testing import strategies as s
 
 V4_PATCHED = Path(__file__).resolve().parents[1] / "fixtures" / "v4" / "messy-patches.zarr"

@@ -24,7 +24,7 @@ from coddyac_batch.io import (
     open_source,
     write_store,
 )
-from coddyac_batch import atomic as _atomic
+from coddyac_batch.storage import atomic as _atomic
 
 
 def _animation(frames=5, vertices=203, seed=0) -> Animation:

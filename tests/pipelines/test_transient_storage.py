@@ -24,7 +24,7 @@ import s3fs
 from moto.server import ThreadedMotoServer
 from zarr.storage import LocalStore
 
-from coddyac_batch import remote
+from coddyac_batch.storage import remote
 from pipelines import cli
 from coddyac_batch.errors import CorruptArchiveError, FormatError, StorageError
 from coddyac_batch.io import write_store

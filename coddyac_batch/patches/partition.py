@@ -23,7 +23,7 @@ sqrt(patch size) vertices on a surface) whatever the vertex numbering and the po
 The positions are not used: the partition depends on the faces and the vertex count only (not on
 their order), and it is fully deterministic. The decoder of format version 5 cuts the decoded mesh
 with it, so it is part of that format (FORMAT.md section 5): changing it is a new format version.
-It runs in numba kernels (``_partition_kernels``) over an int32 CSR graph, in time and memory
+It runs in numba kernels (``_kernels``) over an int32 CSR graph, in time and memory
 linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
 
 The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the lowest
@@ -51,7 +51,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _partition_kernels as _k
+from . import _kernels as _k
 
 
 @dataclass
@@ -141,7 +141,7 @@ def _adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG) -> np.ndarray:
     """The bisection cell (n,) int32 of every vertex, cells 0 .. n_patches - 1 (``max_tag``:
-    see ``_partition_kernels.bisect``)."""
+    see ``_kernels.bisect``)."""
     indptr, indices = _adjacency(faces, n)
     cell, perm, stamp, dist_a, dist_b, queue, comp = (np.empty(n, dtype=np.int32) for _ in range(7))
     keys = np.empty(n, dtype=np.int64)

@@ -3,7 +3,7 @@ them in and how it predicts them (encoder and decoder side by side; blob layout:
 FORMAT.md section 5).
 
 Version 5 (written): the archive codes the whole mesh's connectivity and vertex order once, and
-both sides cut the decoded mesh into the same patches (:mod:`coddyac_batch.partition`). A patch
+both sides cut the decoded mesh into the same patches (:mod:`coddyac_batch.patches.partition`). A patch
 blob then holds only its residuals: its coding order is the EdgeBreaker traversal of its own faces
 (:func:`patch_coding`, the same on both sides), so that it decodes without any other patch. The
 corners of its faces that another patch owns are its *ghosts*: prediction treats them like the
@@ -24,11 +24,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import connectivity, entropy
-from .errors import CorruptArchiveError
-from .predict import (PredictionPlan, coding_slots, coefficients_from_residuals, plan_for,
+from .. import connectivity, entropy
+from ..errors import CorruptArchiveError
+from ..predict import (PredictionPlan, coding_slots, coefficients_from_residuals, plan_for,
                       residuals_from_coefficients)
-from .archive.blob import pack_blob, unpack_blob
+from ..archive.blob import pack_blob, unpack_blob
 
 #: Contexts of the ghost-flag stream: interior vertex, border vertex.
 FLAG_CONTEXTS = 2
