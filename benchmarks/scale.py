@@ -159,12 +159,17 @@ def render(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: The hand-written record of the fuzzing runs (make fuzz), kept after this section.
+FUZZ_SECTION = "## Fuzzing"
+
+
 def write_section(text: str) -> None:
     path = REPO / "BENCHMARKS.md"
     body = path.read_text() if path.exists() else "# Benchmarks\n"
+    fuzz = body[body.index(FUZZ_SECTION):].rstrip() + "\n" if FUZZ_SECTION in body else ""
     if SECTION in body:
         body = body[:body.index(SECTION)].rstrip() + "\n"
-    path.write_text(body.rstrip() + "\n\n" + text)
+    path.write_text(body.rstrip() + "\n\n" + text.rstrip() + "\n" + ("\n" + fuzz if fuzz else ""))
 
 
 def main(argv=None) -> int:

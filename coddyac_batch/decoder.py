@@ -9,10 +9,11 @@ from . import connectivity, entropy
 from .archive import ArchiveContents
 from .archive.blob import patch_spans
 from .errors import CorruptArchiveError, FormatError
-from .patches import decode_patch, decode_patch_v2, decode_patch_v5, mesh_patches, partition
+from .patches import compact_faces, mesh_patches, partition
 from .pca import reconstruct
 from .pca.storage import decode_columns
 from .predict import coding_slots, coefficients_from_residuals, plan_for
+from .tasks import patch_task, patch_to_scratch_task, serial_map
 
 
 def stored_basis(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
@@ -57,10 +58,6 @@ def _coefficients_v1(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]
     return quantized, connectivity.restore_faces(decoded, d2o)
 
 
-def _serial_map(function, items):
-    return [function(item) for item in items]
-
-
 def _decoded_mesh(contents: ArchiveContents):
     """The decoded connectivity and ``decoded_to_original`` of the archive's whole-mesh streams
     (versions 1 and 5)."""
@@ -80,20 +77,8 @@ def _mesh_v5(contents: ArchiveContents) -> tuple[np.ndarray, list]:
     if parts.n_patches != h["patches"]:
         raise CorruptArchiveError(f"{_where(contents)}: the mesh cuts into {parts.n_patches} patches of at most "
                                   f"{h['chunk_vertices']} vertices, the header says {h['patches']}")
-    faces = _compact_faces(faces, h["vertices"])
+    faces = compact_faces(faces, h["vertices"])
     return faces, mesh_patches(parts, faces)
-
-
-def patch_task(item):
-    """Decode one patch (a module-level function, so distributed schedulers can ship it). The
-    item names its blob: the bytes, or (archive patches, p) for the task to read them itself;
-    version 5 items also carry the patch's faces and owned ids."""
-    ref, version, n_vertices, n, predictor, what, *mesh = item
-    blob = ref if isinstance(ref, bytes) else ref[0].read(ref[1])
-    if version >= 5:
-        return decode_patch_v5(blob, *mesh, n, predictor, what)
-    decode = decode_patch if version >= 3 else decode_patch_v2
-    return decode(blob, n_vertices, n, predictor, what, format_version=version)
 
 
 def _blob_refs(contents: ArchiveContents) -> list:
@@ -133,11 +118,6 @@ def _patch_items(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
     return items, faces
 
 
-def _compact_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
-    """int32 faces when every id fits: the faces of every patch are held until the output opens."""
-    return faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
-
-
 def _joined_faces(contents: ArchiveContents, faces: list) -> np.ndarray:
     """The patches' faces together, checked against the header's triangle count."""
     joined = np.concatenate(faces) if faces else np.zeros((0, 3), np.int64)
@@ -155,7 +135,7 @@ def _check_triangles(contents: ArchiveContents, faces: np.ndarray) -> None:
 DECODE_GROUP_VERTICES = 262_144
 
 
-def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map,
+def _coefficients_patched(contents: ArchiveContents, map_fn=serial_map,
                           scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Coefficients (V, N) and faces of a patched (version 2 to 5) archive, decoded in groups of
     patches so that only one group's results are held besides the (V, N) array: quantized
@@ -169,7 +149,11 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map,
     faces = []
     per_group = max(1, DECODE_GROUP_VERTICES // max(h["chunk_vertices"], 1))
     for first in range(0, len(items), per_group):
-        for p, patch in enumerate(map_fn(patch_task, items[first:first + per_group]), start=first):
+        group = items[first:first + per_group]
+        # A version-5 item ends with the ids its patch owns; older ones do not say.
+        owned = sum(len(item[-1]) for item in group) if h["format_version"] >= 5 else None
+        decoded = map_fn(patch_task, group, stage="patch decoding", vertices=owned)
+        for p, patch in enumerate(decoded, start=first):
             if seen[patch.owned].any():
                 raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
             seen[patch.owned] = True
@@ -179,24 +163,11 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=_serial_map,
                 if coefficients.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
                     coefficients = coefficients.astype(np.int64)
                 coefficients[patch.owned] = patch.quantized
-            faces.append(_compact_faces(patch.faces, n_vertices))
+            faces.append(compact_faces(patch.faces, n_vertices))
         items[first:first + per_group] = [None] * len(items[first:first + per_group])
     if not seen.all():
         raise CorruptArchiveError(f"{_where(contents)}: vertex {int(np.argmin(seen))} belongs to no patch")
     return coefficients, mesh_faces if mesh_faces is not None else _joined_faces(contents, faces)
-
-
-def patch_to_scratch_task(item):
-    """Decode one patch and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
-    sorted by destination vertex block, then id; returns (rows per block, bytes per value, faces).
-    ``item`` is (scratch, patch number, block size, blocks), then a :func:`patch_task` item."""
-    scratch, p, block, n_blocks, *task = item
-    patch = patch_task(tuple(task))
-    order = np.argsort(patch.owned, kind="stable")
-    ids = patch.owned[order]
-    rows = np.column_stack([ids, patch.quantized[order]]).astype(np.int64)
-    counts, size = scratch.write(p, ids // block, rows, n_blocks)
-    return counts, size, _compact_faces(patch.faces, task[2])
 
 
 def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
@@ -206,7 +177,7 @@ def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
     n_blocks = -(-contents.header["vertices"] // block)
     items, mesh_faces = _patch_items(contents)
     items = [(scratch, p, block, n_blocks, *item) for p, item in enumerate(items)]
-    results = map_fn(patch_to_scratch_task, items)
+    results = map_fn(patch_to_scratch_task, items, stage="patch decoding", vertices=contents.header["vertices"])
     faces = mesh_faces if mesh_faces is not None else _joined_faces(contents, [f for _, _, f in results])
     counts = np.stack([c for c, _, _ in results])
     return counts, np.array([size for _, size, _ in results], dtype=np.int64), faces
@@ -239,7 +210,7 @@ def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, in
     return start, stop
 
 
-def coefficients(contents: ArchiveContents, map_fn=_serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def coefficients(contents: ArchiveContents, map_fn=serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Coefficients (V, N) in original vertex order, and the faces (T, 3).
 
     Quantized integers, or with ``scaled`` float32 values (quantized x step: what the trajectories

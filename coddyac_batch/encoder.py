@@ -9,9 +9,9 @@
 6. the basis stored.
 
 The encoder reads its input only through ``source.read(start, stop)`` (every frame of a vertex
-range) and runs every per-chunk and per-patch step through ``map_fn(function, items)``: the plain
-``map`` here, a dask map in ``pipelines/`` (the kernels never see dask). Partial results are
-combined in chunk order, so the archive's bytes do not depend on the scheduler.
+range) and runs every per-chunk and per-patch step through ``map_fn(function, items, stage=...,
+vertices=...)``: :func:`tasks.serial_map` here, a dask map in ``pipelines/`` (the kernels never
+see dask). Partial results are combined in chunk order, so the archive's bytes do not depend on the scheduler.
 
 The passes: code the connectivity and vertex order of the whole mesh, cut the faces as the decoder
 restores them into patches and pick the sample that chooses N and q (from the faces alone);
@@ -45,7 +45,7 @@ from .ratecontrol.sample import RateControl, RateSample
 from .storage.remote import remove_location
 from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
-from .tasks import blob_task, final_pass_to_scratch, gram_pass, projection_pass
+from .tasks import blob_task, final_pass_to_scratch, gram_pass, projection_pass, serial_map
 from .validate import check_scale
 
 #: Most basis vectors considered when choosing N.
@@ -74,11 +74,6 @@ def _gram_runs(chunks):
     n_runs = min(len(chunks), max(-(-len(chunks) // GRAM_RUN), GRAM_MIN_TASKS))
     bounds = np.linspace(0, len(chunks), n_runs + 1).round().astype(int)
     return [chunks[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
-
-
-def serial_map(function, items):
-    """The ``map_fn`` that runs every task here, one after the other."""
-    return [function(item) for item in items]
 
 
 def encode(vertices: np.ndarray, faces: np.ndarray, settings: Settings = Settings()) -> EncodeResult:
@@ -118,8 +113,9 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     source : object with ``n_frames``, ``n_vertices``, ``faces`` ((T, 3) int64, validated) and
         ``read(start, stop) -> (F, stop - start, 3) float32`` (validated)
     settings : Settings
-    map_fn : callable (function, list) -> list of results in order; runs the per-chunk and
-        per-patch steps (:func:`serial_map`, or a dask map in ``pipelines/``)
+    map_fn : callable (function, items, stage=name, vertices=count) -> list of results in
+        order; runs the per-chunk and per-patch steps (:func:`tasks.serial_map`, or a dask map in
+        ``pipelines/``), told each stage's name and the vertices its items cover for the log
     builder : ArchiveBuilder; the patch tasks write their blobs into it, and what passes between
         tasks goes through scratches beside it; ``builder.finish(result.contents)`` completes it
 
@@ -144,7 +140,8 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
 
     # Pass 1: the Gram matrix, and the sampled trajectories.
     items = list(zip(range(len(spans)), spans, _chunk_rows(sample.mask, spans)))
-    results = map_fn(functools.partial(gram_pass, source, samples=samples), _gram_runs(items))
+    results = map_fn(functools.partial(gram_pass, source, samples=samples), _gram_runs(items),
+                     stage="Gram matrix (pass 1)", vertices=n_vertices)
     part = gram_combine(g for g, _, _ in results)
     kept = [k for _, run, _ in results for k in run]
     check_scale(*max((peak for _, _, peak in results), key=lambda p: p[0]), getattr(source, "source", "input"))
@@ -162,7 +159,8 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     n_max = min(settings.basis_size or _largest_useful_basis(eig, budget, rows), eig.rank)
     pass2 = functools.partial(projection_pass, basis=eig.basis(n_max), mean=mean64, samples=samples)
     rate = RateControl(profile, eig, mean64 if profile.subtract_mean else None, sample,
-                        np.concatenate(map_fn(pass2, kept)), n_vertices, rows)
+                        np.concatenate(map_fn(pass2, kept, stage="projection (pass 2)", vertices=len(sample.ids))),
+                        n_vertices, rows)
     kept = None
     n, step = rate.choose(budget, settings)
 
@@ -171,7 +169,8 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
                                                  builder)
     rate = sample = None
     writer = builder.start(parts.n_patches)
-    lengths = map_fn(blob_task, [(p, *item, rows_of(p), writer) for p, item in enumerate(patch_items)])
+    lengths = map_fn(blob_task, [(p, *item, rows_of(p), writer) for p, item in enumerate(patch_items)],
+                     stage="patch coding", vertices=n_vertices)
     remove_location(f"{builder.root}/scratch", builder.storage_options)
     header = {
         "format_version": FORMAT_VERSION,
@@ -205,8 +204,9 @@ def _quantize_all(source, spans, parts, settings: Settings, rate: RateControl, n
         stored = rate.stored_for(n, step)
         scratch = CoefficientScratch(f"{builder.root}/scratch/{attempt}", builder.storage_options)
         items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
-        results = map_fn(functools.partial(final_pass_to_scratch, source, scratch=scratch, n_patches=parts.n_patches,
-                                           basis=stored.basis, mean=stored.mean, step=step), items)
+        task = functools.partial(final_pass_to_scratch, source, scratch=scratch, n_patches=parts.n_patches,
+                                 basis=stored.basis, mean=stored.mean, step=step)
+        results = map_fn(task, items, stage="quantization and error (pass 3)", vertices=source.n_vertices)
         counts = np.stack([r[0] for r in results])
         itemsizes = np.array([r[1] for r in results], dtype=np.int64)
 

@@ -1,7 +1,8 @@
-"""The work the encoder hands to its workers: module-level functions of picklable arguments, so
-that a distributed scheduler can ship them. Each reads its own chunk from the source (pass 1,
-pass 3) or its own patch's coefficients from a scratch (the patch coding), and writes what is
-big to a scratch beside the archive, returning only what is small."""
+"""The work the encoder and the decoder hand to their workers: module-level functions of picklable
+arguments, so that a distributed scheduler can ship them. Each reads its own chunk from the
+source (pass 1, pass 3), its own patch's coefficients from a scratch (the patch coding) or its
+own patch's blob from the archive (the decoding), and writes what is big to a scratch or to the
+archive, returning only what is small. :func:`serial_map` runs them in this process."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from . import metrics
 from .errors import InputError
-from .patches import patch_coding
+from .patches import compact_faces, decode_patch, decode_patch_v2, decode_patch_v5, patch_coding
 from .pca import Projection, gram_chunk, gram_combine, reconstruct
 from .storage.scratch import ScratchRows
 
@@ -120,3 +121,36 @@ def quantize(coefficients: np.ndarray, step: float) -> np.ndarray:
         raise InputError(f"step {step:g} is too small for coefficients of magnitude "
                          f"{np.abs(coefficients).max():g} (more than 2^40 steps)")
     return q.astype(np.int64)
+
+
+def serial_map(function, items, stage: str = "", vertices: int | None = None) -> list:
+    """The ``map_fn`` that runs every task here, one after the other. Every ``map_fn`` takes the
+    stage's name and the vertices its items cover, for a scheduler's log (this one has none)."""
+    return [function(item) for item in items]
+
+
+# The decoder's tasks.
+
+def patch_task(item):
+    """Decode one patch (a module-level function, so distributed schedulers can ship it). The
+    item names its blob: the bytes, or (archive patches, p) for the task to read them itself;
+    version 5 items also carry the patch's faces and owned ids."""
+    ref, version, n_vertices, n, predictor, what, *mesh = item
+    blob = ref if isinstance(ref, bytes) else ref[0].read(ref[1])
+    if version >= 5:
+        return decode_patch_v5(blob, *mesh, n, predictor, what)
+    decode = decode_patch if version >= 3 else decode_patch_v2
+    return decode(blob, n_vertices, n, predictor, what, format_version=version)
+
+
+def patch_to_scratch_task(item):
+    """Decode one patch and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
+    sorted by destination vertex block, then id; returns (rows per block, bytes per value, faces).
+    ``item`` is (scratch, patch number, block size, blocks), then a :func:`patch_task` item."""
+    scratch, p, block, n_blocks, *task = item
+    patch = patch_task(tuple(task))
+    order = np.argsort(patch.owned, kind="stable")
+    ids = patch.owned[order]
+    rows = np.column_stack([ids, patch.quantized[order]]).astype(np.int64)
+    counts, size = scratch.write(p, ids // block, rows, n_blocks)
+    return counts, size, compact_faces(patch.faces, task[2])

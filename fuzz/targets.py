@@ -29,7 +29,7 @@ import crc32c
 import numpy as np
 from numcodecs import Zstd
 
-from coddyac_batch import connectivity, decoder, entropy
+from coddyac_batch import connectivity, decoder, entropy, tasks
 from coddyac_batch.archive import read_archive, stored_bits
 from coddyac_batch.archive.blob import patch_index, patch_lengths, unpack_blob
 from coddyac_batch.archive.format import HEADER_KEY, PATCH_CHUNK_BYTES, PATCH_ZSTD_LEVEL
@@ -176,7 +176,7 @@ def order_contexts() -> tuple[OrderContext, ...]:
 
 @functools.cache
 def patch_contexts() -> tuple[tuple, ...]:
-    """A :func:`decoder.patch_task` item per patch of every golden archive of version 2 on (its
+    """A :func:`tasks.patch_task` item per patch of every golden archive of version 2 on (its
     first entry, the blob, is what the target replaces)."""
     items = []
     for path in golden_archives():
@@ -352,7 +352,7 @@ def fuzz_columns(data: bytes) -> None:
 
 
 def fuzz_patch_blob(data: bytes) -> None:
-    """One patch blob through ``decoder.patch_task``: a varint picks the patch (a
+    """One patch blob through ``tasks.patch_task``: a varint picks the patch (a
     :func:`patch_contexts` item: its archive's version, sizes and, in version 5, its faces and
     owned vertices), the rest replaces its blob."""
     reader = _Input(data)
@@ -361,7 +361,7 @@ def fuzz_patch_blob(data: bytes) -> None:
     version, n_vertices, n_basis = item[1:4]
     with memory_bound(len(blob)):
         try:
-            patch = decoder.patch_task((blob, *item[1:]))
+            patch = tasks.patch_task((blob, *item[1:]))
         except CoddyacError:
             return
         assert patch.quantized.shape == (len(patch.owned), n_basis)

@@ -124,7 +124,7 @@ def resumable(map_fn, fingerprint: str, workdir: Path):
     itself, as soon as it is done) and loaded instead of recomputed on a rerun."""
     workdir.mkdir(parents=True, exist_ok=True)
 
-    def cached_map(function, items):
+    def cached_map(function, items, stage: str = "", vertices: int | None = None):
         items = list(items)
         paths = [str(workdir / f"{task_key(fingerprint, function, item)}.pkl") for item in items]
         results: list = [None] * len(items)
@@ -136,7 +136,8 @@ def resumable(map_fn, fingerprint: str, workdir: Path):
             except (OSError, EOFError, pickle.UnpicklingError):
                 todo.append(i)
         if todo:
-            done = map_fn(_Saving(function), [(paths[i], items[i]) for i in todo])
+            done = map_fn(_Saving(function), [(paths[i], items[i]) for i in todo], stage=stage,
+                          vertices=vertices if len(todo) == len(items) else None)
             for i, value in zip(todo, done):
                 results[i] = value
         return results
@@ -145,7 +146,8 @@ def resumable(map_fn, fingerprint: str, workdir: Path):
 
 
 class _Saving:
-    """A picklable task that saves its result (keeps the wrapped function's name for the log)."""
+    """A picklable task that saves its result (under the wrapped function's name, which dask
+    names its tasks by: the dashboard and the scheduler's task prefixes show what runs)."""
 
     def __init__(self, function):
         self.function = function

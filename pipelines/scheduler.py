@@ -1,7 +1,8 @@
 """Where dask runs the library's per-chunk steps: a local pool, or a dask.distributed cluster.
 
-``map_fn(function, items)`` is the one hook the library's encoder and decoder take; here it
-becomes one dask task per item, gathered in item order (so results, and the archive's bytes, do
+``map_fn(function, items, stage=..., vertices=...)`` is the one hook the library's encoder and
+decoder take (they name each stage and the vertices its items cover); here it becomes one dask
+task per item, gathered in item order (so results, and the archive's bytes, do
 not depend on the scheduler or on the order tasks finish in). Each call is one stage of a job: it
 logs a line with its time and throughput, and shows a progress bar on a terminal.
 """
@@ -9,7 +10,6 @@ logs a line with its time and throughput, and shows a progress bar on a terminal
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import sys
 import time
@@ -20,43 +20,6 @@ from threadpoolctl import threadpool_limits
 from coddyac_batch._memory import pin_mmap_threshold
 
 ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
-
-#: Stage names of the library's per-item functions, for the log.
-STAGES = {
-    "gram_pass": "Gram matrix (pass 1)",
-    "coding_task": "patch traversals (rate sample)",
-    "projection_pass": "projection (pass 2)",
-    "final_pass": "quantization and error (pass 3)",
-    "final_pass_to_scratch": "quantization and error (pass 3)",
-    "blob_task": "patch coding",
-    "patch_task": "patch decoding",
-    "patch_to_scratch_task": "patch decoding",
-}
-
-
-def _stage_name(function) -> str:
-    base = function.func if isinstance(function, functools.partial) else function
-    name = getattr(base, "__name__", None) or getattr(function, "__name__", "stage")
-    return STAGES.get(name, name)
-
-
-def _vertex_count(item) -> int | None:
-    """Vertices an item covers: a (start, stop) range, or a task item holding one second (the
-    encoder's (chunk, span, ...) and a resumable job's (result path, item)), or a list of them."""
-    if isinstance(item, list):
-        counts = [_vertex_count(i) for i in item]
-        return sum(counts) if counts and None not in counts else None
-    if isinstance(item, tuple) and len(item) == 2 and all(isinstance(v, int) for v in item):
-        return item[1] - item[0]
-    if isinstance(item, tuple) and len(item) >= 2 and isinstance(item[1], (tuple, list)):
-        return _vertex_count(item[1])
-    return None
-
-
-def _vertices_in(items) -> int | None:
-    """Vertices the items of a stage cover, when they say (else None: no throughput)."""
-    return _vertex_count(list(items))
-
 
 class Reporter:
     """Log lines (stderr) and, on a terminal, progress bars, one per stage; silent when quiet."""
@@ -71,22 +34,21 @@ class Reporter:
         from dask.diagnostics import ProgressBar
         return ProgressBar(out=self.stream, minimum=1.0)
 
-    def done(self, stage: str, items, seconds: float) -> None:
+    def done(self, stage: str, tasks: int, vertices: int | None, seconds: float) -> None:
         if self.quiet:
             return
-        vertices = _vertices_in(items)
         rate = f", {vertices / max(seconds, 1e-9) / 1e6:.2f} M vertices/s" if vertices else ""
-        print(f"coddyac: {stage}: {len(items)} tasks in {seconds:.2f} s{rate}", file=self.stream)
+        print(f"coddyac: {stage or 'stage'}: {tasks} tasks in {seconds:.2f} s{rate}", file=self.stream)
 
 
 def _mapper(scheduler, reporter: Reporter, local: bool, **options):
-    def map_fn(function, items):
+    def map_fn(function, items, stage: str = "", vertices: int | None = None):
         items = list(items)
         tasks = [dask.delayed(function, pure=False)(item) for item in items]
         start = time.perf_counter()
         with reporter.bar(local):
             results = list(dask.compute(*tasks, scheduler=scheduler, **options))
-        reporter.done(_stage_name(function), items, time.perf_counter() - start)
+        reporter.done(stage, len(items), vertices, time.perf_counter() - start)
         return results
     return map_fn
 

@@ -3,9 +3,9 @@ independently. :mod:`.partition` cuts (a geodesic bisection of the vertex graph 
 decoder both run, FORMAT.md section 5; kernels in :mod:`._kernels`), :mod:`.coding` codes and
 decodes one patch's blob (and the whole mesh's connectivity and vertex order, coded once)."""
 
-from .coding import (DecodedPatch, PatchCoding, code_mesh, decode_patch, decode_patch_v2, decode_patch_v5,
-                     mesh_patches, patch_coding)
+from .coding import (DecodedPatch, PatchCoding, code_mesh, compact_faces, decode_patch, decode_patch_v2,
+                     decode_patch_v5, mesh_patches, patch_coding)
 from .partition import Partition, bisection_cells, partition
 
-__all__ = ["DecodedPatch", "Partition", "PatchCoding", "bisection_cells", "code_mesh", "decode_patch",
+__all__ = ["DecodedPatch", "Partition", "PatchCoding", "bisection_cells", "code_mesh", "compact_faces", "decode_patch",
            "decode_patch_v2", "decode_patch_v5", "mesh_patches", "partition", "patch_coding"]

@@ -107,11 +107,16 @@ def code_mesh(faces: np.ndarray, n_vertices: int) -> tuple[dict, np.ndarray]:
     conn = connectivity.encode_connectivity(faces, n_vertices)
     stream, decoded_to_original = conn.stream, conn.decoded_to_original
     faces = connectivity.restore_faces(conn.decoded, decoded_to_original)
-    # int32 when the ids fit: the driver holds these faces, and every patch's, until the end.
-    faces = faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
+    faces = compact_faces(faces, n_vertices)
     del conn  # the decoded view is used up before the order is coded: a large mesh's peak
     order = connectivity.encode_vertex_order(decoded_to_original, n_vertices)
     return {"connectivity": stream, "order": order}, faces
+
+
+def compact_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
+    """int32 faces when every id fits: a driver holds the mesh's faces, and every patch's, until
+    the end of the job."""
+    return faces.astype(np.int32) if n_vertices < 2 ** 31 else faces
 
 
 def mesh_patches(parts, faces: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:

@@ -49,7 +49,9 @@ class RateSample:
 
     @classmethod
     def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> "RateSample":
-        codings = map_fn(coding_task, [patch_items[p] for p in _rate_sample(n_patches, n_vertices)])
+        sampled = [patch_items[p] for p in _rate_sample(n_patches, n_vertices)]
+        codings = map_fn(coding_task, sampled, stage="patch traversals (rate sample)",
+                         vertices=sum(len(owned) for _, owned, _ in sampled))
         stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
         mask = np.zeros(n_vertices, dtype=bool)
         mask[::stride] = True

@@ -14,13 +14,10 @@ from coddyac_batch.errors import FormatError
 from coddyac_batch.patches.partition import partition
 from coddyac_batch.patches import decode_patch, decode_patch_v5, mesh_patches, patch_coding
 from coddyac_batch.storage.scratch import CoefficientScratch
+from coddyac_batch.tasks import serial_map
 from coddyac_batch.testing import strategies as s
 
 V4_PATCHED = Path(__file__).resolve().parents[1] / "fixtures" / "v4" / "messy-patches.zarr"
-
-
-def _serial(function, items):
-    return [function(item) for item in items]
 
 
 def _patched(faces, n, chunk, seed):
@@ -149,7 +146,7 @@ def test_decoding_through_a_scratch_by_vertex_block_matches_decoding_in_memory(t
     contents = make()
     whole, faces = decoder.coefficients(contents, scaled=True)
     scratch = CoefficientScratch(tmp_path)
-    counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, _serial, scratch, 30)
+    counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, serial_map, scratch, 30)
     assert np.array_equal(scratch_faces, faces)
     blocks = [decoder.block_coefficients(contents, scratch, counts, itemsizes, c, 30)
               for c in range(-(-len(whole) // 30))]
@@ -167,7 +164,7 @@ def test_a_vertex_owned_by_two_v4_patches_is_reported_by_its_block(tmp_path):
     contents.patches = patches
     contents.header = dict(h, triangles=h["triangles"] - len(second.faces) + len(first.faces))
     scratch = CoefficientScratch(tmp_path)
-    counts, itemsizes, _ = decoder.decode_to_scratch(contents, _serial, scratch, 30)
+    counts, itemsizes, _ = decoder.decode_to_scratch(contents, serial_map, scratch, 30)
     with pytest.raises(FormatError, match="owned by"):
         for c in range(-(-h["vertices"] // 30)):
             decoder.block_coefficients(contents, scratch, counts, itemsizes, c, 30)

@@ -63,10 +63,11 @@ def test_each_stage_logs_its_time_and_throughput():
     reporter = scheduler.Reporter(quiet=False, stream=stream)
     map_fn = scheduler._mapper("sync", reporter, local=True)
     assert map_fn(abs, []) == []  # an empty stage still reports
-    out = map_fn(lambda span: span[1] - span[0], [(0, 10), (10, 25)])
+    out = map_fn(lambda span: span[1] - span[0], [(0, 10), (10, 25)], stage="Gram matrix (pass 1)", vertices=25)
     assert out == [10, 15]
     lines = stream.getvalue().splitlines()
-    assert len(lines) == 2 and "2 tasks" in lines[1] and "M vertices/s" in lines[1]
+    assert len(lines) == 2 and lines[1].startswith("coddyac: Gram matrix (pass 1): 2 tasks in ")
+    assert lines[1].endswith(" M vertices/s")
     quiet = io.StringIO()
     scheduler._mapper("sync", scheduler.Reporter(quiet=True, stream=quiet), local=True)(abs, [1])
     assert quiet.getvalue() == ""
