@@ -32,7 +32,7 @@ from coddyac_batch.connectivity import (  # noqa: E402
     encode_connectivity,
     encode_vertex_order,
 )
-from coddyac_batch.connectivity import _kernels as K  # noqa: E402
+from coddyac_batch.connectivity import _edgebreaker_kernels as K  # noqa: E402
 from coddyac_batch.connectivity._constants import N_INT_CTX  # noqa: E402
 from coddyac_batch.connectivity._manifold import build_closed_manifold  # noqa: E402
 from coddyac_batch.connectivity.codec import _parse_header, _side_int_layout  # noqa: E402

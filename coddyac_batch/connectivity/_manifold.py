@@ -24,7 +24,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from . import _kernels as K
+from . import _manifold_kernels as K
 
 
 @dataclass(frozen=True)

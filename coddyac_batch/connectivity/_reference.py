@@ -1,4 +1,4 @@
-"""Slow pure-Python twins of the numba kernels in ``_kernels.py`` (for tests only).
+"""Slow pure-Python twins of the numba kernels in ``_*_kernels.py`` (for tests only).
 
 They follow the same conventions (see the ``_kernels`` docstring) but keep every active loop as
 a plain Python list rotated so that the gate is its first element, and find a split tip by

@@ -15,7 +15,7 @@ import numpy as np
 from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols, encode_symbols_shortest
 from ..errors import CorruptArchiveError, InputError
 from ..varint import get_varint, put_varint
-from . import _kernels as K
+from . import _edgebreaker_kernels as K
 from ._constants import (
     CLERS_BASE_MAX_ORDER,
     CLERS_HIGH_ORDERS_SINCE,

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
 from ..errors import CorruptArchiveError
-from . import _kernels as K
+from . import _order_kernels as K
 from ..varint import get_varint, put_varint
 from .codec import require_archive_version
 from ._constants import (

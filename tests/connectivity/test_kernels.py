@@ -6,7 +6,9 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coddyac_batch.connectivity import _kernels as K
+from coddyac_batch.connectivity import _edgebreaker_kernels as EB
+from coddyac_batch.connectivity import _manifold_kernels as MF
+from coddyac_batch.connectivity import _order_kernels as OK
 from coddyac_batch.connectivity import _reference as R
 from coddyac_batch.connectivity._constants import N_OPS, OP_M, OP_S, OP_X, ST_OK
 from coddyac_batch.connectivity._manifold import (
@@ -27,7 +29,7 @@ def _kernel_encode(mf):
     faces = np.empty((nf, 3), np.int64)
     dv = np.empty(nv, np.int64)
     tr = np.empty((nv, 3), np.int64)
-    st_, n_ops, n_tri, n_dec, n_comp = K._eb_encode(mf.cv, mf.co, mf.n_real, mf.vdummy,
+    st_, n_ops, n_tri, n_dec, n_comp = EB._eb_encode(mf.cv, mf.co, mf.n_real, mf.vdummy,
                                                      ops, a, b, tc, faces, dv, tr)
     assert st_ == ST_OK and n_tri == nf and n_dec == nv
     dec_of = np.empty(nv, np.int64)
@@ -45,10 +47,10 @@ def test_orient_bfs_matches_reference(mesh):
     fm = np.ascontiguousarray(f[keep])
     mate = np.empty(3 * fm.shape[0], np.int64)
     same = np.empty(3 * fm.shape[0], np.uint8)
-    K._pair_edges(fm, max(n, 1), mate, same)
+    MF._pair_edges(fm, max(n, 1), mate, same)
     flip = np.empty(fm.shape[0], np.uint8)
     comp = np.empty(fm.shape[0], np.int64)
-    n_comp = K._orient_bfs(mate, same, flip, comp)
+    n_comp = MF._orient_bfs(mate, same, flip, comp)
     rflip, rcomp, rn = R.orient_bfs_ref(mate, same)
     assert n_comp == rn
     np.testing.assert_array_equal(flip, rflip)
@@ -73,7 +75,7 @@ def test_encoder_and_decoder_match_reference(mesh):
     m = ops == OP_M
     derived = np.empty(ops.size, np.int64)
     m_ints = np.stack([a[m], b[m]], 1).ravel()
-    assert K._derive_offsets(ops, m_ints, derived) == ST_OK
+    assert EB._derive_offsets(ops, m_ints, derived) == ST_OK
     st_r, rder = R.derive_offsets_ref(ops, m_ints)
     assert st_r == ST_OK
     np.testing.assert_array_equal(derived, rder)
@@ -85,12 +87,12 @@ def test_encoder_and_decoder_match_reference(mesh):
     side[start[is_m]] = a[is_m]
     side[start[is_m] + 1] = b[is_m]
     derived2 = np.empty(ops.size, np.int64)
-    assert K._derive_offsets(ops, side, derived2) == ST_OK
+    assert EB._derive_offsets(ops, side, derived2) == ST_OK
     np.testing.assert_array_equal(derived2, derived)  # choosing X changes no derived value
     faces = np.empty((ops.size + n_comp, 3), np.int64)
     dtr = np.empty((tr.shape[0], 3), np.int64)
     dd = np.empty(tr.shape[0], np.uint8)
-    st_, n_tri, n_dec = K._eb_decode(ops, derived, side, n_comp, faces, dtr, dd)
+    st_, n_tri, n_dec = EB._eb_decode(ops, derived, side, n_comp, faces, dtr, dd)
     assert st_ == ST_OK
     st_r, rf, rt, rd = R.eb_decode_ref(ops, derived, side, n_comp)
     assert st_r == ST_OK
@@ -108,7 +110,7 @@ def test_kernels_on_garbage_match_reference(ops, ints, n_comp):
     ops = np.array(ops, np.uint8)
     ints = np.array(ints, np.int64)
     derived = np.empty(ops.size, np.int64)
-    st_k = K._derive_offsets(ops, ints, derived)
+    st_k = EB._derive_offsets(ops, ints, derived)
     st_r, rder = R.derive_offsets_ref(ops, ints)
     assert st_k == st_r
     if st_k != ST_OK:
@@ -118,7 +120,7 @@ def test_kernels_on_garbage_match_reference(ops, ints, n_comp):
     faces = np.empty((ops.size + n_comp, 3), np.int64)
     tr = np.empty((nv, 3), np.int64)
     dd = np.empty(nv, np.uint8)
-    st_k, n_tri, n_dec = K._eb_decode(ops, derived, ints, n_comp, faces, tr, dd)
+    st_k, n_tri, n_dec = EB._eb_decode(ops, derived, ints, n_comp, faces, tr, dd)
     st_r, rf, rt, rd = R.eb_decode_ref(ops, derived, ints, n_comp)
     assert st_k == st_r
     if st_k == ST_OK:
@@ -132,7 +134,7 @@ def test_order_undelta_matches_reference(mode, delta, data):
     choice = np.array(data.draw(st.lists(st.integers(0, 1), min_size=delta.size,
                                          max_size=delta.size)), np.uint8)
     out = np.empty(delta.size, np.int64)
-    K._order_undelta(mode, delta, choice, out)
+    OK._order_undelta(mode, delta, choice, out)
     np.testing.assert_array_equal(out, R.order_undelta_ref(mode, delta, choice))
 
 
@@ -140,18 +142,18 @@ def test_order_undelta_matches_reference(mode, delta, data):
 def test_face_and_edge_grouping_match_reference(mesh):
     f, n = mesh
     extra = np.empty(f.shape[0], np.uint8)
-    K._extra_face_mask(f, max(n, 1), extra)
+    MF._extra_face_mask(f, max(n, 1), extra)
     np.testing.assert_array_equal(extra, R.extra_face_mask_ref(f))
     fm = np.ascontiguousarray(f[extra == 0])
     mate = np.empty(3 * fm.shape[0], np.int64)
     same = np.empty(3 * fm.shape[0], np.uint8)
-    K._pair_edges(fm, max(n, 1), mate, same)
+    MF._pair_edges(fm, max(n, 1), mate, same)
     rmate, rsame = R.pair_edges_ref(fm)
     np.testing.assert_array_equal(mate, rmate)
     np.testing.assert_array_equal(same, rsame)
     flip = np.random.default_rng(0).integers(0, 2, fm.shape[0]).astype(np.uint8)
     co = np.empty(mate.size, np.int64)
-    K._glue(mate, same, flip, co)
+    MF._glue(mate, same, flip, co)
     np.testing.assert_array_equal(co, R.glue_ref(fm, flip))
 
 
@@ -161,12 +163,12 @@ def test_grouping_with_large_buckets():
     fan = np.stack([np.zeros(100, np.int64), np.arange(1, 101), np.arange(2, 102)], 1)
     f = np.concatenate([fan, np.tile([[5, 7, 9]], (100, 1)), fan[::-1, ::-1]])
     extra = np.empty(f.shape[0], np.uint8)
-    K._extra_face_mask(f, n, extra)
+    MF._extra_face_mask(f, n, extra)
     np.testing.assert_array_equal(extra, R.extra_face_mask_ref(f))
     mate = np.empty(3 * f.shape[0], np.int64)
     same = np.empty(3 * f.shape[0], np.uint8)
     fm = np.ascontiguousarray(f[:100])
-    K._pair_edges(fm, n, mate[:300], same[:300])
+    MF._pair_edges(fm, n, mate[:300], same[:300])
     rmate, rsame = R.pair_edges_ref(fm)
     np.testing.assert_array_equal(mate[:300], rmate)
     np.testing.assert_array_equal(same[:300], rsame)
@@ -178,7 +180,7 @@ def test_fan_labels_match_reference(mesh):
     co = mf.co[: 3 * mf.n_real].copy()
     co[co >= 3 * mf.n_real] = -1  # the cut mesh, before its boundaries were closed
     labels = np.empty(co.size, np.int64)
-    n = K._fan_labels(co, labels)
+    n = MF._fan_labels(co, labels)
     rn, rlabels = R.fan_labels_ref(co)
     assert n == rn
     np.testing.assert_array_equal(labels, rlabels)

@@ -140,7 +140,7 @@ def test_costs():
 
 @given(st.lists(st.integers(-(2**33), 2**33), max_size=50), st.integers(0, 2))
 def test_classify_inverts(values, mode):
-    from coddyac_batch.connectivity import _kernels as K
+    from coddyac_batch.connectivity import _order_kernels as K
 
     ids = np.array(values, np.int64)
     delta, choice = _differences(ids, mode)
