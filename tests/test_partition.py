@@ -7,7 +7,7 @@ from collections import deque
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csgraph
 
@@ -386,3 +386,14 @@ def test_partition_api():
     for p in range(part.n_patches):
         assert np.array_equal(part.owned(p), np.flatnonzero(part.owner == p))
         assert np.array_equal(part.patch_faces(faces, p), np.flatnonzero(part.face_patch == p))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(2, 12), st.integers(2, 12), st.integers(1, 40))
+def test_mesh_patches_sorts_once_what_a_scan_per_patch_finds(nx, ny, size):
+    from coddyac_batch.patches import mesh_patches
+    faces, n = grid(nx, ny)
+    part = partition(n, faces, size)
+    for p, (patch_faces, owned) in enumerate(mesh_patches(part, faces)):
+        assert np.array_equal(patch_faces, faces[np.flatnonzero(part.face_patch == p)])
+        assert np.array_equal(owned, np.flatnonzero(part.owner == p))

@@ -127,6 +127,7 @@ class ArchiveBuilder:
     def start(self, n_patches: int) -> PatchWriter:
         """Create the 'patches' array (kept as it is when a resumed job already made it)."""
         path, options = _store_location(self.root, self.storage_options)
+        _remove_partial_writes(self.root)
         try:
             arr = storage_call(functools.partial(zarr.open_array, f"{path}/patches", mode="r",
                                                  storage_options=options), self.root, "array 'patches'")
@@ -168,6 +169,20 @@ class ArchiveBuilder:
                 _array(group, "mean", np.ascontiguousarray(contents.mean, dtype=np.float32))
             header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
             group.attrs[HEADER_KEY] = dict(header, checksum=_header_checksum(header))
+
+
+def _remove_partial_writes(root) -> None:
+    """Delete what a killed job's chunk writes left: zarr writes a local chunk to a temporary
+    'NAME.<hex>.partial' and renames it, so a job killed in between leaves that file behind, and
+    the archive a resumed job completes would carry it."""
+    if is_url(root) or not Path(root).is_dir():
+        return
+
+    def remove():
+        for leftover in Path(root).rglob("*.partial"):
+            leftover.unlink(missing_ok=True)
+
+    storage_call(remove, root, "removing a killed job's partial writes")
 
 
 def write_archive(path, contents: ArchiveContents, overwrite: bool = False) -> Path:

@@ -60,3 +60,13 @@ SYM_MAX_ORDER = 6
 #: as order 2 of 256 symbols): orders above 2 are for small alphabets (the 8 EdgeBreaker ops: up
 #: to order 6).
 SYM_MAX_MODEL = 1 << 24
+
+#: Status codes of the kernels, shared with the wrapper and the reference.
+ST_OK = 0
+ST_OUTPUT_FULL = 1  # encoder: output buffer too small; the returned length is what is needed
+ST_TRUNCATED = 2  # decoder: read more than RC_FLUSH_SLACK bytes past the end
+ST_BAD_SYMBOL = 3  # decoder: the code value falls outside every symbol of the model
+ST_BAD_RAW = 4  # decoder: raw-bits chunk out of range
+ST_BAD_VALUE = 5  # decoder: escape decodes to a value with |v| > 2**62 - 1
+ST_BAD_END = 6  # decoder: the stream does not end with the canonical flush
+ST_BAD_HEAD = 7  # encoder: internal check that the dropped first byte is zero failed

@@ -28,6 +28,14 @@ import numpy as np
 from numba import njit
 
 from ._constants import (
+    ST_OK,
+    ST_OUTPUT_FULL,
+    ST_TRUNCATED,
+    ST_BAD_SYMBOL,
+    ST_BAD_RAW,
+    ST_BAD_VALUE,
+    ST_BAD_END,
+    ST_BAD_HEAD,
     INT_ESCAPE,
     INT_EXP_SYMBOLS,
     INT_LITERALS,
@@ -46,16 +54,6 @@ from ._constants import (
 
 if RES_BUCKETS != 4:  # pragma: no cover - _res_bucket below is written for 4 buckets
     raise ImportError("_res_bucket assumes RES_BUCKETS == 4")
-
-# Status codes shared with the wrapper and the reference.
-ST_OK = 0
-ST_OUTPUT_FULL = 1  # encoder: output buffer too small; the returned length is what is needed
-ST_TRUNCATED = 2  # decoder: read more than RC_FLUSH_SLACK bytes past the end
-ST_BAD_SYMBOL = 3  # decoder: the code value falls outside every symbol of the model
-ST_BAD_RAW = 4  # decoder: raw-bits chunk out of range
-ST_BAD_VALUE = 5  # decoder: escape decodes to a value with |v| > 2**62 - 1
-ST_BAD_END = 6  # decoder: the stream does not end with the canonical flush
-ST_BAD_HEAD = 7  # encoder: internal check that the dropped first byte is zero failed
 
 _LOW_MASK24 = (1 << 24) - 1
 _FLUSH_ADD = (1 << RC_FLUSH_ALIGN_BITS) - 1

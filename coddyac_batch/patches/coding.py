@@ -120,8 +120,16 @@ def compact_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
 
 
 def mesh_patches(parts, faces: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """(faces, owned ids) of every patch of a partition of ``faces``."""
-    return [(faces[parts.patch_faces(faces, p)], parts.owned(p)) for p in range(parts.n_patches)]
+    """(faces, owned ids) of every patch of a partition of ``faces``, each in increasing index.
+
+    One stable sort by patch of the faces and one of the vertices, instead of a scan of the
+    whole mesh per patch (a 1.8M-vertex mesh has 56 patches of 32768 vertices)."""
+    by_face = np.argsort(parts.face_patch, kind="stable")
+    by_vertex = np.argsort(parts.owner, kind="stable")
+    face_bounds = np.searchsorted(parts.face_patch[by_face], np.arange(parts.n_patches + 1))
+    vertex_bounds = np.searchsorted(parts.owner[by_vertex], np.arange(parts.n_patches + 1))
+    return [(faces[by_face[face_bounds[p]:face_bounds[p + 1]]], by_vertex[vertex_bounds[p]:vertex_bounds[p + 1]])
+            for p in range(parts.n_patches)]
 
 
 @dataclass
@@ -193,7 +201,7 @@ def decode_patch_v5(blob: bytes, faces: np.ndarray, owned: np.ndarray, n_basis: 
 
 def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, what: str,
                  format_version: int | None = None) -> DecodedPatch:
-    """Inverse of :meth:`PatchGeometry.blob` (format versions 3 and 4).
+    """A patch blob of format versions 3 and 4 (their writer is gone; the golden fixtures keep them).
 
     Parameters
     ----------

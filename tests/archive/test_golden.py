@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from regenerate import CASES  # tests/fixtures/regenerate.py (on pytest's pythonpath)
+from tests.fixtures.regenerate import CASES
 
 from coddyac_batch import decoder
 from coddyac_batch.archive import FORMAT_VERSION, read_archive

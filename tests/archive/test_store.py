@@ -133,3 +133,17 @@ def test_a_patch_blob_of_zero_bytes_is_stored(tmp_path):
     assert writer(0, bytes(7)) == 7 and writer(1, b"\x01\x00") == 2
     assert {"0/0", "1/0"} <= _chunk_keys(str(tmp_path / "a.zarr"), None)
     assert ArchivePatches(str(tmp_path / "a.zarr"), None, [7, 2])[0] == bytes(7)
+
+
+def test_a_resumed_build_drops_the_partial_chunk_writes_a_killed_job_left(tmp_path):
+    # zarr writes a local chunk to NAME.<hex>.partial, then renames it; a SIGKILL in between
+    # leaves the temporary, which a resumed job's archive must not carry.
+    from coddyac_batch.archive.store import ArchiveBuilder
+    root = tmp_path / "a.zarr"
+    ArchiveBuilder(root).start(3)(0, b"\x01\x02")
+    stray = root / "patches" / "c" / "1" / "0.0123abcd.partial"
+    stray.parent.mkdir(parents=True)
+    stray.write_bytes(b"half a chunk")
+    ArchiveBuilder(root).start(3)
+    assert not stray.exists()
+    assert (root / "patches" / "c" / "0" / "0").is_file()

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _conn_helpers import assert_same_decoded, round_trip
+from tests.connectivity._conn_helpers import assert_same_decoded, round_trip
 
 from coddyac_batch.connectivity import clers_string, decode_connectivity, encode_vertex_order
 

@@ -18,7 +18,7 @@ from coddyac_batch.connectivity.vertex_order import _encode_recent
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.testing import strategies as ms
 
-from _conn_helpers import assert_same_decoded
+from tests.connectivity._conn_helpers import assert_same_decoded
 
 
 def _messy_mesh():

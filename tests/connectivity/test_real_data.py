@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _conn_helpers import round_trip
+from tests.connectivity._conn_helpers import round_trip
 
 from coddyac_batch.connectivity import encode_vertex_order
 from tests.shared_data import dataset_names, load_dataset

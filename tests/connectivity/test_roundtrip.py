@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from _conn_helpers import round_trip
+from tests.connectivity._conn_helpers import round_trip
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

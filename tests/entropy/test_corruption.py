@@ -25,7 +25,7 @@ from coddyac_batch.entropy import (
 )
 from coddyac_batch.errors import CorruptArchiveError
 
-from _entropy_strategies import residual_matrices
+from tests.entropy._entropy_strategies import residual_matrices
 
 
 def _streams():

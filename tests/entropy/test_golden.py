@@ -20,7 +20,7 @@ from coddyac_batch.entropy import (
     encode_residual_matrix,
     encode_symbols,
 )
-from coddyac_batch.entropy import _reference as ref
+from tests.naive import entropy as ref
 
 SMALL = [
     ("ints", lambda: encode_ints([0], [0], 1), "0000"),

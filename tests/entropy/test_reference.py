@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from coddyac_batch.entropy import _kernels as K
-from coddyac_batch.entropy import _reference as ref
+from tests.naive import entropy as ref
 from coddyac_batch.entropy import coder
 from coddyac_batch.entropy import (
     encode_ints,
@@ -15,7 +15,7 @@ from coddyac_batch.entropy import (
     encode_symbols,
 )
 
-from _entropy_strategies import ints_with_contexts, residual_matrices, symbol_strings
+from tests.entropy._entropy_strategies import ints_with_contexts, residual_matrices, symbol_strings
 
 
 def _kernel_decode_ints(data, contexts, n_contexts):

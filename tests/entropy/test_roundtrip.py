@@ -17,7 +17,7 @@ from coddyac_batch.entropy import (
     encode_symbols_shortest,
 )
 
-from _entropy_strategies import MAX_ABS, ints_with_contexts, residual_matrices, symbol_strings
+from tests.entropy._entropy_strategies import MAX_ABS, ints_with_contexts, residual_matrices, symbol_strings
 
 
 @given(ints_with_contexts())

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from _io_helpers import messy_animation
+from tests.io._io_helpers import messy_animation
 
 from coddyac_batch.io import Animation
 

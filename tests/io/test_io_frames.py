@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 import pytest
-from _io_helpers import assert_same_animation, messy_animation
+from tests.io._io_helpers import assert_same_animation, messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import Animation, list_frame_files, read_frames, write_frames

@@ -7,7 +7,7 @@ import zipfile
 
 import numpy as np
 import pytest
-from _io_helpers import DATA, assert_same_animation, messy_animation
+from tests.io._io_helpers import DATA, assert_same_animation, messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import Animation, read_npz, write_npz

@@ -9,8 +9,8 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from _io_helpers import bits_equal, input_error
-from _io_helpers import messy_animation
+from tests.io._io_helpers import bits_equal, input_error
+from tests.io._io_helpers import messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import (

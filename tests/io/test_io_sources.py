@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 import pytest
-from _io_helpers import messy_animation
+from tests.io._io_helpers import messy_animation
 from hypothesis import given
 from hypothesis import strategies as st
 

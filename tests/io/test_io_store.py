@@ -10,9 +10,9 @@ import shutil
 
 import numpy as np
 import pytest
-from _io_helpers import bits_equal, input_error
+from tests.io._io_helpers import bits_equal, input_error
 import zarr
-from _io_helpers import messy_animation
+from tests.io._io_helpers import messy_animation
 from hypothesis import given, settings
 from hypothesis import strategies as st
 

@@ -5,7 +5,7 @@ from hypothesis import given, strategies as st
 from coddyac_batch.predict import (PredictionPlan, coding_slots, coefficients_from_residuals,
                                    multi_parallelogram_plan, residuals_from_coefficients,
                                    single_parallelogram_plan)
-from coddyac_batch.predict import _reference
+from tests.naive import predict as _reference
 
 
 @st.composite

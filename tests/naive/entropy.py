@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._constants import (
+from coddyac_batch.entropy._constants import (
     INT_ESCAPE,
     INT_EXP_SYMBOLS,
     INT_LITERALS,
@@ -31,7 +31,7 @@ from ._constants import (
     RES_CONTEXTS,
     RES_K_CLASSES,
 )
-from ._kernels import (
+from coddyac_batch.entropy._constants import (
     ST_BAD_END,
     ST_BAD_RAW,
     ST_BAD_SYMBOL,

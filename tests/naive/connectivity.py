@@ -12,7 +12,7 @@ from collections import deque
 
 import numpy as np
 
-from ._constants import (
+from coddyac_batch.connectivity._constants import (
     OP_C,
     OP_D,
     OP_E,
