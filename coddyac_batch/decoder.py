@@ -33,15 +33,6 @@ def _where(contents: ArchiveContents) -> str:
     return contents.path or "archive"
 
 
-def _step(contents: ArchiveContents) -> np.float64:
-    """The quantization step as float64: the header's number may be a JSON integer, and integer
-    coefficients times an integer would stay integers (and overflow)."""
-    try:
-        return np.float64(contents.header["step"])
-    except OverflowError:  # an integer beyond every float
-        raise CorruptArchiveError(f"{_where(contents)}: header field 'step' is out of range") from None
-
-
 def _coefficients_v1(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
     """Quantized coefficients (V, N) and faces of a version-1 archive (one traversal)."""
     h = contents.header
@@ -158,7 +149,7 @@ def _coefficients_patched(contents: ArchiveContents, map_fn=serial_map,
                 raise CorruptArchiveError(f"{_where(contents)}: patch {p}: owns a vertex another patch owns")
             seen[patch.owned] = True
             if scaled:
-                coefficients[patch.owned] = patch.quantized * _step(contents)
+                coefficients[patch.owned] = patch.quantized * h["step"]
             else:
                 if coefficients.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
                     coefficients = coefficients.astype(np.int64)
@@ -196,7 +187,7 @@ def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c:
         raise CorruptArchiveError(f"{_where(contents)}: vertex {start + bad} is owned by {int(owners[bad])} "
                                   f"patches, not one")
     out = np.empty((stop - start, h["basis_size"]), dtype=np.float32)
-    out[local] = rows[:, 1:] * _step(contents)
+    out[local] = rows[:, 1:] * h["step"]
     return out
 
 
@@ -222,7 +213,7 @@ def coefficients(contents: ArchiveContents, map_fn=serial_map, scaled: bool = Fa
     quantized, faces = _coefficients_v1(contents)
     _check_triangles(contents, faces)
     if scaled:
-        quantized = (quantized * _step(contents)).astype(np.float32)
+        quantized = (quantized * h["step"]).astype(np.float32)
     return quantized, faces
 
 
@@ -244,5 +235,5 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     quantized, faces = coefficients(contents)
     basis, mean = stored_basis(contents)
     rows = slice(3 * start, 3 * stop)
-    vertices = reconstruct(quantized * _step(contents), basis[rows], mean[rows])
+    vertices = reconstruct(quantized * h["step"], basis[rows], mean[rows])
     return vertices, faces

@@ -275,6 +275,13 @@ def _read_header(path: Path, group) -> dict:
         ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
         if not ok or isinstance(value, bool) and kind is not bool:
             raise FormatError(f"{path}: header field '{key}' is missing or not a {kind.__name__}")
+        if kind is float:
+            # JSON may spell a number as an integer: integer coefficients times an integer step
+            # would stay integers (and overflow), and one beyond every float has no value at all.
+            try:
+                header[key] = float(value)
+            except OverflowError:
+                raise FormatError(f"{path}: header field '{key}' is out of range") from None
     if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS \
             or header["predictor"] not in PREDICTORS:
         raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")
