@@ -25,8 +25,12 @@ def independence(basis: np.ndarray) -> np.ndarray:
     if b.shape[1] == 0:
         return np.zeros(0)
     with single_threaded_blas():
-        r = np.linalg.qr(b, mode="r")
-        norms = np.linalg.norm(b, axis=0)
+        return _shares(np.linalg.qr(b, mode="r"), b)
+
+
+def _shares(r: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`independence` from the R of ``b = Q R``: |R_kk| over the length of column k."""
+    norms = np.linalg.norm(b, axis=0)
     return np.divide(np.abs(np.diag(r)), norms, out=np.zeros(b.shape[1]), where=norms > 0)
 
 
@@ -50,12 +54,12 @@ class Projection:
         b = np.asarray(basis, dtype=np.float64)
         self.n = b.shape[1]
         if self.n:
-            shares = independence(b)
+            q, r = np.linalg.qr(b)
+            shares = _shares(r, b)
             if shares.min() < MIN_INDEPENDENCE:
                 raise ValueError(f"basis column {int(np.argmin(shares))} of {self.n} is (nearly) a "
                                  "combination of the columns before it: the least-squares refit "
                                  "is ill-posed")
-            q, r = np.linalg.qr(b)
             self.left = scipy.linalg.solve_triangular(r, q.T)
         else:
             self.left = np.zeros((0, b.shape[0]))
