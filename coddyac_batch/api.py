@@ -1,31 +1,19 @@
-"""File-level operations shared by the command line and the pipelines (in memory; the dask
-jobs in pipelines/ run the same encoder chunk by chunk)."""
+"""File-level operations shared by the command line and the pipelines: what an archive or a
+trajectory store holds, and refusing an existing output (compressing is the compress job's,
+pipelines/compress.py)."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from . import encoder
-from .archive import read_archive, stored_bits, write_archive
+from .archive import read_archive, stored_bits
 from .errors import OutputExistsError
-from .io import read_animation
-from .settings import Settings
 
 
 def refuse_existing(path: Path, overwrite: bool) -> None:
     if path.exists() and not overwrite:
         raise OutputExistsError(f"{path}: output exists (use --overwrite to replace it)")
-
-
-def compress_file(source, archive, settings: Settings = Settings(), overwrite: bool = False) -> dict:
-    """Compress an animation file or frame directory into an archive; returns :func:`inspect_archive`."""
-    archive = Path(archive)
-    refuse_existing(archive, overwrite)
-    animation = read_animation(source)
-    result = encoder.encode(animation.vertices, animation.faces, settings)
-    write_archive(archive, result.contents, overwrite=overwrite)
-    return inspect_archive(archive)
 
 
 def inspect_archive(archive, storage_options: dict | None = None) -> dict:

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from coddyac_batch import decoder
-from coddyac_batch.api import compress_file
 from coddyac_batch.archive import read_archive
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import open_source
@@ -67,7 +66,7 @@ def output_bytes(path: Path) -> dict:
 
 
 def test_out_of_core_equals_in_memory_and_threads_do_not_matter(sample_npz, tmp_path):
-    compress_file(sample_npz, tmp_path / "memory.zarr", SETTINGS)
+    compress(sample_npz, tmp_path / "memory.zarr", SETTINGS, workers=1)  # an in-memory source
     store = tmp_path / "sample-store.zarr"
     ingest(sample_npz, store, chunk_vertices=300)
     compress(store, tmp_path / "one.zarr", SETTINGS, workers=1)
@@ -156,7 +155,7 @@ def test_real_data_through_a_store_in_small_chunks(tmp_path):
     npz = tmp_path / "horse.npz"
     np.savez(npz, vertices=vertices, faces=faces)
     settings = Settings(target_kg=0.5, read_vertices=512, patch_vertices=2048)
-    compress_file(npz, tmp_path / "memory.zarr", settings)
+    compress(npz, tmp_path / "memory.zarr", settings, workers=1)  # an in-memory source
     ingest(npz, tmp_path / "horse-store.zarr", chunk_vertices=512)
     info = compress(tmp_path / "horse-store.zarr", tmp_path / "store.zarr", settings, workers=2)
     assert archive_bytes(tmp_path / "store.zarr") == archive_bytes(tmp_path / "memory.zarr")
