@@ -11,15 +11,16 @@
 The encoder reads its input only through ``source.read(start, stop)`` (every frame of a vertex
 range) and runs every per-chunk and per-patch step through ``map_fn(function, items, stage=...,
 vertices=...)``: :func:`tasks.serial_map` here, a dask map in ``pipelines/`` (the kernels never
-see dask). Partial results are combined in chunk order, so the archive's bytes do not depend on the scheduler.
+see dask). Partial results are combined in chunk order, so the archive's bytes do not depend on
+the scheduler.
 
 The passes: code the connectivity and vertex order of the whole mesh, cut the faces as the decoder
 restores them into patches and pick the sample that chooses N and q (from the faces alone);
 pass 1 sums the Gram matrix and keeps the sample's trajectories; pass 2 projects the sample;
 N and q are chosen; pass 3 refits, quantizes and measures the error; then every patch is coded.
-Given an archive builder, what passes from task to task goes through scratches beside the
-archive (:mod:`coddyac_batch.storage.scratch`) and each patch task writes its own part of the archive,
-so no process holds anything the size of the mesh's trajectories or coefficients.
+What passes from task to task goes through scratches beside the archive
+(:mod:`coddyac_batch.storage.scratch`) and each patch task writes its own part of the archive, so
+no process holds anything the size of the mesh's trajectories or coefficients.
 """
 
 from __future__ import annotations
@@ -144,7 +145,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
                      stage="Gram matrix (pass 1)", vertices=n_vertices)
     part = gram_combine(g for g, _, _ in results)
     kept = [k for _, run, _ in results for k in run]
-    check_scale(*max((peak for _, _, peak in results), key=lambda p: p[0]), getattr(source, "source", "input"))
+    check_scale(*max((peak for _, _, peak in results), key=lambda p: p[0]), source.source)
     results = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)

@@ -44,7 +44,6 @@ _AXES = "xyz"
 #: 2^120; beyond, steps stored as float32 lose precision or overflow. The bounds leave a margin.
 MAX_COORDINATE = 2.0 ** 100
 MIN_PEAK_COORDINATE = 2.0 ** -100
-_BOUND_TEXT = {MAX_COORDINATE: "2^100 (about 1.3e30)", MIN_PEAK_COORDINATE: "2^-100 (about 7.9e-31)"}
 
 
 def _shape_text(shape: tuple[int, ...]) -> str:
@@ -173,10 +172,10 @@ def check_scale(peak: float, frame: int, vertex: int, axis: int, source: str) ->
     """
     where = f"{source}: frame {frame}, vertex {vertex}: the largest coordinate is {peak!r} (axis {_AXES[axis]})"
     if peak > MAX_COORDINATE:
-        raise InputError(f"{where}, beyond {_BOUND_TEXT[MAX_COORDINATE]}, the largest magnitude "
+        raise InputError(f"{where}, beyond 2^100 (about 1.3e30), the largest magnitude "
                          "the codec takes; rescale the animation")
     if 0 < peak < MIN_PEAK_COORDINATE:
-        raise InputError(f"{where}, below {_BOUND_TEXT[MIN_PEAK_COORDINATE]}, the smallest scale "
+        raise InputError(f"{where}, below 2^-100 (about 7.9e-31), the smallest scale "
                          "the codec takes; rescale the animation")
 
 

@@ -120,6 +120,7 @@ def choose_basis_and_step(eigenvalues: np.ndarray, coefficients: np.ndarray, bud
     truncation = lambda n: float(tails[n]) if n < len(tails) else 0.0  # noqa: E731
     if basis_size is not None and step is not None:
         return basis_size, step
+
     def room(n: int) -> float:
         # An N too small for the target still gets a step: one that adds 5% to its truncation error.
         left = budget - truncation(n)
