@@ -73,8 +73,11 @@ bench-scale: $(BENCH_STAMP)
 # are not instrumented, so seeds that differ only in what they feed them look redundant to
 # libFuzzer and would be dropped. The numba kernels run bounds-checked (with their own cache),
 # so that an index out of range is an IndexError, not memory corrupted in silence. ARGS: more
-# libFuzzer options (e.g. -runs=N, -seed=S).
+# libFuzzer options (e.g. -runs=N, -seed=S). A long run goes in FUZZ_SEGMENT-second pieces, each a
+# fresh process on the corpus the earlier ones grew: atheris's own memory grows by 1-3 kB an
+# execution (the decoders' does not: BENCHMARKS.md 'Fuzzing'), which would reach -rss_limit_mb.
 FUZZ_SECONDS ?= 60
+FUZZ_SEGMENT ?= 600
 FUZZ_RSS_MB  ?= 2048
 FUZZ_TIMEOUT ?= 20
 FUZZ_TARGETS := connectivity clers vertex_order ints symbols patch_blob columns archive
@@ -89,10 +92,15 @@ fuzz: $(FUZZ_STAMP)
 	$(BIN)/python -m fuzz.corpus fuzz/corpus $(or $(TARGET),$(FUZZ_TARGETS))
 	@set -e; for t in $(or $(TARGET),$(FUZZ_TARGETS)); do \
 	  mkdir -p fuzz/artifacts/$$t; \
-	  echo "fuzz: $$t for $(FUZZ_SECONDS) s"; \
-	  NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=fuzz/artifacts/numba-boundscheck \
-	    $(BIN)/python -m fuzz.run_atheris $$t -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=$(FUZZ_RSS_MB) \
-	    -timeout=$(FUZZ_TIMEOUT) -len_control=0 -keep_seed=1 -artifact_prefix=fuzz/artifacts/$$t/ $(ARGS) fuzz/corpus/$$t; \
+	  left=$(FUZZ_SECONDS); \
+	  while [ $$left -gt 0 ]; do \
+	    piece=$$(( left < $(FUZZ_SEGMENT) ? left : $(FUZZ_SEGMENT) )); left=$$(( left - piece )); \
+	    echo "fuzz: $$t for $$piece s ($$left s after this)"; \
+	    NUMBA_BOUNDSCHECK=1 NUMBA_CACHE_DIR=fuzz/artifacts/numba-boundscheck \
+	      $(BIN)/python -m fuzz.run_atheris $$t -max_total_time=$$piece -rss_limit_mb=$(FUZZ_RSS_MB) \
+	      -timeout=$(FUZZ_TIMEOUT) -len_control=0 -keep_seed=1 -artifact_prefix=fuzz/artifacts/$$t/ $(ARGS) \
+	      fuzz/corpus/$$t; \
+	  done; \
 	done
 
 # Regenerates the golden archives of the current format version (never run by tests or CI);
