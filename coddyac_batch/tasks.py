@@ -10,7 +10,7 @@ import numpy as np
 
 from . import metrics
 from .errors import InputError
-from .patches import compact_faces, decode_patch, decode_patch_v2, decode_patch_v5, patch_coding
+from .patches import patch_coding
 from .pca import Projection, gram_chunk, gram_combine, reconstruct
 from .storage.scratch import ScratchRows
 
@@ -131,26 +131,20 @@ def serial_map(function, items, stage: str = "", vertices: int | None = None) ->
 
 # The decoder's tasks.
 
-def patch_task(item):
-    """Decode one patch (a module-level function, so distributed schedulers can ship it). The
-    item names its blob: the bytes, or (archive patches, p) for the task to read them itself;
-    version 5 items also carry the patch's faces and owned ids."""
-    ref, version, n_vertices, n, predictor, what, *mesh = item
-    blob = ref if isinstance(ref, bytes) else ref[0].read(ref[1])
-    if version >= 5:
-        return decode_patch_v5(blob, *mesh, n, predictor, what)
-    decode = decode_patch if version >= 3 else decode_patch_v2
-    return decode(blob, n_vertices, n, predictor, what, format_version=version)
+def patch_task(job):
+    """Decode one piece of an archive (a :class:`coddyac_batch.readers.PatchJob`: its blob, or
+    where the task reads it itself, and the function of its format version)."""
+    return job.run()
 
 
 def patch_to_scratch_task(item):
-    """Decode one patch and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
+    """Decode one piece and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
     sorted by destination vertex block, then id; returns (rows per block, bytes per value, faces).
-    ``item`` is (scratch, patch number, block size, blocks), then a :func:`patch_task` item."""
-    scratch, p, block, n_blocks, *task = item
-    patch = patch_task(tuple(task))
+    ``item`` is (scratch, piece number, block size, blocks, PatchJob)."""
+    scratch, p, block, n_blocks, job = item
+    patch = job.run()
     order = np.argsort(patch.owned, kind="stable")
     ids = patch.owned[order]
     rows = np.column_stack([ids, patch.quantized[order]]).astype(np.int64)
     counts, size = scratch.write(p, ids // block, rows, n_blocks)
-    return counts, size, compact_faces(patch.faces, task[2])
+    return counts, size, patch.faces

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch import connectivity, decoder, entropy
+from coddyac_batch import connectivity, entropy, readers
 from coddyac_batch.archive.blob import unpack_blob
 from coddyac_batch.connectivity._constants import (N_INT_CTX, N_OPS, ORDER_CLASSES, ORDER_MODE_ABS, ORDER_MODE_PREV,
                                                    ORDER_MODE_PREV2)
@@ -72,7 +72,8 @@ def _connectivity_streams() -> tuple[bytes, ...]:
 
 def _blobs(contents) -> list[bytes]:
     """The patch blobs of a golden archive of version 2 on (version 2 keeps them in a stream)."""
-    return decoder._blob_refs(contents)
+    reader = readers.reader_for(contents.header["format_version"])
+    return [readers.read_source(source) for source in reader.sources(contents, "archive")]
 
 
 def connectivity_seeds() -> list[bytes]:
@@ -192,7 +193,7 @@ def columns_seeds() -> list[bytes]:
 
 
 def patch_blob_seeds() -> list[bytes]:
-    return [params(i) + item[0] for i, item in enumerate(patch_contexts())]
+    return [params(i) + job.blob() for i, (job, _, _) in enumerate(patch_contexts())]
 
 
 def archive_seeds(one_per_kind: bool = False) -> list[bytes]:

@@ -22,7 +22,7 @@ import shutil
 import tempfile
 import tracemalloc
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import crc32c
@@ -164,8 +164,8 @@ def order_contexts() -> tuple[OrderContext, ...]:
             decoded = connectivity.decode_connectivity(contents.streams["connectivity"])
             out.append(OrderContext(decoded, h["vertices"], True, contents.streams["order"]))
             continue
-        for item in decoder._patch_items(contents)[0]:
-            fields, streams = unpack_blob(item[0], "patch", version)
+        for job in decoder.patch_jobs(contents)[0]:
+            fields, streams = unpack_blob(job.blob(), "patch", version)
             decoded = connectivity.decode_connectivity(streams["connectivity"])
             if version == 2:
                 out.append(OrderContext(decoded, fields["owned"] + fields["ghosts"], True, streams["order"]))
@@ -176,13 +176,14 @@ def order_contexts() -> tuple[OrderContext, ...]:
 
 @functools.cache
 def patch_contexts() -> tuple[tuple, ...]:
-    """A :func:`tasks.patch_task` item per patch of every golden archive of version 2 on (its
-    first entry, the blob, is what the target replaces)."""
+    """(:func:`tasks.patch_task` job, V, N) of every patch of every golden archive of version 2
+    on (the job's blob is what the target replaces)."""
     items = []
     for path in golden_archives():
         contents = golden_contents(path)
-        if contents.header["format_version"] >= 2:
-            items.extend(decoder._patch_items(contents)[0])
+        h = contents.header
+        if h["format_version"] >= 2:
+            items.extend((job, h["vertices"], h["basis_size"]) for job in decoder.patch_jobs(contents)[0])
     return tuple(items)
 
 
@@ -353,15 +354,14 @@ def fuzz_columns(data: bytes) -> None:
 
 def fuzz_patch_blob(data: bytes) -> None:
     """One patch blob through ``tasks.patch_task``: a varint picks the patch (a
-    :func:`patch_contexts` item: its archive's version, sizes and, in version 5, its faces and
-    owned vertices), the rest replaces its blob."""
+    :func:`patch_contexts` job: its archive version's decoder, sizes and, in version 5, its faces
+    and owned vertices), the rest replaces its blob."""
     reader = _Input(data)
-    item = reader.choice(patch_contexts())
+    job, n_vertices, n_basis = reader.choice(patch_contexts())
     blob = reader.rest()
-    version, n_vertices, n_basis = item[1:4]
     with memory_bound(len(blob)):
         try:
-            patch = tasks.patch_task((blob, *item[1:]))
+            patch = tasks.patch_task(replace(job, source=blob))
         except CoddyacError:
             return
         assert patch.quantized.shape == (len(patch.owned), n_basis)

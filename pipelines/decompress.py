@@ -1,8 +1,8 @@
-"""The decompress job: patches decoded as dask tasks, then the trajectories rebuilt block by block
-straight into the output. A trajectory store takes vertex blocks: the patch tasks leave their
-coefficients in a scratch beside the output, by block, so only one block is ever in memory.
-Frame-major outputs (npz, pc2, mdd, frame files) take blocks of frames, each needing every
-vertex: the (V, N) float32 coefficients are held in memory."""
+"""The decompress job: the archive's pieces decoded as dask tasks, then the trajectories rebuilt
+block by block straight into the output, in one loop over the output's blocks. A trajectory store
+takes vertex blocks: the tasks leave their coefficients in a scratch beside the output, by block,
+so only one block is ever in memory. Frame-major outputs (npz, pc2, mdd, frame files) take blocks
+of frames, each needing every vertex: the (V, N) float32 coefficients are held in memory."""
 
 from __future__ import annotations
 
@@ -34,12 +34,8 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     contents = read_archive(archive, storage_options)
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
-    n_vertices = h["vertices"]
     basis, mean = decoder.stored_basis(contents)
-    rows = slice(3 * start, 3 * stop)
-    # Vertex blocks of the output: a trajectory store takes them; frame-major outputs need every
-    # vertex's coefficients for each block of frames.
-    by_vertex = sink_kind(output, fmt) == "zarr" and h["format_version"] >= 2
+    by_vertex = sink_kind(output, fmt) == "zarr"
     block = max(1, BLOCK_VALUES // (3 * (stop - start)))
     scratch_place = scratch_directory(output) if by_vertex else contextlib.nullcontext()
     with dask_map(address, workers, quiet) as map_fn, scratch_place as tmp:
@@ -48,27 +44,36 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
             # the (V, N) coefficients.
             scratch = CoefficientScratch(tmp)
             counts, itemsizes, faces = decoder.decode_to_scratch(contents, map_fn, scratch, block)
+
+            def coefficients_of(a, b):
+                return decoder.block_coefficients(contents, scratch, counts, itemsizes, a // block, block)
         else:
             coefficients, faces = decoder.coefficients(contents, map_fn, scaled=True)
-        sink = open_sink(output, stop - start, n_vertices, faces, fmt=fmt, overwrite=overwrite)
+
+            def coefficients_of(a, b):
+                return coefficients[a:b]
+        sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite)
         n_faces = len(faces)
         del faces
         try:
-            if by_vertex:
-                for c, a in enumerate(range(0, n_vertices, block)):
-                    chunk = decoder.block_coefficients(contents, scratch, counts, itemsizes, c, block)
-                    sink.write(a, a + len(chunk), reconstruct(chunk, basis[rows], mean[rows]))
-            elif sink.axis == "frames":
-                step = max(1, BLOCK_VALUES // (3 * n_vertices))
-                for a in range(start, stop, step):
-                    b = min(stop, a + step)
-                    sink.write(a - start, b - start, reconstruct(coefficients, basis[3 * a:3 * b], mean[3 * a:3 * b]))
-            else:
-                for a in range(0, n_vertices, block):
-                    b = min(n_vertices, a + block)
-                    sink.write(a, b, reconstruct(coefficients[a:b], basis[rows], mean[rows]))
+            for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
+                values = reconstruct(coefficients_of(a, b), basis[3 * f:3 * g], mean[3 * f:3 * g])
+                sink.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
             sink.close()
         except BaseException:
             sink.abort()
             raise
-    return {"path": str(output), "frames": stop - start, "vertices": n_vertices, "triangles": n_faces}
+    return {"path": str(output), "frames": stop - start, "vertices": h["vertices"], "triangles": n_faces}
+
+
+def _output_blocks(axis: str, n_vertices: int, start: int, stop: int, block: int):
+    """The output's blocks, as ((first vertex, end), (first frame, end)) in the archive's frames:
+    ``block`` vertices of every frame for a sink written by vertices, or every vertex of as many
+    frames as BLOCK_VALUES floats hold for one written by frames."""
+    if axis == "frames":
+        step = max(1, BLOCK_VALUES // (3 * n_vertices))
+        for f in range(start, stop, step):
+            yield (0, n_vertices), (f, min(stop, f + step))
+    else:
+        for a in range(0, n_vertices, block):
+            yield (a, min(n_vertices, a + block)), (start, stop)

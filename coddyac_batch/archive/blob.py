@@ -7,27 +7,14 @@ from __future__ import annotations
 
 from ..errors import CorruptArchiveError
 from ..varint import get_varint, put_varint
-
-#: The streams of a blob, in order, by blob layout: 2, 3 (format versions 3 and 4, which differ
-#: only inside the vertex-order stream) or 5.
-BLOB_STREAMS = {
-    2: ("owned", "ghosts", "connectivity", "order", "residuals"),
-    3: ("connectivity", "order", "ghost_flags", "residuals"),
-    5: ("residuals",),
-}
-
-
-def _streams_of(format_version: int) -> tuple:
-    """The blob streams of an archive of this format version (2 to 5)."""
-    return BLOB_STREAMS[3 if format_version == 4 else format_version]
-
+from .format import LAYOUTS
 
 #: The two counts that open every blob header (then one length per stream).
 BLOB_COUNTS = ("owned", "ghosts")
 
 
 def pack_blob(n_owned: int, n_ghosts: int, streams) -> bytes:
-    """Header and streams (in the BLOB_STREAMS order of the current layout, 5) of one patch."""
+    """Header and streams (in the order of the current version's ``blob_streams``) of one patch."""
     out = bytearray()
     for value in (n_owned, n_ghosts, *map(len, streams)):
         put_varint(out, value)
@@ -35,14 +22,14 @@ def pack_blob(n_owned: int, n_ghosts: int, streams) -> bytes:
 
 
 #: A blob header is a few varints (10 bytes at most each): this many bytes always hold it.
-BLOB_HEADER_MAX = 10 * (len(BLOB_COUNTS) + max(len(v) for v in BLOB_STREAMS.values()))
+BLOB_HEADER_MAX = 10 * (len(BLOB_COUNTS) + max(len(layout.blob_streams) for layout in LAYOUTS.values()))
 
 
 def blob_fields(head: bytes, what: str, version: int) -> dict:
     """The header fields of a blob (the counts, '<stream>_bytes', 'header_bytes') from its first
     bytes (``BLOB_HEADER_MAX`` of them always suffice)."""
     pos, fields = 0, {}
-    for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in _streams_of(version)):
+    for name in BLOB_COUNTS + tuple(f"{s}_bytes" for s in LAYOUTS[version].blob_streams):
         fields[name], pos = get_varint(head, pos, what)
     fields["header_bytes"] = pos
     return fields
@@ -51,7 +38,7 @@ def blob_fields(head: bytes, what: str, version: int) -> dict:
 def unpack_blob(blob: bytes, what: str, version: int) -> tuple[dict, dict]:
     """(header fields, as :func:`blob_fields`; streams by name)."""
     fields = blob_fields(blob, what, version)
-    names = _streams_of(version)
+    names = LAYOUTS[version].blob_streams
     pos = fields["header_bytes"]
     if pos + sum(fields[f"{s}_bytes"] for s in names) != len(blob):
         raise CorruptArchiveError(f"{what}: stream lengths do not add up to the patch's {len(blob)} bytes")

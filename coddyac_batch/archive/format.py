@@ -1,23 +1,17 @@
 """Frozen constants of the archive format (docs/FORMAT.md). Values here never change meaning;
 a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
 
+from dataclasses import dataclass
+
 FORMAT_VERSION = 5
-READABLE_VERSIONS = (1, 2, 3, 4, 5)
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
 
 #: Byte streams concatenated, in this order, into the ``streams`` array. Every archive has its
-#: version's required streams; "basis" and "mean" are streams only when the basis codec is
-#: "quantized" (otherwise they are plain arrays of the same names).
+#: version's required streams (``LAYOUTS[v].streams``); "basis" and "mean" are streams only when
+#: the basis codec is "quantized" (otherwise they are plain arrays of the same names).
 STREAM_NAMES = ("connectivity", "order", "residuals", "patch_index", "patches", "basis", "mean")
-REQUIRED_STREAMS = {
-    1: ("connectivity", "order", "residuals"),  # one traversal of the whole mesh
-    2: ("patch_index", "patches"),  # independently coded patches (section 5 of FORMAT.md)
-    3: ("patch_index",),  # the same, each patch a row of the 'patches' array (written by its task)
-    4: ("patch_index",),  # as version 3; vertex-order streams may use mode RECENT
-    5: ("connectivity", "order", "patch_index"),  # the mesh coded whole; patch blobs hold residuals
-}
 
 #: Versions 3 to 5: patch p is row p of the 2-D uint8 array 'patches' (its first patch_index[p] bytes),
 #: stored in chunks of PATCH_CHUNK_BYTES so that tasks writing different patches never share one.
@@ -53,3 +47,40 @@ HEADER_FIELDS_V2 = {
     "chunk_vertices": int,
     "patches": int,
 }
+
+
+@dataclass(frozen=True)
+class Layout:
+    """What the store of one format version holds: the one place where the archive layer asks
+    which version it reads (the decoding of each version: :mod:`coddyac_batch.readers`).
+
+    header : the header's fields and their JSON types
+    streams : the streams every archive of the version has
+    patch_blobs : where the patch blobs are: None (no patches), "stream" (the 'patches' stream,
+        cut by the 'patch_index') or "array" (row p of the 'patches' array)
+    blob_streams : the streams of one patch blob, in order (FORMAT.md section 5)
+    """
+
+    header: dict
+    streams: tuple
+    patch_blobs: str | None = None
+    blob_streams: tuple = ()
+
+
+_PATCHED = dict(HEADER_FIELDS, **HEADER_FIELDS_V2)
+#: Versions 3 and 4 differ only inside the vertex-order stream (mode RECENT from 4 on).
+_GLOBAL_ID_BLOBS = ("connectivity", "order", "ghost_flags", "residuals")
+
+LAYOUTS = {
+    # one traversal of the whole mesh
+    1: Layout(HEADER_FIELDS, ("connectivity", "order", "residuals")),
+    # independently coded patches, their blobs back to back in one stream
+    2: Layout(_PATCHED, ("patch_index", "patches"), "stream",
+              ("owned", "ghosts", "connectivity", "order", "residuals")),
+    # the same, each patch a row of the 'patches' array (written by its task)
+    3: Layout(_PATCHED, ("patch_index",), "array", _GLOBAL_ID_BLOBS),
+    4: Layout(_PATCHED, ("patch_index",), "array", _GLOBAL_ID_BLOBS),
+    # the mesh coded whole; patch blobs hold residuals only
+    5: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",)),
+}
+READABLE_VERSIONS = tuple(LAYOUTS)

@@ -29,9 +29,8 @@ from ..storage.remote import exists, filesystem, is_url, sizes, storage_call, ur
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       StorageError, UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
-from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_FIELDS, HEADER_FIELDS_V2, HEADER_KEY,
-                     PATCH_CHUNK_BYTES, PATCH_ROW_BYTES, PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES,
-                     READABLE_VERSIONS, REQUIRED_STREAMS, STREAM_NAMES)
+from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_KEY, LAYOUTS, PATCH_CHUNK_BYTES, PATCH_ROW_BYTES,
+                     PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES, READABLE_VERSIONS, STREAM_NAMES)
 
 
 @dataclass
@@ -42,12 +41,13 @@ class ArchiveContents:
     ----------
     header : dict -- the header fields of docs/FORMAT.md (without ``streams`` and ``checksum``,
         which the writer derives)
-    streams : dict name -> bytes: the REQUIRED_STREAMS, plus "basis" and "mean" when the basis
+    streams : dict name -> bytes: its version's ``LAYOUTS[v].streams``, plus "basis" and "mean" when the basis
         codec is "quantized"
     basis : (3F, N) float64 or float32 array, or None when the basis is a stream
     mean : (3F,) float32 array, or None when there is no mean or it is a stream
-    patches : versions 3 to 5: the patch blobs, a list of bytes (in memory), an :class:`ArchivePatches`
-        (read from an archive on demand), or None when tasks already wrote them
+    patches : where the version's patch blobs are an array (3 to 5): the blobs, a list of bytes
+        (in memory), an :class:`ArchivePatches` (read from an archive on demand), or None when
+        tasks already wrote them
     """
 
     header: dict
@@ -211,7 +211,7 @@ def build(root, contents: ArchiveContents, storage_options: dict | None = None) 
 
 
 class ArchivePatches:
-    """The patch blobs of a version-3 to -5 archive, read one at a time on demand. Picklable (a
+    """The patch blobs of an archive's 'patches' array (versions 3 to 5), read one at a time on demand. Picklable (a
     location, options and the lengths), so a decoding task reads its own patch."""
 
     def __init__(self, root, storage_options, lengths: list[int]):
@@ -269,7 +269,7 @@ def _read_header(path: Path, group) -> dict:
             f"{path}: format version {version} is not supported (this reader knows {list(READABLE_VERSIONS)})")
     if stored != _header_checksum(header):
         raise CorruptArchiveError(f"{path}/zarr.json: header checksum mismatch")
-    fields = dict(HEADER_FIELDS, **(HEADER_FIELDS_V2 if version >= 2 else {}))
+    fields = LAYOUTS[version].header
     for key, kind in fields.items():
         value = header.get(key)
         ok = isinstance(value, kind) or (kind is float and isinstance(value, int))
@@ -286,7 +286,7 @@ def _read_header(path: Path, group) -> dict:
             or header["predictor"] not in PREDICTORS:
         raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")
     counts = [header[k] for k in ("frames", "vertices", "basis_size")] + \
-        ([header["patches"], header["chunk_vertices"]] if version >= 2 else [])
+        [header[k] for k in ("patches", "chunk_vertices") if k in fields]
     if min(counts) < 1 or header["basis_size"] > 3 * header["frames"] or header["triangles"] < 0 \
             or not (header["step"] > 0 and header["step"] < float("inf")):
         raise FormatError(f"{path}: header counts or step out of range")
@@ -350,7 +350,8 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
     blob = blob.tobytes()
     quantized = header["basis_codec"] == "quantized"
     coded_basis = (["basis"] + (["mean"] if header["mean"] else [])) if quantized else []
-    expected = list(REQUIRED_STREAMS[header["format_version"]]) + coded_basis
+    layout = LAYOUTS[header["format_version"]]
+    expected = list(layout.streams) + coded_basis
     if sorted(header["streams"]) != sorted(expected):
         raise FormatError(f"{root}: header field 'streams' lists {sorted(header['streams'])}, "
                           f"expected {sorted(expected)}")
@@ -373,14 +374,14 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
             if mean.shape != (3 * frames,) or mean.dtype != np.float32:
                 raise FormatError(f"{root}: array 'mean' has shape {mean.shape} {mean.dtype}, "
                                   f"expected ({3 * frames},) float32")
-    patches = _patches(root, group, header, streams, storage_options) if header["format_version"] >= 3 else None
+    patches = _patches(root, group, header, streams, storage_options) if layout.patch_blobs == "array" else None
     header = {k: v for k, v in header.items() if k != "streams"}
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root),
                            patches=patches)
 
 
 def _patches(root, group, header: dict, streams: dict, storage_options) -> ArchivePatches:
-    """The version-3 to -5 'patches' array, checked: its shape and codecs' layout, and every chunk
+    """The 'patches' array, checked: its shape and codecs' layout, and every chunk
     that the patch index says holds bytes present (the CRC of each is checked when read)."""
     lengths = patch_lengths(streams["patch_index"], header["patches"], str(root))
     arr = _member(root, group, "patches")
@@ -437,7 +438,7 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
     parts["mean"] += 8 * chunk_payload("mean")
     ghosts = 0
     version = header["format_version"]
-    if version >= 2:
+    if LAYOUTS[version].patch_blobs:
         # The caller may already have read (and checked) the archive: do not read it twice.
         contents = contents if contents is not None else read_archive(root, storage_options)
         for fields in _blob_headers(contents, version, str(root)):
@@ -454,11 +455,11 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
 
 
 def _blob_headers(contents: ArchiveContents, version: int, what: str):
-    """The header fields of every patch blob (versions 3 to 5: only each blob's first bytes are read)."""
-    if version == 2:
+    """The header fields of every patch blob (from the 'patches' array, only each blob's first bytes are read)."""
+    if LAYOUTS[version].patch_blobs == "stream":
         blob = contents.streams["patches"]
         for offset, length in patch_spans(contents.streams["patch_index"], contents.header["patches"], len(blob), what):
-            yield unpack_blob(blob[offset:offset + length], what, version=2)[0]
+            yield unpack_blob(blob[offset:offset + length], what, version)[0]
         return
     patches = contents.patches
     for p in range(len(patches)):

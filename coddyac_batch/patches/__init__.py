@@ -1,11 +1,12 @@
 """Patches: the mesh cut into compact pieces whose coefficients are predicted and coded
 independently. :mod:`.partition` cuts (a geodesic bisection of the vertex graph that encoder and
 decoder both run, FORMAT.md section 5; kernels in :mod:`._kernels`), :mod:`.coding` codes and
-decodes one patch's blob (and the whole mesh's connectivity and vertex order, coded once)."""
+decodes one patch's blob of the current format version (and the whole mesh's connectivity and
+vertex order, coded once)."""
 
-from .coding import (DecodedPatch, PatchCoding, code_mesh, compact_faces, decode_patch, decode_patch_v2,
-                     decode_patch_v5, mesh_patches, patch_coding)
+from .coding import (DecodedPatch, PatchCoding, code_mesh, compact_faces, decode_patch, mesh_patches,
+                     owned_prediction, patch_coding)
 from .partition import Partition, bisection_cells, partition
 
 __all__ = ["DecodedPatch", "Partition", "PatchCoding", "bisection_cells", "code_mesh", "compact_faces", "decode_patch",
-           "decode_patch_v2", "decode_patch_v5", "mesh_patches", "partition", "patch_coding"]
+           "mesh_patches", "owned_prediction", "partition", "patch_coding"]

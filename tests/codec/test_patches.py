@@ -12,7 +12,8 @@ from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
 from coddyac_batch.errors import FormatError
 from coddyac_batch.patches.partition import partition
-from coddyac_batch.patches import decode_patch, decode_patch_v5, mesh_patches, patch_coding
+from coddyac_batch.patches import decode_patch, mesh_patches, patch_coding
+from coddyac_batch.readers import v3
 from coddyac_batch.storage.scratch import CoefficientScratch
 from coddyac_batch.tasks import serial_map
 from coddyac_batch.testing import strategies as s
@@ -37,7 +38,7 @@ def test_patches_round_trip_and_cover_the_mesh(mesh, chunk, seed, predictor):
     for p, (patch_faces, owned) in enumerate(patches):
         coding = patch_coding(patch_faces, owned, predictor)
         blob = coding.blob(quantized[coding.owned])
-        got = decode_patch_v5(blob, patch_faces, owned, quantized.shape[1], predictor, f"patch {p}")
+        got = decode_patch(blob, patch_faces, owned, quantized.shape[1], predictor, f"patch {p}")
         assert np.array_equal(np.sort(got.owned), owned)
         assert np.array_equal(got.owned, coding.owned)
         assert np.array_equal(got.quantized, quantized[got.owned])
@@ -66,14 +67,14 @@ def _good_v5():
     patch_faces, owned = patches[1]
     coding = patch_coding(patch_faces, owned, "multi-parallelogram")
     blob = coding.blob(quantized[coding.owned])
-    return blob, patches, decode_patch_v5(blob, patch_faces, owned, 3, "multi-parallelogram", "patch")
+    return blob, patches, decode_patch(blob, patch_faces, owned, 3, "multi-parallelogram", "patch")
 
 
 def test_every_truncation_of_a_v5_blob_is_rejected():
     blob, patches, _ = _good_v5()
     for length in range(len(blob)):
         with pytest.raises(FormatError):
-            decode_patch_v5(blob[:length], *patches[1], 3, "multi-parallelogram", "patch")
+            decode_patch(blob[:length], *patches[1], 3, "multi-parallelogram", "patch")
 
 
 def test_flipped_bits_in_a_v5_blob_are_rejected_or_decode_to_a_valid_patch():
@@ -84,7 +85,7 @@ def test_flipped_bits_in_a_v5_blob_are_rejected_or_decode_to_a_valid_patch():
         flipped = bytearray(blob)
         flipped[pos] ^= 1 << int(rng.integers(8))
         try:
-            got = decode_patch_v5(bytes(flipped), *patches[1], 3, "multi-parallelogram", "patch")
+            got = decode_patch(bytes(flipped), *patches[1], 3, "multi-parallelogram", "patch")
         except FormatError:
             continue
         assert np.array_equal(got.owned, good.owned)
@@ -94,32 +95,32 @@ def test_flipped_bits_in_a_v5_blob_are_rejected_or_decode_to_a_valid_patch():
 def test_a_v5_blob_decoded_as_another_patch_is_rejected():
     blob, patches, _ = _good_v5()
     with pytest.raises(FormatError, match="partition of the mesh"):
-        decode_patch_v5(blob, *patches[0], 3, "multi-parallelogram", "patch 0")
+        decode_patch(blob, *patches[0], 3, "multi-parallelogram", "patch 0")
 
 
 def _v4_blob(p=1):
     contents = read_archive(V4_PATCHED)
     h = contents.header
     blob = contents.patches[p]
-    args = (h["vertices"], h["basis_size"], h["predictor"], f"patch {p}")
-    return blob, args, decode_patch(blob, *args)
+    args = (h["vertices"], h["basis_size"], h["predictor"], f"patch {p}", 4)
+    return blob, args, v3.decode_patch(blob, *args)
 
 
 def test_every_truncation_of_a_v4_blob_is_rejected():
     blob, args, _ = _v4_blob()
     for length in range(len(blob)):
         with pytest.raises(FormatError):
-            decode_patch(blob[:length], *args)
+            v3.decode_patch(blob[:length], *args)
 
 
 def test_flipped_bits_in_a_v4_blob_are_rejected_or_decode_to_a_valid_patch():
-    blob, (n, n_basis, predictor, what), _ = _v4_blob()
+    blob, (n, n_basis, predictor, what, version), _ = _v4_blob()
     rng = np.random.default_rng(5)
     for pos in range(0, len(blob), max(1, len(blob) // 400)):
         flipped = bytearray(blob)
         flipped[pos] ^= 1 << int(rng.integers(8))
         try:
-            got = decode_patch(bytes(flipped), n, n_basis, predictor, what)
+            got = v3.decode_patch(bytes(flipped), n, n_basis, predictor, what, version)
         except FormatError:
             continue
         assert got.owned.min(initial=0) >= 0 and got.owned.max(initial=0) < n
@@ -128,9 +129,9 @@ def test_flipped_bits_in_a_v4_blob_are_rejected_or_decode_to_a_valid_patch():
 
 
 def test_v4_ids_beyond_the_mesh_are_rejected():
-    blob, (n, n_basis, predictor, what), good = _v4_blob()
+    blob, (n, n_basis, predictor, what, version), good = _v4_blob()
     with pytest.raises(FormatError, match="out of"):
-        decode_patch(blob, int(good.owned.max()), n_basis, predictor, what)
+        v3.decode_patch(blob, int(good.owned.max()), n_basis, predictor, what, version)
 
 
 def _sample_contents():
@@ -158,7 +159,7 @@ def test_a_vertex_owned_by_two_v4_patches_is_reported_by_its_block(tmp_path):
     h = contents.header
     assert h["patches"] >= 2
     patches = list(contents.patches)
-    first, second = (decode_patch(patches[p], h["vertices"], h["basis_size"], h["predictor"], f"patch {p}")
+    first, second = (v3.decode_patch(patches[p], h["vertices"], h["basis_size"], h["predictor"], f"patch {p}", 4)
                      for p in (0, 1))
     patches[1] = patches[0]  # patch 0 twice, patch 1's vertices nowhere
     contents.patches = patches

@@ -1,0 +1,21 @@
+"""The archive's readers, one module per format version, behind one table: the decoder asks
+:func:`reader_for` and never which version it reads. Old versions' modules are frozen (their
+writers are gone; the golden fixtures in tests/fixtures/vN keep them honest). A new version is a
+new module and one entry here (and one in :data:`coddyac_batch.archive.format.LAYOUTS`)."""
+
+from __future__ import annotations
+
+from . import v1, v2, v3, v5
+from .job import PatchJob, VersionReader, read_source, stored_bytes
+
+#: Format version -> its reader (3 and 4 differ only inside the vertex-order stream).
+READERS = {1: v1.READER, 2: v2.READER, 3: v3.READER, 4: v3.READER, 5: v5.READER}
+
+
+def reader_for(version: int) -> VersionReader:
+    """The reader of ``version`` (one of ``archive.format.READABLE_VERSIONS``: the archive layer
+    has refused every other before the decoder sees the header)."""
+    return READERS[version]
+
+
+__all__ = ["READERS", "PatchJob", "VersionReader", "read_source", "reader_for", "stored_bytes"]

@@ -1,0 +1,40 @@
+"""One table of readers: every readable version has its layout and its reader, and no module
+outside the readers asks which version it reads."""
+
+import ast
+from pathlib import Path
+
+from coddyac_batch.archive.format import FORMAT_VERSION, LAYOUTS, READABLE_VERSIONS
+from coddyac_batch.readers import READERS
+
+PACKAGE = Path(__file__).resolve().parents[2] / "coddyac_batch"
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
+
+#: Where a version may be compared: the readers themselves, the header check of the archive
+#: layer, the stream features that appear from some version on, and io/ (the versions of the
+#: input formats, PC2 and trajectory stores, not of the archive).
+ALLOWED = {"readers", "archive/store.py", "connectivity/codec.py", "connectivity/vertex_order.py", "io"}
+
+
+def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
+    assert tuple(LAYOUTS) == READABLE_VERSIONS == tuple(READERS)
+    assert FORMAT_VERSION == max(READABLE_VERSIONS)
+    assert {int(p.name[1:]) for p in FIXTURES.glob("v*") if p.is_dir()} == set(READABLE_VERSIONS)
+
+
+def _names_a_version(node) -> bool:
+    if isinstance(node, ast.Subscript):
+        return isinstance(node.slice, ast.Constant) and node.slice.value == "format_version"
+    return isinstance(node, ast.Name) and node.id in ("version", "format_version")
+
+
+def test_no_module_outside_the_readers_compares_format_versions():
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        relative = path.relative_to(PACKAGE).as_posix()
+        if relative.split("/")[0] in ALLOWED or relative in ALLOWED:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Compare) and any(map(_names_a_version, [node.left, *node.comparators])):
+                found.append(f"{relative}:{node.lineno}")
+    assert not found, f"version branches outside coddyac_batch/readers: {found}"
