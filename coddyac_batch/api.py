@@ -43,6 +43,7 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "kg": h["error"]["kg"],
         "mse": h["error"]["mse"],
         "max_error": h["error"]["max_error"],
+        "target": h.get("target"),
     }
 
 

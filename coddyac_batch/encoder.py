@@ -26,6 +26,7 @@ no process holds anything the size of the mesh's trajectories or coefficients.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 import tempfile
 from concurrent.futures import ThreadPoolExecutor
@@ -47,10 +48,25 @@ from .storage.remote import remove_location
 from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
 from .tasks import blob_task, final_pass_to_scratch, gram_pass, projection_pass, serial_map
+from .errors import InputError
 from .validate import check_scale
 
 #: Most basis vectors considered when choosing N.
 MAX_BASIS = 256
+#: The lowest KG error a bit target searches down to.
+LOWEST_KG = 1e-4
+#: A max-error target is met by pass 3's measure with this share of it to spare (the decoder's
+#: float32 coefficients and another BLAS may move a vertex by a few units of float rounding).
+MAX_ERROR_MARGIN = 2.0 ** -16
+#: Attempts (each a pass 3 over the input) at meeting a max-error target.
+MAX_ERROR_ATTEMPTS = 12
+#: Estimated bits of an archive's metadata (zarr.json files, checksums), each patch's chunk
+#: framing, and the zstd framing of the patch rows per coded bit: "other" measured 11.6-14.0
+#: kbit with one patch on the shared sets, 600-900 bits more a patch (elephant_gallop cut in 6
+#: and 21 patches).
+METADATA_BITS = 11_000
+PATCH_FRAMING_BITS = 600
+ZSTD_FRAMING = 0.002
 #: Consecutive read chunks one Gram task sums at most (bounds the partial results held at once).
 GRAM_RUN = 16
 #: Gram tasks made at least (when there are that many chunks), so that workers share them evenly.
@@ -145,29 +161,57 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
                      stage="Gram matrix (pass 1)", vertices=n_vertices)
     part = gram_combine(g for g, _, _ in results)
     kept = [k for _, run, _ in results for k in run]
-    check_scale(*max((peak for _, _, peak in results), key=lambda p: p[0]), source.source)
+    peak = max((peak for _, _, peak in results), key=lambda p: p[0])
+    check_scale(*peak, source.source)
     results = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
-    budget = (settings.target_kg / 100.0) ** 2 * max(centered_energy(part), 0.0)
-    if budget <= 0:
+    # The squared error of KG 100 (a bit target's and a max error's budgets are scaled from it).
+    scale = max(centered_energy(part), 0.0)
+    budget = (settings.target_kg / 100.0) ** 2 * scale
+    if scale <= 0:
         # A sequence that never leaves its centroids: any error is infinite KG; aim for tiny.
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
+        scale = budget / (settings.target_kg / 100.0) ** 2
 
     # Pass 2: the sample's coefficients in the unrounded basis, enough of them to choose N.
     # No more basis vectors than the motion has directions: past its numerical rank an
-    # eigenvector is rounding noise, whose stored copy may round to nothing.
-    n_max = min(settings.basis_size or _largest_useful_basis(eig, budget, rows), eig.rank)
+    # eigenvector is rounding noise, whose stored copy may round to nothing. (A bit target or a
+    # max error considers every size the lowest budget it may reach could use.)
+    lowest = budget
+    if settings.target_bpvf is not None:
+        lowest = (LOWEST_KG / 100.0) ** 2 * scale
+    elif settings.max_error is not None:
+        lowest = budget * 0.5 ** MAX_ERROR_ATTEMPTS
+    n_max = min(settings.basis_size or _largest_useful_basis(eig, lowest, rows), eig.rank)
     pass2 = functools.partial(projection_pass, basis=eig.basis(n_max), mean=mean64, samples=samples)
     rate = RateControl(profile, eig, mean64 if profile.subtract_mean else None, sample,
                         np.concatenate(map_fn(pass2, kept, stage="projection (pass 2)", vertices=len(sample.ids))),
                         n_vertices, rows)
     kept = None
-    n, step = rate.choose(budget, settings)
+    if settings.target_bpvf is not None:
+        room = (settings.target_bpvf * n_vertices * frames - _fixed_bits(mesh_streams, parts.n_patches)) / \
+            (1 + ZSTD_FRAMING)
+        fewest = rate.search(scale, settings)[2]
+        if fewest > room:
+            least = (fewest * (1 + ZSTD_FRAMING) + _fixed_bits(mesh_streams, parts.n_patches)) / (n_vertices * frames)
+            raise InputError(f"{source.source}: {settings.target_bpvf:g} bpvf is too few: the mesh, its vertex "
+                             f"order and the smallest coefficients take {least:.4g} bpvf")
+        n, step, budget = rate.search_for_bits(room, settings, lowest, scale)
+    else:
+        n, step, _ = rate.search(budget, settings)
 
     # Pass 3, then every patch coded, each task loading its own coefficients from the scratch.
+    attempts = itertools.count()
+    kg_target = settings.target_kg if settings.target_bpvf is None else None
+    if settings.max_error is None:
+        rate.release(n)
     stored, step, error, rows_of = _quantize_all(source, spans, parts, settings, rate, n, step, budget, map_fn,
-                                                 builder)
+                                                 builder, attempts, kg_target)
+    if settings.max_error is not None:
+        n, (stored, step, error, rows_of) = _meet_max_error(
+            source, spans, parts, settings, rate, n, budget, scale, map_fn, builder, attempts,
+            (stored, step, error, rows_of), peak[0])
     rate = sample = None
     writer = builder.start(parts.n_patches)
     lengths = map_fn(blob_task, [(p, *item, rows_of(p), writer) for p, item in enumerate(patch_items)],
@@ -187,6 +231,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         "chunk_vertices": int(settings.patch_vertices),
         "patches": int(parts.n_patches),
         "error": {k: float(v) for k, v in error.items()},
+        "target": settings.target(),
     }
     streams = {**mesh_streams, "patch_index": patch_index(lengths), **stored.streams}
     contents = ArchiveContents(header=header, streams=streams, basis=stored.arrays.get("basis"),
@@ -195,15 +240,16 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
 
 
 def _quantize_all(source, spans, parts, settings: Settings, rate: RateControl, n: int, step: float,
-                  budget: float, map_fn, builder: ArchiveBuilder):
+                  budget: float, map_fn, builder: ArchiveBuilder, attempts, target_kg: float | None):
     """Pass 3: refit to the stored basis, quantize, measure the error; tighten the step if it
-    missed. Returns (stored basis, step, error, rows_of(p) giving patch p's coefficients for its
-    task). The coefficients go to a scratch beside the archive, one per attempt, so a resumed job
-    never mixes two steps' values."""
-    auto_step = settings.step is None
-    for attempt in range(8):
+    missed ``target_kg`` (None: a bit target, which the error does not steer). Returns (stored
+    basis, step, error, rows_of(p) giving patch p's coefficients for its task). The coefficients
+    go to a scratch beside the archive, one per attempt (numbered by ``attempts``, a counter the
+    whole encoding shares), so a resumed job never mixes two steps' values."""
+    auto_step = settings.step is None and target_kg is not None
+    for _ in range(8):
         stored = rate.stored_for(n, step)
-        scratch = CoefficientScratch(f"{builder.root}/scratch/{attempt}", builder.storage_options)
+        scratch = CoefficientScratch(f"{builder.root}/scratch/{next(attempts)}", builder.storage_options)
         items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
         task = functools.partial(final_pass_to_scratch, source, scratch=scratch, n_patches=parts.n_patches,
                                  basis=stored.basis, mean=stored.mean, step=step)
@@ -217,11 +263,50 @@ def _quantize_all(source, spans, parts, settings: Settings, rate: RateControl, n
         results = None
         # Rounding the basis makes the error model only nearly exact: tighten the step until the
         # target holds (unless the user fixed it, or a fixed N alone misses the target).
-        excess = _excess(error, settings.target_kg, budget, rate.rows * rate.n_vertices)
-        if not auto_step or excess <= 1.0 or rate.eig.truncation_error(n) >= budget:
+        if not auto_step:
+            break
+        excess = _excess(error, target_kg, budget, rate.rows * rate.n_vertices)
+        if excess <= 1.0 or rate.eig.truncation_error(n) >= budget:
             break
         step = grid_step(grid_index(step * 0.97 / excess))
     return stored, step, error, rows_of
+
+
+def _meet_max_error(source, spans, parts, settings: Settings, rate: RateControl, n: int, budget: float,
+                    scale: float, map_fn, builder: ArchiveBuilder, attempts, result: tuple, peak: float):
+    """Lower the error budget until no vertex is farther than ``settings.max_error`` from its
+    original, as pass 3 measures it (what the decoder rebuilds, to within float32 rounding: the
+    measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q for the
+    lower budget and runs pass 3 again. ``result`` is the first attempt's :func:`_quantize_all`;
+    returns (N, the result that meets the bound)."""
+    margin = max(settings.max_error * MAX_ERROR_MARGIN, peak * 2.0 ** -20)
+    if settings.max_error <= 2 * margin:
+        raise InputError(f"max error {settings.max_error:g} is within the float32 rounding of coordinates as "
+                         f"large as {peak:g}: no decoder output can promise it")
+    bound = settings.max_error - margin
+    for _ in range(MAX_ERROR_ATTEMPTS):
+        error = result[2]
+        if error["max_error"] <= bound:
+            rate.release(n)
+            return n, result
+        # The largest distance shrinks more slowly than the total error: aim below the ratio.
+        budget *= min(0.5, (bound / error["max_error"]) ** 2)
+        n, step, _ = rate.search(budget, settings)
+        result = _quantize_all(source, spans, parts, settings, rate, n, step, budget, map_fn, builder, attempts,
+                               100.0 * math.sqrt(budget / scale))
+    error = result[2]
+    if error["max_error"] <= bound:
+        rate.release(n)
+        return n, result
+    raise InputError(f"max error {settings.max_error:g} not reached in {MAX_ERROR_ATTEMPTS} attempts (the "
+                     f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={n}; a vertex whose motion "
+                     f"needs more than {MAX_BASIS} basis vectors cannot be bounded closer)")
+
+
+def _fixed_bits(mesh_streams: dict, n_patches: int) -> int:
+    """Bits of an archive that no choice of N and q changes: the mesh's streams, and an estimate
+    of the metadata and of the patches' framing."""
+    return 8 * sum(len(s) for s in mesh_streams.values()) + METADATA_BITS + PATCH_FRAMING_BITS * n_patches
 
 
 def _excess(error: dict, target_kg: float, budget: float, values: int) -> float:

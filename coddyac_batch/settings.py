@@ -41,6 +41,11 @@ class Settings:
     ----------
     profile : str
     target_kg : float -- upper bound on the achieved KG error when basis/step are chosen
+        (unless ``target_bpvf`` is given)
+    target_bpvf : float | None -- instead of a KG target: the smallest error whose whole archive
+        takes at most this many bits per vertex per frame
+    max_error : float | None -- besides the KG target: no decoded vertex of any frame farther
+        than this from its original (input units)
     basis_size : int | None -- N, or None to choose it
     step : float | None -- quantization step q in coordinate units, or None to choose it
     read_vertices : int -- vertices each task reads at a time (the Gram reduction and projection
@@ -52,6 +57,8 @@ class Settings:
 
     profile: str = "default"
     target_kg: float = 0.5
+    target_bpvf: float | None = None
+    max_error: float | None = None
     basis_size: int | None = None
     step: float | None = None
     read_vertices: int = 8192
@@ -62,9 +69,25 @@ class Settings:
             raise ValueError(f"unknown profile {self.profile!r} (choose from {sorted(PROFILES)})")
         if not (self.target_kg > 0):
             raise ValueError(f"target KG must be positive, got {self.target_kg}")
+        if self.target_bpvf is not None and not (0 < self.target_bpvf < float("inf")):
+            raise ValueError(f"target bpvf must be positive, got {self.target_bpvf}")
+        if self.max_error is not None and not (0 < self.max_error < float("inf")):
+            raise ValueError(f"max error must be positive, got {self.max_error}")
+        if self.target_bpvf is not None and (self.max_error is not None or self.step is not None):
+            raise ValueError("a bpvf target leaves the error to the rate: it takes neither a max error nor a "
+                             "fixed step")
+        if self.max_error is not None and self.step is not None:
+            raise ValueError("a max error needs the step chosen for it: it takes no fixed step")
         if self.basis_size is not None and self.basis_size < 1:
             raise ValueError(f"basis size must be at least 1, got {self.basis_size}")
         if self.step is not None and not (self.step > 0):
             raise ValueError(f"step must be positive, got {self.step}")
         if self.read_vertices < 1 or self.patch_vertices < 1:
             raise ValueError("read_vertices and patch_vertices must be at least 1")
+
+    def target(self) -> dict:
+        """What was asked, as the archive's header records it: {"kg": K} or {"bpvf": R}, with
+        "max_error", "basis_size" and "step" when given."""
+        asked = {"bpvf": self.target_bpvf} if self.target_bpvf is not None else {"kg": self.target_kg}
+        extra = {"max_error": self.max_error, "basis_size": self.basis_size, "step": self.step}
+        return {**asked, **{k: v for k, v in extra.items() if v is not None}}

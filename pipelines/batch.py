@@ -38,7 +38,10 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m pipelines.batch")
     parser.add_argument("outdir")
     parser.add_argument("inputs", nargs="+")
-    parser.add_argument("--target-kg", type=float, default=Settings().target_kg)
+    target = parser.add_mutually_exclusive_group()
+    target.add_argument("--target-kg", type=float, default=Settings().target_kg)
+    target.add_argument("--target-bpvf", type=float, default=None, metavar="R")
+    parser.add_argument("--max-error", type=float, default=None, metavar="E")
     parser.add_argument("--profile", choices=("default", "paper"), default=Settings().profile)
     parser.add_argument("--faces", default=None, metavar="MESH", help="connectivity of point-cache inputs")
     parser.add_argument("--overwrite", action="store_true")
@@ -46,8 +49,14 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=None, help="local worker threads (default: every core)")
     args = parser.parse_args(argv)
     try:
-        results = compress_many(args.inputs, args.outdir, Settings(profile=args.profile, target_kg=args.target_kg),
-                                args.overwrite, faces=args.faces, address=args.scheduler, workers=args.workers)
+        settings = Settings(profile=args.profile, target_kg=args.target_kg, target_bpvf=args.target_bpvf,
+                            max_error=args.max_error)
+    except ValueError as exc:
+        print(f"pipelines.batch: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        results = compress_many(args.inputs, args.outdir, settings, args.overwrite, faces=args.faces,
+                                address=args.scheduler, workers=args.workers)
     except CoddyacError as exc:
         print(f"pipelines.batch: error: {exc}", file=sys.stderr)
         return 2

@@ -96,8 +96,15 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("input", help=".npz, a directory of OBJ/PLY frames, .pc2/.mdd (with --faces) or a "
                                  "trajectory store made by 'coddyac ingest'")
     c.add_argument("output", help="archive directory to create (a zarr v3 group)")
-    c.add_argument("--target-kg", type=_positive_float, default=defaults.target_kg,
-                   help=f"largest KG error allowed when N and the step are chosen (default {defaults.target_kg})")
+    target = c.add_mutually_exclusive_group()
+    target.add_argument("--target-kg", type=_positive_float, default=defaults.target_kg,
+                        help=f"largest KG error allowed when N and the step are chosen (default {defaults.target_kg})")
+    target.add_argument("--target-bpvf", type=_positive_float, default=None, metavar="R",
+                        help="instead of a KG target: the smallest error whose whole archive fits R bits per "
+                             "vertex per frame")
+    c.add_argument("--max-error", type=_positive_float, default=None, metavar="E",
+                   help="besides the KG target: no decoded vertex of any frame farther than E (input units) "
+                        "from its original")
     c.add_argument("--basis", type=_positive_int, default=None, metavar="N",
                    help="number of basis vectors (default: chosen for the target)")
     c.add_argument("--step", type=_positive_float, default=None, metavar="Q",
@@ -163,6 +170,7 @@ def _table(info: dict) -> str:
         ("basis size N", info["basis_size"]),
         ("step q", f"{info['step']:.6g}"),
         ("basis / predictor", f"{info['basis_codec']} / {info['predictor']}"),
+        ("target", _target_text(info["target"])),
     ]
     total = max(info["total_bits"], 1)
     for part in ("basis", "mean", "residuals", "connectivity", "order", "other"):
@@ -180,11 +188,23 @@ def _table(info: dict) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
+def _target_text(target: dict | None) -> str:
+    """What the archive's compress was asked for, as a line (older archives did not record it)."""
+    if target is None:
+        return "not recorded"
+    names = {"kg": "KG <= {:g}", "bpvf": "bpvf <= {:g}", "max_error": "max error <= {:g}",
+             "basis_size": "N = {:d}", "step": "step = {:g}"}
+    return ", ".join(names[k].format(v) for k, v in target.items() if k in names)
+
+
 def _run(args) -> int:
     if args.command == "compress":
-        settings = Settings(profile=args.profile, target_kg=args.target_kg,
-                            basis_size=args.basis, step=args.step, patch_vertices=args.patch_vertices,
-                            read_vertices=args.read_vertices)
+        try:
+            settings = Settings(profile=args.profile, target_kg=args.target_kg, target_bpvf=args.target_bpvf,
+                                max_error=args.max_error, basis_size=args.basis, step=args.step,
+                                patch_vertices=args.patch_vertices, read_vertices=args.read_vertices)
+        except ValueError as exc:  # options that contradict each other
+            return _fail(exc, EXIT_USAGE)
         from .compress import compress
         info = compress(args.input, args.output, settings, faces=args.faces, overwrite=args.overwrite,
                         address=args.scheduler, workers=args.workers, quiet=args.quiet,

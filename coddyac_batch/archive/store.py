@@ -282,6 +282,10 @@ def _read_header(path: Path, group) -> dict:
                 header[key] = float(value)
             except OverflowError:
                 raise FormatError(f"{path}: header field '{key}' is out of range") from None
+    target = header.get("target")  # optional: what the compress was asked for (FORMAT.md)
+    if target is not None and not (isinstance(target, dict) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) for v in target.values())):
+        raise FormatError(f"{path}: header field 'target' is not an object of numbers")
     if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS \
             or header["predictor"] not in PREDICTORS:
         raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")

@@ -7,6 +7,7 @@ pass 1 keeps its trajectories on the way; pass 2 projects only them.
 
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -24,6 +25,9 @@ from .search import choose_basis_and_step, quantization_error
 RATE_SAMPLE_VERTICES = 50_000
 #: Vertices whose coefficients estimate the quantization error while choosing N and q.
 ERROR_SAMPLE_VERTICES = 65_536
+#: A search for a bit budget narrows the error budget to within this factor (of e^x): 0.5%,
+#: so 0.25% in KG, finer than the step grid's 0.27% ratio.
+BUDGET_PRECISION = 0.005
 
 
 def _rate_sample(n_patches: int, n_vertices: int) -> list[int]:
@@ -77,33 +81,55 @@ class RateControl:
         self.patch_rows = [np.asfortranarray(full[np.searchsorted(sample.ids, g.owned)], dtype=np.float64)
                            for g in self.codings]
         self.coded_in_sample = sum(len(g.owned) for g in self.codings)
+        self._bits: dict[tuple[int, float], int] = {}
 
     def stored_for(self, n: int, step: float) -> StoredBasis:
         basis_budget = quantization_error(self.error_sample[:, :n], step) / self.share * self.rows / self.n_vertices
         return store_basis(self.profile.basis_codec, self.eig.basis(n), self.mean, self.eig.values[:n],
                            self.n_vertices, basis_budget)
 
-    def choose(self, budget: float, settings: Settings) -> tuple[int, float]:
+    def _measure_bits(self, n: int, step: float) -> int:
+        """Bits of the parts of the archive that (N, q) decide: the sampled patches coded for
+        real (on threads: the coder's kernels release the GIL), scaled to every vertex, and the
+        basis as it would be stored. Cached: searches for a bit budget ask again and again."""
+        if (n, step) not in self._bits:
+            def patch_bytes(job) -> int:
+                g, rows_of_patch = job
+                return len(g.residual_stream(quantize(rows_of_patch[:, :n], step)))
+
+            with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
+                coded = sum(threads.map(patch_bytes, zip(self.codings, self.patch_rows)))
+            self._bits[(n, step)] = round(8 * coded * self.n_vertices / self.coded_in_sample) + \
+                self.stored_for(n, step).bits
+        return self._bits[(n, step)]
+
+    def _basis_share(self) -> float:
         # Rounding the basis costs bits per basis value (3F per vector), rounding coefficients
         # per vertex (V per vector): at the rate optimum their errors stand in the ratio 3F : V.
-        basis_share = self.rows / (self.rows + self.n_vertices) if self.profile.basis_codec == "quantized" else 0.0
+        return self.rows / (self.rows + self.n_vertices) if self.profile.basis_codec == "quantized" else 0.0
 
-        def patch_bytes(job) -> int:
-            g, rows_of_patch, n, step = job
-            return len(g.residual_stream(quantize(rows_of_patch[:, :n], step)))
+    def search(self, budget: float, settings: Settings) -> tuple[int, float, int]:
+        """(N, q) meeting a squared-error ``budget`` with the fewest bits, and those bits."""
+        n, step = choose_basis_and_step(self.eig.values * self.share, self.error_sample, budget * self.share,
+                                        self._measure_bits, basis_size=settings.basis_size, step=settings.step,
+                                        coefficient_share=1.0 - self._basis_share())
+        return n, step, self._measure_bits(n, step)
 
-        def measure_bits(n: int, step: float) -> int:
-            # The driver's own work, a dozen times: the sampled patches are coded on threads (the
-            # coder's kernels release the GIL), not as tasks.
-            jobs = [(g, rows_of_patch, n, step) for g, rows_of_patch in zip(self.codings, self.patch_rows)]
-            coded = sum(threads.map(patch_bytes, jobs))
-            return round(8 * coded * self.n_vertices / self.coded_in_sample) + self.stored_for(n, step).bits
+    def search_for_bits(self, bits: float, settings: Settings, low: float, high: float) -> tuple[int, float, float]:
+        """The smallest squared-error budget in [low, high] whose (N, q) take at most ``bits``
+        (the caller has checked that ``high``'s do): (N, q, budget). The bits fall as the budget
+        grows; a bisection of its logarithm to BUDGET_PRECISION finds it."""
+        lo, hi = math.log(low), math.log(high)
+        while hi - lo > BUDGET_PRECISION:
+            mid = 0.5 * (lo + hi)
+            if self.search(math.exp(mid), settings)[2] <= bits:
+                hi = mid
+            else:
+                lo = mid
+        return (*self.search(math.exp(hi), settings)[:2], math.exp(hi))
 
-        with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
-            n, step = choose_basis_and_step(self.eig.values * self.share, self.error_sample, budget * self.share,
-                                            measure_bits, basis_size=settings.basis_size, step=settings.step,
-                                            coefficient_share=1.0 - basis_share)
-        # Only the chosen size sets basis steps from now on: release the rest of the sample.
+    def release(self, n: int) -> None:
+        """Only the chosen size sets basis steps from now on: let the rest of the sample go."""
         self.error_sample = self.error_sample[:, :n].copy(order="F")
         self.patch_rows = self.codings = None
-        return n, step
+        self._bits = {}

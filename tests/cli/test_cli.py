@@ -193,3 +193,34 @@ def test_ingest_point_caches_and_inspect_the_store(sample_npz, tmp_path):
     assert_clean_error(run("compress", tmp_path / "anim.pc2", tmp_path / "c.zarr"), "anim.pc2")
     out = tmp_path / "back.mdd"
     assert run("decompress", tmp_path / "a.zarr", out).returncode == 0 and out.stat().st_size > 0
+
+
+def test_bit_and_error_targets_through_the_command(sample_npz, tmp_path):
+    out = tmp_path / "bits.zarr"
+    proc = run("compress", sample_npz, out, "--target-bpvf", "3", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(run("inspect", out, "--json").stdout)
+    assert info["target"] == {"bpvf": 3.0}
+    assert abs(info["bpvf"] - 3.0) <= 0.09
+    assert "bpvf <= 3" in run("inspect", out).stdout
+    # --max-error, measured on what decompress writes, not on what the encoder reports.
+    bounded, decoded = tmp_path / "bounded.zarr", tmp_path / "decoded.npz"
+    proc = run("compress", sample_npz, bounded, "--max-error", "0.002", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    assert run("decompress", bounded, decoded, "--quiet").returncode == 0
+    with np.load(sample_npz) as original, np.load(decoded) as back:
+        distance = np.sqrt(((back["vertices"].astype(np.float64) - original["vertices"]) ** 2).sum(axis=2))
+    assert distance.max() <= 0.002
+    assert "KG <= 0.5, max error <= 0.002" in run("inspect", bounded).stdout
+
+
+@pytest.mark.parametrize("options, fragment", [
+    (["--target-bpvf", "1", "--step", "0.1"], "fixed step"),
+    (["--target-bpvf", "1", "--max-error", "0.1"], "max error"),
+    (["--max-error", "0.1", "--step", "0.1"], "fixed step"),
+    (["--target-bpvf", "0.001"], "too few"),
+])
+def test_contradicting_or_impossible_targets_are_one_line_errors(sample_npz, tmp_path, options, fragment):
+    proc = run("compress", sample_npz, tmp_path / "a.zarr", *options, "--quiet")
+    assert_clean_error(proc, fragment)
+    assert not (tmp_path / "a.zarr").exists()

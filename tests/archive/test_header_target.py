@@ -1,0 +1,45 @@
+"""The header's optional 'target' (what compress was asked for): read when present and sound,
+refused when malformed, absent from older archives."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from coddyac_batch.api import inspect_archive
+from coddyac_batch.archive import read_archive
+from coddyac_batch.archive.format import HEADER_KEY
+from coddyac_batch.archive.store import _header_checksum
+from coddyac_batch.errors import FormatError
+
+GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "v5" / "messy-default.zarr"
+
+
+def _with_target(tmp_path, target):
+    root = tmp_path / "a.zarr"
+    shutil.copytree(GOLDEN, root)
+    meta = json.loads((root / "zarr.json").read_text())
+    header = dict(meta["attributes"][HEADER_KEY])
+    header.pop("checksum")
+    header["target"] = target
+    header["checksum"] = _header_checksum(header)
+    meta["attributes"][HEADER_KEY] = header
+    (root / "zarr.json").write_text(json.dumps(meta))
+    return root
+
+
+def test_an_archive_without_a_target_reads_as_not_recorded():
+    assert "target" not in read_archive(GOLDEN).header
+    assert inspect_archive(GOLDEN)["target"] is None
+
+
+def test_a_recorded_target_is_read_back(tmp_path):
+    root = _with_target(tmp_path, {"kg": 0.3, "max_error": 0.01})
+    assert inspect_archive(root)["target"] == {"kg": 0.3, "max_error": 0.01}
+
+
+@pytest.mark.parametrize("target", ["kg 0.3", [0.3], {"kg": "0.3"}, {"kg": True}])
+def test_a_malformed_target_is_refused(tmp_path, target):
+    with pytest.raises(FormatError, match="'target'"):
+        read_archive(_with_target(tmp_path, target))

@@ -1,0 +1,122 @@
+"""Rate and error targets beside --target-kg: a bit budget (--target-bpvf) and a bound on every
+vertex's distance (--max-error). Each is checked on the archive as written, independently of the
+numbers the encoder reports."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coddyac_batch import decoder
+from coddyac_batch.archive import read_archive, stored_bits
+from coddyac_batch.errors import InputError
+from coddyac_batch.sample import sample_animation
+from coddyac_batch.settings import Settings
+from pipelines.compress import compress
+from tests.shared_data import dataset_names, load_dataset
+
+#: How close a bit target's archive comes to it (the issue asks 3%).
+BPVF_TOLERANCE = 0.03
+
+
+def _compress(vertices, faces, settings, path: Path):
+    npz = path.with_suffix(".npz")
+    if not npz.exists():
+        np.savez(npz, vertices=vertices, faces=faces)
+    compress(npz, path, settings)
+    contents = read_archive(path)
+    bpvf = stored_bits(path, contents=contents)["total"] / (vertices.shape[0] * vertices.shape[1])
+    return contents, bpvf
+
+
+def _largest_distance(vertices, contents) -> float:
+    decoded, _ = decoder.decode(contents)
+    return float(np.sqrt(((decoded.astype(np.float64) - vertices) ** 2).sum(axis=2)).max())
+
+
+@pytest.fixture(scope="module")
+def sample():
+    return sample_animation(24)
+
+
+@pytest.mark.parametrize("bpvf", [1.5, 3.0, 6.0])
+def test_a_bit_target_is_met_within_three_percent(sample, bpvf, tmp_path):
+    vertices, faces = sample
+    contents, achieved = _compress(vertices, faces, Settings(target_bpvf=bpvf), tmp_path / "a.zarr")
+    assert abs(achieved - bpvf) <= BPVF_TOLERANCE * bpvf, achieved
+    assert contents.header["target"] == {"bpvf": bpvf}
+
+
+def test_more_bits_give_a_smaller_error(sample, tmp_path):
+    vertices, faces = sample
+    errors = [_compress(vertices, faces, Settings(target_bpvf=r), tmp_path / f"{r}.zarr")[0].header["error"]["kg"]
+              for r in (1.5, 3.0, 6.0)]
+    assert errors[0] > errors[1] > errors[2]
+
+
+def test_a_bit_target_below_what_the_mesh_takes_is_refused(sample, tmp_path):
+    vertices, faces = sample
+    with pytest.raises(InputError, match="too few"):
+        _compress(vertices, faces, Settings(target_bpvf=0.01), tmp_path / "a.zarr")
+    assert not (tmp_path / "a.zarr").exists()
+
+
+def test_a_max_error_bounds_every_vertex_of_every_frame(sample, tmp_path):
+    vertices, faces = sample
+    plain, _ = _compress(vertices, faces, Settings(target_kg=1.0), tmp_path / "plain.zarr")
+    bound = 0.4 * plain.header["error"]["max_error"]
+    bounded, _ = _compress(vertices, faces, Settings(target_kg=1.0, max_error=bound), tmp_path / "bounded.zarr")
+    assert _largest_distance(vertices, plain) > bound  # the bound is not met by the KG target alone
+    assert _largest_distance(vertices, bounded) <= bound
+    assert bounded.header["error"]["max_error"] <= bound
+    assert bounded.header["error"]["kg"] <= 1.0
+    assert bounded.header["target"] == {"kg": 1.0, "max_error": bound}
+
+
+def test_a_max_error_the_kg_target_already_meets_changes_nothing(sample, tmp_path):
+    vertices, faces = sample
+    plain, _ = _compress(vertices, faces, Settings(target_kg=1.0), tmp_path / "plain.zarr")
+    loose = 2 * plain.header["error"]["max_error"]
+    bounded, _ = _compress(vertices, faces, Settings(target_kg=1.0, max_error=loose), tmp_path / "loose.zarr")
+    assert bounded.header["step"] == plain.header["step"]
+    assert bounded.header["basis_size"] == plain.header["basis_size"]
+
+
+def test_a_max_error_below_float32_rounding_is_refused(sample, tmp_path):
+    vertices, faces = sample
+    with pytest.raises(InputError, match="float32 rounding"):
+        _compress(vertices, faces, Settings(max_error=1e-9), tmp_path / "a.zarr")
+
+
+@pytest.mark.parametrize("kwargs", [dict(target_bpvf=1.0, step=0.1), dict(target_bpvf=1.0, max_error=0.1),
+                                    dict(max_error=0.1, step=0.1), dict(target_bpvf=0), dict(max_error=-1)])
+def test_contradicting_targets_are_refused(kwargs):
+    with pytest.raises(ValueError):
+        Settings(**kwargs)
+
+
+def test_the_header_records_what_was_asked():
+    assert Settings().target() == {"kg": 0.5}
+    assert Settings(target_kg=0.3, max_error=0.01, basis_size=12).target() == {"kg": 0.3, "max_error": 0.01,
+                                                                             "basis_size": 12}
+    assert Settings(target_bpvf=2.0).target() == {"bpvf": 2.0}
+
+
+# The shared data sets: a bit target within 3%, a max error that holds.
+@pytest.mark.parametrize("name", dataset_names() or ["dance"])
+def test_shared_data_meets_a_bit_target(name, tmp_path):
+    vertices, faces = load_dataset(name)
+    # 1 bpvf, or more where the archive's metadata (about 12 kbit, estimated) would be over a
+    # quarter of it: on a 290-vertex, 18-frame set, 1 bpvf is 5 kbit.
+    target = max(1.0, 4 * 12_000 / (vertices.shape[0] * vertices.shape[1]))
+    _, achieved = _compress(vertices, faces, Settings(target_bpvf=target), tmp_path / "a.zarr")
+    assert abs(achieved - target) <= BPVF_TOLERANCE * target, (target, achieved)
+
+
+@pytest.mark.parametrize("name", dataset_names() or ["dance"])
+def test_shared_data_meets_a_max_error(name, tmp_path):
+    vertices, faces = load_dataset(name)
+    plain, _ = _compress(vertices, faces, Settings(), tmp_path / "plain.zarr")
+    bound = 0.5 * plain.header["error"]["max_error"]  # half what the KG target alone gives
+    contents, _ = _compress(vertices, faces, Settings(max_error=bound), tmp_path / "a.zarr")
+    assert _largest_distance(vertices, contents) <= bound
