@@ -9,7 +9,7 @@ import argparse
 import json
 from pathlib import Path
 
-from . import bench_codec, bench_connectivity, bench_entropy, paper, peers
+from . import bench_codec, bench_connectivity, bench_entropy, paper, peers, rate_distortion
 from .common import REPO, machine, today
 
 
@@ -85,6 +85,7 @@ def render(results: dict) -> str:
             lines.append(f"| coddyac default, --target-kg {d['target_kg']} | {d['bpvf']:.3f} | {d['kg']:.3f} | "
                          f"{d['mse']:.3g} | {d['max_error']:.3g} |")
     lines.append("")
+    lines += rate_distortion.render(results.get("rate_distortion") or {})
     return "\n".join(lines)
 
 
@@ -118,6 +119,7 @@ def main(argv=None) -> int:
     results["connectivity"] = bench_connectivity.run(repeats=repeats)
     results["codec"] = bench_codec.run(repeats=3)
     results["paper"] = paper.run()
+    results["rate_distortion"] = rate_distortion.run()
     results["peers"] = peers.run("dance")
     if results["peers"]:
         results["peers"]["coddyac"] = _coddyac_points("dance", (0.16, 0.3, 0.63, 1.75))

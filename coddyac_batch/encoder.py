@@ -201,6 +201,11 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     else:
         n, step, _ = rate.search(budget, settings)
 
+    predictor = profile.predictor
+    if predictor == "weighted-parallelogram" and not rate.adaptive_weights_pay(n, step):
+        predictor = "multi-parallelogram"
+        patch_items = [(faces_p, owned, predictor) for faces_p, owned, _ in patch_items]
+
     # Pass 3, then every patch coded, each task loading its own coefficients from the scratch.
     attempts = itertools.count()
     kg_target = settings.target_kg if settings.target_bpvf is None else None
@@ -226,7 +231,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         "basis_size": int(n),
         "step": float(step),
         "basis_codec": profile.basis_codec,
-        "predictor": profile.predictor,
+        "predictor": predictor,
         "mean": profile.subtract_mean,
         "chunk_vertices": int(settings.patch_vertices),
         "patches": int(parts.n_patches),

@@ -14,7 +14,8 @@ class Profile:
     name : str
     subtract_mean : bool -- centre the trajectories on the mean trajectory before the PCA
     basis_codec : str -- how the basis is stored ("float64", "float32" or "quantized")
-    predictor : str -- "parallelogram" (one per new vertex, the paper) or "multi-parallelogram"
+    predictor : str -- "parallelogram" (one per new vertex, the paper), "multi-parallelogram"
+        (their average) or "weighted-parallelogram" (their adaptive weighting)
     """
 
     name: str
@@ -27,9 +28,10 @@ PROFILES = {
     # Exactly the paper: no mean subtraction, 64-bit basis, one parallelogram per C operation.
     "paper": Profile("paper", subtract_mean=False, basis_codec="float64", predictor="parallelogram"),
     # Measurably better at equal error: centred PCA, the basis and mean quantized and coded along
-    # time with the coefficients refitted to them, the average of every available parallelogram.
+    # time with the coefficients refitted to them, every available parallelogram, weighed by how
+    # well it predicted the vertex's earlier coefficients.
     "default": Profile("default", subtract_mean=True, basis_codec="quantized",
-                       predictor="multi-parallelogram"),
+                       predictor="weighted-parallelogram"),
 }
 
 

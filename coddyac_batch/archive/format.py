@@ -3,7 +3,7 @@ a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
 
 from dataclasses import dataclass
 
-FORMAT_VERSION = 5
+FORMAT_VERSION = 6
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
@@ -24,7 +24,8 @@ PATCH_ZSTD_LEVEL = 1
 
 PROFILES = ("default", "paper")
 BASIS_CODECS = ("float64", "float32", "quantized")
-PREDICTORS = ("parallelogram", "multi-parallelogram")
+#: Every predictor a header may name (each version's: ``LAYOUTS[v].predictors``).
+PREDICTORS = ("parallelogram", "multi-parallelogram", "weighted-parallelogram")
 
 #: Header fields every version-1 archive has, with their JSON types.
 HEADER_FIELDS = {
@@ -59,12 +60,14 @@ class Layout:
     patch_blobs : where the patch blobs are: None (no patches), "stream" (the 'patches' stream,
         cut by the 'patch_index') or "array" (row p of the 'patches' array)
     blob_streams : the streams of one patch blob, in order (FORMAT.md section 5)
+    predictors : the predictors its header may name (FORMAT.md section 6)
     """
 
     header: dict
     streams: tuple
     patch_blobs: str | None = None
     blob_streams: tuple = ()
+    predictors: tuple = ("parallelogram", "multi-parallelogram")
 
 
 _PATCHED = dict(HEADER_FIELDS, **HEADER_FIELDS_V2)
@@ -82,5 +85,7 @@ LAYOUTS = {
     4: Layout(_PATCHED, ("patch_index",), "array", _GLOBAL_ID_BLOBS),
     # the mesh coded whole; patch blobs hold residuals only
     5: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",)),
+    # as version 5, and the predictor may weigh each vertex's parallelograms adaptively
+    6: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)

@@ -289,6 +289,9 @@ def _read_header(path: Path, group) -> dict:
     if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS \
             or header["predictor"] not in PREDICTORS:
         raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")
+    if header["predictor"] not in LAYOUTS[version].predictors:
+        raise CorruptArchiveError(f"{path}: predictor {header['predictor']!r} appears from format version 6 on, "
+                                  f"this archive is version {version}")
     counts = [header[k] for k in ("frames", "vertices", "basis_size")] + \
         [header[k] for k in ("patches", "chunk_vertices") if k in fields]
     if min(counts) < 1 or header["basis_size"] > 3 * header["frames"] or header["triangles"] < 0 \

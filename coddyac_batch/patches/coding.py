@@ -110,7 +110,7 @@ def patch_coding(faces: np.ndarray, owned: np.ndarray, predictor: str) -> PatchC
     faces : (t, 3) int64, the faces the partition gives this patch, in global vertex ids
     owned : (n_owned,) int64, increasing global ids of the vertices this patch owns (any of them
         may be unreferenced by ``faces``: it is then an isolated vertex of the patch)
-    predictor : "parallelogram" or "multi-parallelogram"
+    predictor : "parallelogram", "multi-parallelogram" or "weighted-parallelogram"
     """
     owned = np.asarray(owned, dtype=np.int64)
     local_ids = np.union1d(np.unique(faces), owned)

@@ -42,3 +42,99 @@ def _reconstruct(residuals, ptr, refs, weights, den, q):
         for k in range(q.shape[1]):
             q[s, k] = residuals[s, k] + pred[k]
     return 0
+
+
+# Adaptive parallelogram weights (predictor "weighted-parallelogram", format version 6): a vertex
+# predicted by d >= 2 parallelograms weighs parallelogram j, for coefficient k, by how well it
+# predicted the vertex's coefficients 0..k-1, which the decoder has by then. All integers, so both
+# sides agree on every machine: E_j = sum of min(diff^2, ERR_CAP), saturated at ERR_CAP;
+# w_j = WEIGHT_ONE // (E_j + ERR_FLOOR); prediction floor((sum w_j p_j + W // 2) / W). |p_j| <=
+# 3 * 2^40 and w_j <= 2^14, so the sum of up to MAX_WEIGHTED terms stays below 2^59.
+WEIGHT_ONE = 1 << 16
+ERR_FLOOR = 4
+ERR_CAP = 1 << 20
+MAX_WEIGHTED = 16
+
+
+@njit(cache=True, nogil=True)
+def _is_weighted(ptr, weights, den, s):
+    """Whether vertex s's terms are d >= 2 parallelograms (x, y, o) with weights (1, 1, -1)."""
+    d = den[s]
+    a = ptr[s]
+    if d < 2 or d > MAX_WEIGHTED or ptr[s + 1] - a != 3 * d:
+        return False
+    for j in range(d):
+        if weights[a + 3 * j] != 1 or weights[a + 3 * j + 1] != 1 or weights[a + 3 * j + 2] != -1:
+            return False
+    return True
+
+
+@njit(cache=True, nogil=True)
+def _weighted_value(q, k, a, d, refs, err, parallelograms):
+    """The prediction of coefficient k from the d parallelograms at refs[a:a + 3d], weighted by
+    their errors so far (``err``); fills ``parallelograms`` with each one's value."""
+    num = 0
+    total = 0
+    for j in range(d):
+        p = q[refs[a + 3 * j], k] + q[refs[a + 3 * j + 1], k] - q[refs[a + 3 * j + 2], k]
+        parallelograms[j] = p
+        w = WEIGHT_ONE // (err[j] + ERR_FLOOR)
+        num += w * p
+        total += w
+    if total == 0:  # every parallelogram failed badly so far: their plain average
+        num = 0
+        for j in range(d):
+            num += parallelograms[j]
+        total = d
+    return (num + total // 2) // total
+
+
+@njit(cache=True, nogil=True)
+def _update_errors(value, d, err, parallelograms):
+    # |diff| <= 2^10 keeps diff^2 <= ERR_CAP = 2^20 (and a corrupt stream's huge values from
+    # overflowing the square).
+    for j in range(d):
+        diff = parallelograms[j] - value
+        sq = diff * diff if -1024 <= diff <= 1024 else ERR_CAP
+        e = err[j] + sq
+        err[j] = e if e < ERR_CAP else ERR_CAP
+
+
+@njit(cache=True, nogil=True)
+def _residuals_weighted(q, ptr, refs, weights, den, residuals):
+    """:func:`_residuals` with adaptive weights where a vertex has several parallelograms."""
+    pred = np.empty(q.shape[1], dtype=np.int64)
+    err = np.zeros(MAX_WEIGHTED, dtype=np.int64)
+    values = np.zeros(MAX_WEIGHTED, dtype=np.int64)
+    for s in range(q.shape[0]):
+        if _is_weighted(ptr, weights, den, s):
+            d = den[s]
+            err[:d] = 0
+            for k in range(q.shape[1]):
+                residuals[s, k] = q[s, k] - _weighted_value(q, k, ptr[s], d, refs, err, values)
+                _update_errors(q[s, k], d, err, values)
+        else:
+            _predict_row(q, s, ptr, refs, weights, den, pred)
+            for k in range(q.shape[1]):
+                residuals[s, k] = q[s, k] - pred[k]
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _reconstruct_weighted(residuals, ptr, refs, weights, den, q):
+    """Inverse of :func:`_residuals_weighted`, in coding order (decoder)."""
+    pred = np.empty(q.shape[1], dtype=np.int64)
+    err = np.zeros(MAX_WEIGHTED, dtype=np.int64)
+    values = np.zeros(MAX_WEIGHTED, dtype=np.int64)
+    for s in range(q.shape[0]):
+        if _is_weighted(ptr, weights, den, s):
+            d = den[s]
+            err[:d] = 0
+            for k in range(q.shape[1]):
+                q[s, k] = residuals[s, k] + _weighted_value(q, k, ptr[s], d, refs, err, values)
+                _update_errors(q[s, k], d, err, values)
+        else:
+            _predict_row(q, s, ptr, refs, weights, den, pred)
+            for k in range(q.shape[1]):
+                q[s, k] = residuals[s, k] + pred[k]
+    return 0

@@ -27,12 +27,17 @@ class PredictionPlan:
     refs : (K,) int64 -- coded slot of each term, always < s
     weights : (K,) int64
     den : (M,) int64 -- positive denominators
+    adaptive : bool -- a vertex predicted by d >= 2 parallelograms (terms (x, y, o) with weights
+        (1, 1, -1), den d) weighs them, for each coefficient, by how well they predicted its
+        earlier coefficients instead of averaging them (predictor "weighted-parallelogram";
+        FORMAT.md section 6)
     """
 
     ptr: np.ndarray
     refs: np.ndarray
     weights: np.ndarray
     den: np.ndarray
+    adaptive: bool = False
 
     @property
     def n_coded(self) -> int:
@@ -189,11 +194,14 @@ def _parallelograms(faces: np.ndarray, slot_of_decoded: np.ndarray):
 
 
 def plan_for(predictor: str, decoded, slot_of_decoded: np.ndarray, n_slots: int) -> PredictionPlan:
-    """The predictor a header names ("parallelogram" or "multi-parallelogram"), built from the
-    decoded connectivity; encoder and decoder both call this."""
+    """The predictor a header names ("parallelogram", "multi-parallelogram" or
+    "weighted-parallelogram"), built from the decoded connectivity; encoder and decoder both
+    call this."""
     if predictor == "parallelogram":
         return single_parallelogram_plan(decoded.prediction_triples, slot_of_decoded, n_slots)
-    if predictor == "multi-parallelogram":
-        return multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples,
+    if predictor in ("multi-parallelogram", "weighted-parallelogram"):
+        plan = multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples,
                                         slot_of_decoded, n_slots)
+        plan.adaptive = predictor == "weighted-parallelogram"
+        return plan
     raise ValueError(f"unknown predictor {predictor!r}")

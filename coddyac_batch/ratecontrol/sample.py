@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -127,6 +127,25 @@ class RateControl:
             else:
                 lo = mid
         return (*self.search(math.exp(hi), settings)[:2], math.exp(hi))
+
+    def adaptive_weights_pay(self, n: int, step: float) -> bool:
+        """Whether the adaptive parallelogram weights ("weighted-parallelogram") code the sampled
+        patches at (N, q) in fewer bytes than their plain average ("multi-parallelogram", the
+        same plan with the weights off): where motion has few coefficients to learn from they
+        may not, and the header then names the average."""
+        if not any(g.plan.adaptive for g in self.codings):
+            return False
+
+        def patch_bytes(job) -> int:
+            g, rows_of_patch, adaptive = job
+            plan = replace(g.plan, adaptive=adaptive)
+            return len(replace(g, plan=plan).residual_stream(quantize(rows_of_patch[:, :n], step)))
+
+        with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
+            sizes = {adaptive: sum(threads.map(patch_bytes, [(g, rows, adaptive) for g, rows in
+                                                             zip(self.codings, self.patch_rows)]))
+                     for adaptive in (True, False)}
+        return sizes[True] <= sizes[False]
 
     def release(self, n: int) -> None:
         """Only the chosen size sets basis steps from now on: let the rest of the sample go."""

@@ -1,5 +1,6 @@
-"""The header's optional 'target' (what compress was asked for): read when present and sound,
-refused when malformed, absent from older archives."""
+"""Header fields checked against the archive's version: the optional 'target' (what compress was
+asked for: read when present and sound, refused when malformed, absent from older archives) and
+a predictor newer than the version."""
 
 import json
 import shutil
@@ -17,12 +18,16 @@ GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "v5" / "messy-defaul
 
 
 def _with_target(tmp_path, target):
+    return _with_header(tmp_path, target=target)
+
+
+def _with_header(tmp_path, **fields):
     root = tmp_path / "a.zarr"
     shutil.copytree(GOLDEN, root)
     meta = json.loads((root / "zarr.json").read_text())
     header = dict(meta["attributes"][HEADER_KEY])
     header.pop("checksum")
-    header["target"] = target
+    header.update(fields)
     header["checksum"] = _header_checksum(header)
     meta["attributes"][HEADER_KEY] = header
     (root / "zarr.json").write_text(json.dumps(meta))
@@ -43,3 +48,10 @@ def test_a_recorded_target_is_read_back(tmp_path):
 def test_a_malformed_target_is_refused(tmp_path, target):
     with pytest.raises(FormatError, match="'target'"):
         read_archive(_with_target(tmp_path, target))
+
+
+def test_a_version_5_header_naming_a_version_6_predictor_is_corrupt(tmp_path):
+    from coddyac_batch.errors import CorruptArchiveError
+    assert read_archive(GOLDEN).header["format_version"] == 5
+    with pytest.raises(CorruptArchiveError, match="from format version 6 on"):
+        read_archive(_with_header(tmp_path, predictor="weighted-parallelogram"))

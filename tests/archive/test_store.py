@@ -28,7 +28,7 @@ def test_round_trip_and_sizes(tmp_path):
     assert back.streams == _contents().streams
     assert back.patches[0] == _contents().patches[0]
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == FORMAT_VERSION == 5
+    assert back.header["format_version"] == FORMAT_VERSION == 6
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total

@@ -100,3 +100,55 @@ def test_multi_parallelogram_uses_every_available_parallelogram():
                          rounded((q0 + q3 - q2) + (q0 + q1 - q2), 2)])
     assert np.array_equal(q - residuals_from_coefficients(q, plan), expected)
     assert np.array_equal(coefficients_from_residuals(residuals_from_coefficients(q, plan), plan), q)
+
+
+@st.composite
+def parallelogram_plans(draw):
+    """Plans whose vertices are predicted by 0 to 18 parallelograms (weights 1, 1, -1, den d),
+    by other integer terms, or by nothing: what the adaptive weights take and what they leave."""
+    m = draw(st.integers(0, 20))
+    ptr, refs, weights, den = [0], [], [], []
+    for s in range(m):
+        kind = draw(st.sampled_from(["parallelograms", "other"])) if s else "other"
+        if kind == "parallelograms":
+            d = draw(st.integers(1, 18))
+            for _ in range(d):
+                refs += draw(st.lists(st.integers(0, s - 1), min_size=3, max_size=3))
+                weights += [1, 1, -1]
+            den.append(d)
+        else:
+            k = draw(st.integers(0, min(s, 3)))
+            refs += draw(st.lists(st.integers(0, s - 1), min_size=k, max_size=k)) if s else []
+            weights += draw(st.lists(st.integers(-2, 2), min_size=k, max_size=k))
+            den.append(draw(st.integers(1, 4)))
+        ptr.append(len(refs))
+    return PredictionPlan(np.array(ptr, np.int64), np.array(refs, np.int64), np.array(weights, np.int64),
+                          np.array(den, np.int64), adaptive=True)
+
+
+@given(parallelogram_plans(), st.integers(1, 6), st.sampled_from([40, 2**10, 2**40]), st.data())
+def test_adaptive_weights_match_the_reference_and_invert(plan, n, bound, data):
+    m = plan.n_coded
+    q = np.array(data.draw(st.lists(st.lists(st.integers(-bound, bound), min_size=n, max_size=n),
+                                    min_size=m, max_size=m)), dtype=np.int64).reshape(m, n)
+    r = residuals_from_coefficients(q, plan)
+    assert r.tolist() == _reference.weighted_residuals(q.tolist(), plan)
+    back = coefficients_from_residuals(r, plan)
+    assert np.array_equal(back, q)
+    assert back.tolist() == _reference.weighted_reconstruct(r.tolist(), plan)
+
+
+def test_adaptive_weights_follow_the_parallelogram_that_predicted_best():
+    # Vertex 4 has two parallelograms: (0, 1, 2) always right, (0, 3, 2) off by 50 in every
+    # coefficient. The plain average errs by 25; the adaptive weights, after the first
+    # coefficient, lean to the first parallelogram.
+    ptr = np.array([0, 0, 0, 0, 0, 6], np.int64)
+    refs = np.array([0, 1, 2, 0, 3, 2], np.int64)
+    plan = PredictionPlan(ptr, refs, np.array([1, 1, -1, 1, 1, -1], np.int64), np.array([1, 1, 1, 1, 2], np.int64),
+                          adaptive=True)
+    q = np.zeros((5, 8), np.int64)
+    q[3] = 50  # the second parallelogram predicts 50 too many
+    averaged = residuals_from_coefficients(q, PredictionPlan(plan.ptr, plan.refs, plan.weights, plan.den))
+    adaptive = residuals_from_coefficients(q, plan)
+    assert np.all(averaged[4] == -25)
+    assert adaptive[4, 0] == -25 and np.all(np.abs(adaptive[4, 2:]) <= 1)

@@ -1,0 +1,168 @@
+"""Rate/distortion of the default profile on the five sets issue 11 measures: the whole archive's
+bpvf at KG 2, 1, 0.5, 0.3 and 0.15 against the baseline the issue started from, where the bits
+go at KG 0.3 (by part, and the residuals by coefficient band against their order-0 entropy).
+
+    python -m benchmarks.rate_distortion      (make bench runs it too)
+"""
+
+from __future__ import annotations
+
+import statistics
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from coddyac_batch import decoder
+from coddyac_batch.archive import read_archive
+from coddyac_batch.patches import patch_coding
+from coddyac_batch.predict import residuals_from_coefficients
+from coddyac_batch.readers import v5
+from coddyac_batch.settings import Settings
+from pipelines.compress import compress
+
+from .common import DATA
+
+SETS = ("dance", "chicken_crossing", "horse_gallop", "elephant_gallop", "cow")
+LEVELS = (2.0, 1.0, 0.5, 0.3, 0.15)
+#: bpvf of the whole archive before issue 11's work (commit e10aeaa, measured 2026-12-16 with
+#: this module's settings): the numbers every change is held against.
+BASELINE = {
+    "dance": (0.1490, 0.2229, 0.3178, 0.3974, 0.5221),
+    "chicken_crossing": (0.2509, 0.3849, 0.5547, 0.7014, 0.9291),
+    "horse_gallop": (0.4896, 0.7118, 1.0879, 1.4701, 2.0933),
+    "elephant_gallop": (0.3356, 0.4516, 0.6292, 0.8239, 1.1763),
+    "cow": (0.3118, 0.5944, 1.0931, 1.6735, 2.7338),
+}
+PARTS = ("residuals", "basis", "mean", "connectivity", "order", "other")
+BANDS = ((0, 4), (4, 8), (8, 16), (16, 32), (32, 64), (64, 128), (128, 256))
+
+
+def _order0_bits(values: np.ndarray) -> float:
+    _, counts = np.unique(values, return_counts=True)
+    p = counts / counts.sum()
+    return float(-(counts * np.log2(p)).sum())
+
+
+def _bands(path: Path) -> list[dict]:
+    """The residuals of an archive by coefficient band: the coder's bits per value (each patch's
+    stream coded again one band's columns at a time would change its contexts, so the band's
+    share is its order-0 entropy's share of the patch's real stream) and the order-0 entropy."""
+    contents = read_archive(path)
+    h = contents.header
+    quantized, _ = decoder.coefficients(contents)
+    _, pieces = v5.mesh(contents, str(path))
+    residuals, coded = [], 0
+    for faces, owned in pieces:
+        coding = patch_coding(faces, owned, h["predictor"])
+        q = quantized[coding.owned].astype(np.int64)
+        coded += 8 * len(coding.residual_stream(q))
+        residuals.append(residuals_from_coefficients(q, coding.plan))
+    r = np.concatenate(residuals)
+    entropy = np.array([_order0_bits(r[:, k]) for k in range(r.shape[1])])
+    rows = []
+    for a, b in BANDS:
+        if a >= r.shape[1]:
+            break
+        b = min(b, r.shape[1])
+        share = entropy[a:b].sum() / max(entropy.sum(), 1e-300)
+        rows.append({"band": f"{a}-{b - 1}", "order0": float(entropy[a:b].sum() / (len(r) * (b - a))),
+                     "coded": float(coded * share / (len(r) * (b - a))), "share": float(share)})
+    return rows
+
+
+def run() -> dict:
+    out = {}
+    for name in SETS:
+        path = DATA / name / f"{name}.npz"
+        if not path.is_file():
+            continue
+        rows = []
+        for kg in LEVELS:
+            with tempfile.TemporaryDirectory() as tmp:
+                archive = Path(tmp) / "a.zarr"
+                info = compress(path, archive, Settings(target_kg=kg))
+                row = {"kg": info["kg"], "bpvf": info["bpvf"], "N": info["basis_size"],
+                       "predictor": info["predictor"],
+                       "parts": {k: info["bits"][k] / info["total_bits"] for k in PARTS}}
+                if kg == 0.3:
+                    row["bands"] = _bands(archive)
+                rows.append(row)
+        out[name] = rows
+    return out
+
+
+def render(results: dict) -> list[str]:
+    if not results:
+        return []
+    lines = ["## Rate/distortion (default profile, whole archive on disk)", "",
+             "bpvf at each KG target, and its change from the baseline issue 11 started from "
+             "(commit e10aeaa, the same day and settings).", "",
+             "| data | " + " | ".join(f"KG {kg:g}" for kg in LEVELS) + " | N at 0.3 | predictor at 0.3 |",
+             "|---|" + "---|" * (len(LEVELS) + 2)]
+    changes = {kg: [] for kg in LEVELS}
+    for name, rows in results.items():
+        cells = []
+        for kg, row, base in zip(LEVELS, rows, BASELINE[name]):
+            change = 100 * (row["bpvf"] / base - 1)
+            changes[kg].append((row["bpvf"], base))
+            cells.append(f"{row['bpvf']:.3f} ({change:+.1f}%)")
+        at = rows[LEVELS.index(0.3)]
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {at['N']} | {at['predictor']} |")
+    medians = []
+    for kg in LEVELS:
+        now, base = (statistics.median(v) for v in zip(*changes[kg]))
+        medians.append(f"{now:.3f} ({100 * (now / base - 1):+.1f}%)")
+    lines += ["| median | " + " | ".join(medians) + " | | |", "",
+              "Where the bits go at KG 0.3, by part (percent of the archive):", "",
+              "| data | " + " | ".join(PARTS) + " |", "|---|" + "---|" * len(PARTS)]
+    for name, rows in results.items():
+        parts = rows[LEVELS.index(0.3)]["parts"]
+        lines.append(f"| {name} | " + " | ".join(f"{100 * parts[p]:.1f}" for p in PARTS) + " |")
+    lines += ["", "The residuals at KG 0.3 by coefficient band: bits per coded value (the patch streams' "
+              "bits shared out by each band's order-0 entropy), the order-0 entropy of the same "
+              "residuals per coefficient, and the band's share of the residual bits:", "",
+              "| data | band | coded bits/value | order-0 entropy bits/value | share |", "|---|---|---|---|---|"]
+    for name, rows in results.items():
+        for band in rows[LEVELS.index(0.3)]["bands"]:
+            lines.append(f"| {name} | {band['band']} | {band['coded']:.3f} | {band['order0']:.3f} | "
+                         f"{100 * band['share']:.1f}% |")
+    return lines + [""] + TECHNIQUES
+
+
+#: What was tried for issue 11, each measured on the KG 0.3 archives of the five sets (residual
+#: bits: the archive's quantized coefficients coded again with the change; bpvf: whole archives
+#: written again), 2026-12-16. Kept only what pays on every set.
+TECHNIQUES = [
+    "Techniques tried for issue 11 (measured 2026-12-16 at KG 0.3; \"residual bits\": the archives' own "
+    "quantized coefficients coded again with the change):", "",
+    "| technique | measured effect | kept |", "|---|---|---|",
+    "| adaptive parallelogram weights: each of a vertex's parallelograms weighed, coefficient by coefficient, "
+    "by its squared error on the vertex's earlier coefficients (w = 1 / (E + 4); predictor "
+    "`weighted-parallelogram`, format version 6) | residual bits -7.7% dance, -7.0% horse, -5.3% cow, -3.4% chicken, "
+    "-1.2% elephant; whole archives in the table above | yes; the encoder falls back to the plain average where "
+    "the sampled patches code smaller with it (elephant at KG 2) |",
+    "| the same weights from the first 4 coefficients only, for the rest (two-pass) | bands >= 4: -8.5% dance, "
+    "-4.4% cow | no: the one-pass weights above do better |",
+    "| least-squares scale of the prediction per coefficient | order-0 entropy +0.1% dance (scales 0.8-1.0) | no |",
+    "| residual contexts from the neighbours' residual magnitudes (32 bands x 5 x 2) | residual bits -4.1% dance, "
+    "-1.7% cow, -1.5% elephant (adaptive-coder estimate) | not yet: a new residual kernel for 1.5-4% |",
+    "| other model adaptation (increment 16-32, limit 2^15-2^16) | residual bits +0.1 to +1.3% | no |",
+    "| rate-distortion optimised rounding (per value, D + lambda R, in coding order) | residual bits -5% on dance at "
+    "equal KG (lambda 0.1, step x 0.9) | not yet: quantization must move after prediction, and max error needs a "
+    "pass over the input after it |",
+    "| basis / coefficient error split x 0.5, x 2, x 4 (today: 3F : V) | +1.6% to +4.5% on cow and chicken, "
+    "-0.5% on dance at x 2 | no |",
+    "",
+    "The coder is within 3% of the residuals' order-0 entropy in every band (table above): an ideal "
+    "coder of these residuals would save little. The bits are in the prediction error of the low bands "
+    "(coefficients 0-15 carry 50-65% of the residual bits) and, on elephant_gallop and horse_gallop, in the "
+    "vertex order (18% and 9%: the input's vertex order is restored exactly). The next steps by these numbers: "
+    "better prediction of the low bands, the vertex order, and the basis on long sequences (19-26% on dance, "
+    "chicken and cow).",
+    "",
+]
+
+
+if __name__ == "__main__":
+    print("\n".join(render(run())))
