@@ -145,14 +145,19 @@ TECHNIQUES = [
     "| the same weights from the first 4 coefficients only, for the rest (two-pass) | bands >= 4: -8.5% dance, "
     "-4.4% cow | no: the one-pass weights above do better |",
     "| least-squares scale of the prediction per coefficient | order-0 entropy +0.1% dance (scales 0.8-1.0) | no |",
-    "| residual contexts from the neighbours' residual magnitudes (32 bands x 5 x 2) | residual bits -4.1% dance, "
-    "-1.7% cow, -1.5% elephant (adaptive-coder estimate) | not yet: a new residual kernel for 1.5-4% |",
+    "| residual contexts from the neighbours' residual magnitudes (32 bands x 5 levels, x 2 for a zero previous "
+    "coefficient) | with the plain average: residual bits -4.1% dance, -1.7% cow, -1.5% elephant; with the adaptive "
+    "weights: -2.1% dance, -1.8% chicken, -1.7% elephant, -0.8% cow, +0.6% horse | no: 1-2% for a new decoder kernel |",
+    "| dead-zone rounding (offset 0.05-0.15 toward zero) | dance: more bits at equal KG (0.2685 vs 0.2659 residual "
+    "bpvf at KG 0.299) | no |",
+    "| vertex order from the gate vertices' ids (instead of the previous vertex's, RECENT ranges) | elephant: 9.1-12.8 "
+    "bits a vertex (class entropy) against the stream's 7.05 | no |",
     "| other model adaptation (increment 16-32, limit 2^15-2^16) | residual bits +0.1 to +1.3% | no |",
     "| rate-distortion optimised rounding (per value, D + lambda R, in coding order) | residual bits -5% on dance at "
     "equal KG (lambda 0.1, step x 0.9) | not yet: quantization must move after prediction, and max error needs a "
     "pass over the input after it |",
-    "| basis / coefficient error split x 0.5, x 2, x 4 (today: 3F : V) | +1.6% to +4.5% on cow and chicken, "
-    "-0.5% on dance at x 2 | no |",
+    "| basis / coefficient error split x 0.5, x 2, x 4 (today: 3F : V) | cow and chicken +0.3% to +4.5% at every "
+    "factor; dance -0.5% at x 2 and x 4, +1.6% at x 0.5 | no |",
     "",
     "The coder is within 3% of the residuals' order-0 entropy in every band (table above): an ideal "
     "coder of these residuals would save little. The bits are in the prediction error of the low bands "
@@ -160,6 +165,10 @@ TECHNIQUES = [
     "vertex order (18% and 9%: the input's vertex order is restored exactly). The next steps by these numbers: "
     "better prediction of the low bands, the vertex order, and the basis on long sequences (19-26% on dance, "
     "chicken and cow).",
+    "",
+    "Decoding with the adaptive weights (decoder.decode at KG 0.3, medians of 7, the code before and after run "
+    "alternately twice, 2026-12-16): dance 0.061-0.062 s -> 0.066-0.069 s, horse_gallop 0.047-0.055 s -> "
+    "0.052 s, chicken_crossing 0.047-0.056 s -> 0.047-0.050 s: within the 20% issue 11 allows.",
     "",
 ]
 
