@@ -101,40 +101,26 @@ def _update_errors(value, d, err, parallelograms):
 
 
 @njit(cache=True, nogil=True)
-def _residuals_weighted(q, ptr, refs, weights, den, residuals):
-    """:func:`_residuals` with adaptive weights where a vertex has several parallelograms."""
+def _weighted(values, ptr, refs, weights, den, out, decoding):
+    """:func:`_residuals` (``decoding`` False: ``values`` the coefficients, ``out`` the residuals)
+    or :func:`_reconstruct` (True: the other way round, in coding order) with adaptive weights
+    where a vertex has several parallelograms. One kernel for both sides: they must agree."""
+    q = out if decoding else values
     pred = np.empty(q.shape[1], dtype=np.int64)
     err = np.zeros(MAX_WEIGHTED, dtype=np.int64)
-    values = np.zeros(MAX_WEIGHTED, dtype=np.int64)
+    parallelograms = np.zeros(MAX_WEIGHTED, dtype=np.int64)
+    sign = 1 if decoding else -1
+    d = 0
     for s in range(q.shape[0]):
-        if _is_weighted(ptr, weights, den, s):
+        weighted = _is_weighted(ptr, weights, den, s)
+        if weighted:
             d = den[s]
             err[:d] = 0
-            for k in range(q.shape[1]):
-                residuals[s, k] = q[s, k] - _weighted_value(q, k, ptr[s], d, refs, err, values)
-                _update_errors(q[s, k], d, err, values)
         else:
             _predict_row(q, s, ptr, refs, weights, den, pred)
-            for k in range(q.shape[1]):
-                residuals[s, k] = q[s, k] - pred[k]
-    return 0
-
-
-@njit(cache=True, nogil=True)
-def _reconstruct_weighted(residuals, ptr, refs, weights, den, q):
-    """Inverse of :func:`_residuals_weighted`, in coding order (decoder)."""
-    pred = np.empty(q.shape[1], dtype=np.int64)
-    err = np.zeros(MAX_WEIGHTED, dtype=np.int64)
-    values = np.zeros(MAX_WEIGHTED, dtype=np.int64)
-    for s in range(q.shape[0]):
-        if _is_weighted(ptr, weights, den, s):
-            d = den[s]
-            err[:d] = 0
-            for k in range(q.shape[1]):
-                q[s, k] = residuals[s, k] + _weighted_value(q, k, ptr[s], d, refs, err, values)
-                _update_errors(q[s, k], d, err, values)
-        else:
-            _predict_row(q, s, ptr, refs, weights, den, pred)
-            for k in range(q.shape[1]):
-                q[s, k] = residuals[s, k] + pred[k]
+        for k in range(q.shape[1]):
+            p = _weighted_value(q, k, ptr[s], d, refs, err, parallelograms) if weighted else pred[k]
+            out[s, k] = values[s, k] + sign * p
+            if weighted:
+                _update_errors(q[s, k], d, err, parallelograms)
     return 0

@@ -43,8 +43,10 @@ def residuals_from_coefficients(quantized: np.ndarray, plan: PredictionPlan) -> 
     q = _as_matrix(quantized, "quantized")
     _check_plan(plan, q.shape[0])
     out = np.empty_like(q)
-    kernel = _kernels._residuals_weighted if plan.adaptive else _kernels._residuals
-    kernel(q, plan.ptr, plan.refs, plan.weights, plan.den, out)
+    if plan.adaptive:
+        _kernels._weighted(q, plan.ptr, plan.refs, plan.weights, plan.den, out, False)
+    else:
+        _kernels._residuals(q, plan.ptr, plan.refs, plan.weights, plan.den, out)
     return out
 
 
@@ -54,6 +56,8 @@ def coefficients_from_residuals(residuals: np.ndarray, plan: PredictionPlan) -> 
     r = _as_matrix(residuals, "residuals")
     _check_plan(plan, r.shape[0])
     out = np.empty_like(r)
-    kernel = _kernels._reconstruct_weighted if plan.adaptive else _kernels._reconstruct
-    kernel(r, plan.ptr, plan.refs, plan.weights, plan.den, out)
+    if plan.adaptive:
+        _kernels._weighted(r, plan.ptr, plan.refs, plan.weights, plan.den, out, True)
+    else:
+        _kernels._reconstruct(r, plan.ptr, plan.refs, plan.weights, plan.den, out)
     return out
