@@ -142,6 +142,8 @@ TECHNIQUES = [
     "`weighted-parallelogram`, format version 6) | residual bits -7.7% dance, -7.0% horse, -5.3% cow, -3.4% chicken, "
     "-1.2% elephant; whole archives in the table above | yes; the encoder falls back to the plain average where "
     "the sampled patches code smaller with it (elephant at KG 2) |",
+    "| the weights with forgetting (E x 7/8, 3/4, 1/2 a coefficient), errors scaled by the coefficient's magnitude, "
+    "floor 2 or 8 instead of 4 | residual bits -1.4% to +2.8% (dance, cow, horse), no setting better on all three | no |",
     "| the same weights from the first 4 coefficients only, for the rest (two-pass) | bands >= 4: -8.5% dance, "
     "-4.4% cow | no: the one-pass weights above do better |",
     "| least-squares scale of the prediction per coefficient | order-0 entropy +0.1% dance (scales 0.8-1.0) | no |",
