@@ -142,6 +142,12 @@ TECHNIQUES = [
     "`weighted-parallelogram`, format version 6) | residual bits -7.7% dance, -7.0% horse, -5.3% cow, -3.4% chicken, "
     "-1.2% elephant; whole archives in the table above | yes; the encoder falls back to the plain average where "
     "the sampled patches code smaller with it (elephant at KG 2) |",
+    "| a basis per spatial cluster: the mesh cut into 4-16 cells by the patches' bisection, each cell compressed on "
+    "its own at the whole archive's MSE (faces across cells dropped) | residuals + basis + mean at 8 cells: dance "
+    "-28%, chicken -31%, horse -26%, cow -23% (-24% at 4), elephant -41% (-48% at 16). With the mesh, vertex order "
+    "and metadata coded once as today, the archive would be 22-38% smaller than now (median about -26%; "
+    "`python -m benchmarks.cluster_bases NAME K`) | not yet: "
+    "the largest gain measured, to build next (Gram, rate control and basis per cell) |",
     "| the weights with forgetting (E x 7/8, 3/4, 1/2 a coefficient), errors scaled by the coefficient's magnitude, "
     "floor 2 or 8 instead of 4 | residual bits -1.4% to +2.8% (dance, cow, horse), no setting better on all three | no |",
     "| the same weights from the first 4 coefficients only, for the rest (two-pass) | bands >= 4: -8.5% dance, "
@@ -164,9 +170,8 @@ TECHNIQUES = [
     "The coder is within 3% of the residuals' order-0 entropy in every band (table above): an ideal "
     "coder of these residuals would save little. The bits are in the prediction error of the low bands "
     "(coefficients 0-15 carry 50-65% of the residual bits) and, on elephant_gallop and horse_gallop, in the "
-    "vertex order (18% and 9%: the input's vertex order is restored exactly). The next steps by these numbers: "
-    "better prediction of the low bands, the vertex order, and the basis on long sequences (19-26% on dance, "
-    "chicken and cow).",
+    "vertex order (18% and 9%: the input's vertex order is restored exactly). The next step by these numbers: a "
+    "basis per spatial cell (above), then better prediction of the low bands and the vertex order.",
     "",
     "Decoding with the adaptive weights (decoder.decode at KG 0.3, medians of 7, the code before and after run "
     "alternately twice, 2026-12-16): dance 0.061-0.062 s -> 0.066-0.069 s, horse_gallop 0.047-0.055 s -> "
