@@ -163,6 +163,8 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     kept = [k for _, run, _ in results for k in run]
     peak = max((peak for _, _, peak in results), key=lambda p: p[0])
     check_scale(*peak, source.source)
+    if settings.max_error is not None:
+        _max_error_bound(settings.max_error, peak[0])
     results = None
     gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
     eig = eigenbasis(gram)
@@ -284,11 +286,7 @@ def _meet_max_error(source, spans, parts, settings: Settings, rate: RateControl,
     measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q for the
     lower budget and runs pass 3 again. ``result`` is the first attempt's :func:`_quantize_all`;
     returns (N, the result that meets the bound)."""
-    margin = max(settings.max_error * MAX_ERROR_MARGIN, peak * 2.0 ** -20)
-    if settings.max_error <= 2 * margin:
-        raise InputError(f"max error {settings.max_error:g} is within the float32 rounding of coordinates as "
-                         f"large as {peak:g}: no decoder output can promise it")
-    bound = settings.max_error - margin
+    bound = _max_error_bound(settings.max_error, peak)
     for _ in range(MAX_ERROR_ATTEMPTS):
         error = result[2]
         if error["max_error"] <= bound:
@@ -306,6 +304,16 @@ def _meet_max_error(source, spans, parts, settings: Settings, rate: RateControl,
     raise InputError(f"max error {settings.max_error:g} not reached in {MAX_ERROR_ATTEMPTS} attempts (the "
                      f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={n}; a vertex whose motion "
                      f"needs more than {MAX_BASIS} basis vectors cannot be bounded closer)")
+
+
+def _max_error_bound(max_error: float, peak: float) -> float:
+    """What pass 3 must measure for ``max_error`` to hold in the decoder's output: the bound less
+    its float32 rounding. Refuses a bound within that rounding, before any pass is spent on it."""
+    margin = max(max_error * MAX_ERROR_MARGIN, peak * 2.0 ** -20)
+    if max_error <= 2 * margin:
+        raise InputError(f"max error {max_error:g} is within the float32 rounding of coordinates as large as "
+                         f"{peak:g}: no decoder output can promise it")
+    return max_error - margin
 
 
 def _fixed_bits(mesh_streams: dict, n_patches: int) -> int:
