@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 from .archive import read_archive, stored_bits
+from .archive.format import LAYOUTS
 from .errors import OutputExistsError
 
 
@@ -33,8 +34,11 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "step": h["step"],
         "basis_codec": h["basis_codec"],
         "predictor": h["predictor"],
-        "patches": h.get("patches", 1),
-        "chunk_vertices": h.get("chunk_vertices", h["vertices"]),
+        # Version 1 has neither field: one patch of every vertex (a field its header may hold
+        # anyway was never checked).
+        "patches": h["patches"] if "patches" in LAYOUTS[h["format_version"]].header else 1,
+        "chunk_vertices": h["chunk_vertices"] if "chunk_vertices" in LAYOUTS[h["format_version"]].header
+        else h["vertices"],
         "ghost_vertices": bits["ghost_vertices"],
         "bits": {k: bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")},
         "total_bits": bits["total"],
