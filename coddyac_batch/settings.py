@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+#: Block size (vertices) of the sources without a natural chunking of their own, and the default
+#: ``chunk_vertices`` of the trajectory store ``coddyac ingest`` writes: 8192 vertices x 200
+#: frames x 12 bytes = 19 MiB, so a task holding a chunk and its float64 work stays near 100 MB.
+DEFAULT_CHUNK_VERTICES = 8192
+
 
 @dataclass(frozen=True)
 class Profile:

@@ -10,11 +10,11 @@ import argparse
 import json
 import sys
 
-from coddyac_batch import api
+# Only light modules here: `--help` and a mistyped option must not wait for zarr and numba (the
+# commands import what they run).
 from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
-from coddyac_batch.io import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.storage.remote import storage_failure
-from coddyac_batch.settings import Settings
+from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES, Settings
 
 EXIT_USAGE = 2
 #: The storage (file system, object store) failed after its retries: rerun later.
@@ -229,6 +229,7 @@ def _run(args) -> int:
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices in chunks of "
               f"{out['chunk_vertices']}, {out['triangles']} triangles")
     elif args.command == "inspect":
+        from coddyac_batch import api
         info = api.inspect_path(args.archive, dict(args.storage_option) or None)
         if args.json:
             print(json.dumps(info))

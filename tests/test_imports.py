@@ -136,3 +136,13 @@ def test_graph_resolution(tmp_path):
     }
     assert find_cycle(graph) == ["pkg", "pkg.a", "pkg"]
     assert find_cycle({"x": {"y"}, "y": set()}) is None
+
+
+def test_the_command_line_starts_without_the_heavy_libraries():
+    # `coddyac --help` and a mistyped option answer at once: the commands import what they run.
+    import subprocess
+    import sys
+    heavy = ("zarr", "numba", "dask", "trimesh", "fsspec")
+    code = f"import sys, pipelines.cli; print(sorted(m for m in {heavy!r} if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
+    assert out.stdout.strip() == "[]", out.stdout

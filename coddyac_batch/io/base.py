@@ -34,6 +34,7 @@ import numpy as np
 
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
+from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.validate import _one_line, _shape_text, validate_faces, validate_vertices
 
 __all__ = [
@@ -50,11 +51,6 @@ __all__ = [
     "open_input",
     "validate_block",
 ]
-
-#: Block size (vertices) of the sources without a natural chunking of their own, and the default
-#: ``chunk_vertices`` of the trajectory store: 8192 vertices x 200 frames x 12 bytes = 19 MiB, so a
-#: task holding a chunk and its float64 work stays near 100 MB.
-DEFAULT_CHUNK_VERTICES = 8192
 
 #: The values of :attr:`Sink.axis`.
 AXES = ("frames", "vertices")
