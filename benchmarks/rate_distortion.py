@@ -15,6 +15,7 @@ import numpy as np
 
 from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
+from coddyac_batch.entropy import encode_residual_matrix
 from coddyac_batch.patches import patch_coding
 from coddyac_batch.predict import residuals_from_coefficients
 from coddyac_batch.readers import v5
@@ -55,9 +56,9 @@ def _bands(path: Path) -> list[dict]:
     residuals, coded = [], 0
     for faces, owned in pieces:
         coding = patch_coding(faces, owned, h["predictor"])
-        q = quantized[coding.owned].astype(np.int64)
-        coded += 8 * len(coding.residual_stream(q))
-        residuals.append(residuals_from_coefficients(q, coding.plan))
+        r = residuals_from_coefficients(quantized[coding.owned].astype(np.int64), coding.plan)
+        coded += 8 * len(encode_residual_matrix(r))  # what coding.residual_stream writes
+        residuals.append(r)
     r = np.concatenate(residuals)
     entropy = np.array([_order0_bits(r[:, k]) for k in range(r.shape[1])])
     rows = []

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from .archive import read_archive, stored_bits
-from .archive.format import LAYOUTS
+from .archive.format import version_field
 from .errors import OutputExistsError
 
 
@@ -34,11 +34,9 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "step": h["step"],
         "basis_codec": h["basis_codec"],
         "predictor": h["predictor"],
-        # Version 1 has neither field: one patch of every vertex (a field its header may hold
-        # anyway was never checked).
-        "patches": h["patches"] if "patches" in LAYOUTS[h["format_version"]].header else 1,
-        "chunk_vertices": h["chunk_vertices"] if "chunk_vertices" in LAYOUTS[h["format_version"]].header
-        else h["vertices"],
+        # Version 1 has neither field: one patch of every vertex.
+        "patches": version_field(h, "patches", 1),
+        "chunk_vertices": version_field(h, "chunk_vertices", h["vertices"]),
         "ghost_vertices": bits["ghost_vertices"],
         "bits": {k: bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")},
         "total_bits": bits["total"],

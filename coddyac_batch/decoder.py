@@ -8,7 +8,7 @@ import numpy as np
 
 from . import entropy
 from .archive import ArchiveContents
-from .archive.format import LAYOUTS
+from .archive.format import version_field
 from .errors import CorruptArchiveError, FormatError
 from .patches import compact_faces
 from .pca import reconstruct
@@ -78,10 +78,9 @@ DECODE_GROUP_VERTICES = 262_144
 
 def _groups(contents: ArchiveContents, jobs: list):
     """Runs of jobs of about DECODE_GROUP_VERTICES vertices. A piece holds at most the header's
-    ``chunk_vertices`` where the version has that field (and checked it), else every vertex: a
-    field the version does not have is not checked, so it is never read."""
+    ``chunk_vertices`` where the version has that field, else every vertex."""
     h = contents.header
-    per_piece = h["chunk_vertices"] if "chunk_vertices" in LAYOUTS[h["format_version"]].header else h["vertices"]
+    per_piece = version_field(h, "chunk_vertices", h["vertices"])
     per_group = max(1, DECODE_GROUP_VERTICES // per_piece)
     for first in range(0, len(jobs), per_group):
         yield jobs[first:first + per_group]

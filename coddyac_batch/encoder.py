@@ -192,11 +192,11 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
                         n_vertices, rows)
     kept = None
     if settings.target_bpvf is not None:
-        room = (settings.target_bpvf * n_vertices * frames - _fixed_bits(mesh_streams, parts.n_patches)) / \
-            (1 + ZSTD_FRAMING)
+        fixed = _fixed_bits(mesh_streams, parts.n_patches)
+        room = (settings.target_bpvf * n_vertices * frames - fixed) / (1 + ZSTD_FRAMING)
         fewest = rate.search(scale, settings)[2]
         if fewest > room:
-            least = (fewest * (1 + ZSTD_FRAMING) + _fixed_bits(mesh_streams, parts.n_patches)) / (n_vertices * frames)
+            least = (fewest * (1 + ZSTD_FRAMING) + fixed) / (n_vertices * frames)
             raise InputError(f"{source.source}: {settings.target_bpvf:g} bpvf is too few: the mesh, its vertex "
                              f"order and the smallest coefficients take {least:.4g} bpvf")
         n, step, budget = rate.search_for_bits(room, settings, lowest, scale)

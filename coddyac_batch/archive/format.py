@@ -89,3 +89,9 @@ LAYOUTS = {
     6: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)
+
+
+def version_field(header: dict, name: str, default):
+    """The header's field ``name`` where its version has that field (so the reader checked it),
+    else ``default``: a field the version lacks may be present, unchecked, and is never read."""
+    return header[name] if name in LAYOUTS[header["format_version"]].header else default

@@ -82,24 +82,31 @@ class RateControl:
                            for g in self.codings]
         self.coded_in_sample = sum(len(g.owned) for g in self.codings)
         self._bits: dict[tuple[int, float], int] = {}
+        self._coded: dict[tuple[int, float], int] = {}
 
     def stored_for(self, n: int, step: float) -> StoredBasis:
         basis_budget = quantization_error(self.error_sample[:, :n], step) / self.share * self.rows / self.n_vertices
         return store_basis(self.profile.basis_codec, self.eig.basis(n), self.mean, self.eig.values[:n],
                            self.n_vertices, basis_budget)
 
-    def _measure_bits(self, n: int, step: float) -> int:
-        """Bits of the parts of the archive that (N, q) decide: the sampled patches coded for
-        real (on threads: the coder's kernels release the GIL), scaled to every vertex, and the
-        basis as it would be stored. Cached: searches for a bit budget ask again and again."""
-        if (n, step) not in self._bits:
-            def patch_bytes(job) -> int:
-                g, rows_of_patch = job
-                return len(g.residual_stream(quantize(rows_of_patch[:, :n], step)))
+    def _coded_bytes(self, n: int, step: float, codings) -> int:
+        """Bytes of the sampled patches' residual streams at (N, q) with ``codings`` (one a
+        patch, in the order of ``patch_rows``), coded for real on threads: the coder's kernels
+        release the GIL."""
+        def patch_bytes(job) -> int:
+            coding, rows_of_patch = job
+            return len(coding.residual_stream(quantize(rows_of_patch[:, :n], step)))
 
-            with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
-                coded = sum(threads.map(patch_bytes, zip(self.codings, self.patch_rows)))
-            self._bits[(n, step)] = round(8 * coded * self.n_vertices / self.coded_in_sample) + \
+        with ThreadPoolExecutor(max(1, min(len(codings), os.cpu_count() or 1))) as threads:
+            return sum(threads.map(patch_bytes, zip(codings, self.patch_rows)))
+
+    def _measure_bits(self, n: int, step: float) -> int:
+        """Bits of the parts of the archive that (N, q) decide: the sampled patches' bytes scaled
+        to every vertex, and the basis as it would be stored. Cached: searches for a bit budget
+        ask again and again."""
+        if (n, step) not in self._bits:
+            self._coded[(n, step)] = self._coded_bytes(n, step, self.codings)
+            self._bits[(n, step)] = round(8 * self._coded[(n, step)] * self.n_vertices / self.coded_in_sample) + \
                 self.stored_for(n, step).bits
         return self._bits[(n, step)]
 
@@ -135,20 +142,12 @@ class RateControl:
         may not, and the header then names the average."""
         if not any(g.plan.adaptive for g in self.codings):
             return False
-
-        def patch_bytes(job) -> int:
-            g, rows_of_patch, adaptive = job
-            plan = replace(g.plan, adaptive=adaptive)
-            return len(replace(g, plan=plan).residual_stream(quantize(rows_of_patch[:, :n], step)))
-
-        with ThreadPoolExecutor(max(1, min(len(self.codings), os.cpu_count() or 1))) as threads:
-            sizes = {adaptive: sum(threads.map(patch_bytes, [(g, rows, adaptive) for g, rows in
-                                                             zip(self.codings, self.patch_rows)]))
-                     for adaptive in (True, False)}
-        return sizes[True] <= sizes[False]
+        self._measure_bits(n, step)  # the sample's bytes with the weights, cached
+        plain = [replace(g, plan=replace(g.plan, adaptive=False)) for g in self.codings]
+        return self._coded[(n, step)] <= self._coded_bytes(n, step, plain)
 
     def release(self, n: int) -> None:
         """Only the chosen size sets basis steps from now on: let the rest of the sample go."""
         self.error_sample = self.error_sample[:, :n].copy(order="F")
         self.patch_rows = self.codings = None
-        self._bits = {}
+        self._bits, self._coded = {}, {}
