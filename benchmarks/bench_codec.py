@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from coddyac_batch import decoder, encoder
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.settings import Settings
 
 from .common import load, median_seconds
@@ -19,8 +20,10 @@ def run(repeats: int = 3) -> dict:
         vertices, faces = data
         settings = Settings()
         result = encoder.encode(vertices, faces, settings)
-        # Fixed N and step for the timing, so the timed runs do the same work as the first.
-        fixed = Settings(basis_size=result.contents.header["basis_size"], step=result.contents.header["step"])
+        # Fixed N and step (the largest cell's N, cell 0's step, for every cell) for the timing of
+        # the passes without the search for them.
+        first = header_cells(result.contents.header)[0]
+        fixed = Settings(basis_size=result.contents.header["basis_size"], step=first.step)
         t_enc_auto = median_seconds(lambda: encoder.encode(vertices, faces, settings), repeats, warmup=0)
         t_enc = median_seconds(lambda: encoder.encode(vertices, faces, fixed), repeats)
         t_dec = median_seconds(lambda: decoder.decode(result.contents), repeats)

@@ -15,6 +15,7 @@ import numpy as np
 
 from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.entropy import encode_residual_matrix
 from coddyac_batch.patches import patch_coding
 from coddyac_batch.predict import residuals_from_coefficients
@@ -48,28 +49,38 @@ def _order0_bits(values: np.ndarray) -> float:
 def _bands(path: Path) -> list[dict]:
     """The residuals of an archive by coefficient band: the coder's bits per value (each patch's
     stream coded again one band's columns at a time would change its contexts, so the band's
-    share is its order-0 entropy's share of the patch's real stream) and the order-0 entropy."""
+    share is its order-0 entropy's share of the patch's real stream) and the order-0 entropy.
+    A patch codes its cell's N columns: a band counts the patches that have its columns."""
     contents = read_archive(path)
     h = contents.header
-    quantized, _ = decoder.coefficients(contents)
+    quantized, _, _ = decoder.coefficients(contents)
     _, pieces = v5.mesh(contents, str(path))
-    residuals, coded = [], 0
-    for faces, owned in pieces:
+    sizes = [cell.basis_size for cell in header_cells(h) for _ in range(cell.patches)]
+    columns, coded = [[] for _ in range(h["basis_size"])], 0
+    for (faces, owned), n in zip(pieces, sizes):
         coding = patch_coding(faces, owned, h["predictor"])
-        r = residuals_from_coefficients(quantized[coding.owned].astype(np.int64), coding.plan)
+        r = residuals_from_coefficients(quantized[coding.owned, :n].astype(np.int64), coding.plan)
         coded += 8 * len(encode_residual_matrix(r))  # what coding.residual_stream writes
-        residuals.append(r)
-    r = np.concatenate(residuals)
-    entropy = np.array([_order0_bits(r[:, k]) for k in range(r.shape[1])])
+        for k in range(n):
+            columns[k].append(r[:, k])
+    columns = [np.concatenate(c) for c in columns]
+    entropy = np.array([_order0_bits(c) for c in columns])
     rows = []
     for a, b in BANDS:
-        if a >= r.shape[1]:
+        if a >= len(columns):
             break
-        b = min(b, r.shape[1])
+        b = min(b, len(columns))
         share = entropy[a:b].sum() / max(entropy.sum(), 1e-300)
-        rows.append({"band": f"{a}-{b - 1}", "order0": float(entropy[a:b].sum() / (len(r) * (b - a))),
-                     "coded": float(coded * share / (len(r) * (b - a))), "share": float(share)})
+        values = sum(len(c) for c in columns[a:b])
+        rows.append({"band": f"{a}-{b - 1}", "order0": float(entropy[a:b].sum() / values),
+                     "coded": float(coded * share / values), "share": float(share)})
     return rows
+
+
+def _sizes(cells: list[dict]) -> str:
+    """N, or the cells' range of N and their count."""
+    sizes = [c["basis_size"] for c in cells]
+    return str(sizes[0]) if len(sizes) == 1 else f"{min(sizes)}-{max(sizes)} ({len(sizes)} cells)"
 
 
 def run() -> dict:
@@ -83,7 +94,7 @@ def run() -> dict:
             with tempfile.TemporaryDirectory() as tmp:
                 archive = Path(tmp) / "a.zarr"
                 info = compress(path, archive, Settings(target_kg=kg))
-                row = {"kg": info["kg"], "bpvf": info["bpvf"], "N": info["basis_size"],
+                row = {"kg": info["kg"], "bpvf": info["bpvf"], "N": _sizes(info["cells"]),
                        "predictor": info["predictor"],
                        "parts": {k: info["bits"][k] / info["total_bits"] for k in PARTS}}
                 if kg == 0.3:
@@ -147,8 +158,15 @@ TECHNIQUES = [
     "its own at the whole archive's MSE (faces across cells dropped) | residuals + basis + mean at 8 cells: dance "
     "-28%, chicken -31%, horse -26%, cow -23% (-24% at 4), elephant -41% (-48% at 16). With the mesh, vertex order "
     "and metadata coded once as today, the archive would be 22-38% smaller than now (median about -26%; "
-    "`python -m benchmarks.cluster_bases NAME K`) | not yet: "
-    "the largest gain measured, to build next (Gram, rate control and basis per cell) |",
+    "`python -m benchmarks.cluster_bases NAME K`) | built as the next row |",
+    "| cells (format version 7): the mesh cut into 2, 4, 8 or 16 patches by the same bisection, each patch a cell "
+    "with its own basis, mean and step, the error budget shared at one MSE, the level of the fewest measured bits "
+    "kept (one basis included), on meshes whose every patch is in the rate sample (up to 75 000 vertices) | whole "
+    "archives in the table above: at KG 0.3 -26% (cow) to -38% (elephant) against the baseline, -23% to -37% "
+    "against version 6 (estimated from its gains over the baseline); at KG 1 -13% to -26%. Cells of at least "
+    "1024 vertices instead of 256 (cow and chicken then get 2 cells, dance 4): KG 0.3 median -24.9% instead of "
+    "-30.9%, KG 1 -17.7% instead of -23.5%. Decoding is slower: every cell is a patch decoded on its own "
+    "(section below) | yes |",
     "| the weights with forgetting (E x 7/8, 3/4, 1/2 a coefficient), errors scaled by the coefficient's magnitude, "
     "floor 2 or 8 instead of 4 | residual bits -1.4% to +2.8% (dance, cow, horse), no setting better on all three | no |",
     "| the same weights from the first 4 coefficients only, for the rest (two-pass) | bands >= 4: -8.5% dance, "
@@ -168,11 +186,12 @@ TECHNIQUES = [
     "| basis / coefficient error split x 0.5, x 2, x 4 (today: 3F : V) | cow and chicken +0.3% to +4.5% at every "
     "factor; dance -0.5% at x 2 and x 4, +1.6% at x 0.5 | no |",
     "",
-    "The coder is within 3% of the residuals' order-0 entropy in every band (table above): an ideal "
-    "coder of these residuals would save little. The bits are in the prediction error of the low bands "
-    "(coefficients 0-15 carry 50-65% of the residual bits) and, on elephant_gallop and horse_gallop, in the "
-    "vertex order (18% and 9%: the input's vertex order is restored exactly). The next step by these numbers: a "
-    "basis per spatial cell (above), then better prediction of the low bands and the vertex order.",
+    "The coder is within 4% of the residuals' order-0 entropy in every band (table above): an ideal "
+    "coder of these residuals would save little. With cells, the bases are now 24-46% of the archives of "
+    "dance, chicken_crossing, horse_gallop and cow (11% of elephant_gallop's), the residuals 42-52%, and the "
+    "vertex order 29% of elephant_gallop's and 14% of horse_gallop's (the input's vertex order is restored "
+    "exactly). The next step by these numbers: code the cells' bases better (predicted from each other and along "
+    "time, with precision by energy), then better prediction of the low bands and the vertex order.",
     "",
     "Decoding with the adaptive weights (decoder.decode at KG 0.3, medians of 7, the code before and after run "
     "alternately twice, 2026-12-16): dance 0.061-0.062 s -> 0.066-0.069 s, horse_gallop 0.047-0.055 s -> "

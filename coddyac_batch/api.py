@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from .archive import read_archive, stored_bits
-from .archive.format import version_field
+from .archive.format import header_cells, version_field
 from .errors import OutputExistsError
 
 
@@ -22,6 +22,7 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
     contents = read_archive(archive, storage_options)
     h = contents.header
     bits = stored_bits(archive, storage_options, contents)
+    cells = header_cells(h)
     vertex_frames = max(h["vertices"] * h["frames"], 1)
     return {
         "path": str(archive),
@@ -31,7 +32,9 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "vertices": h["vertices"],
         "triangles": h["triangles"],
         "basis_size": h["basis_size"],
-        "step": h["step"],
+        # One step where the archive has one basis; every cell's own otherwise.
+        "step": cells[0].step if len(cells) == 1 else None,
+        "cells": [{"patches": c.patches, "basis_size": c.basis_size, "step": c.step} for c in cells],
         "basis_codec": h["basis_codec"],
         "predictor": h["predictor"],
         # Version 1 has neither field: one patch of every vertex.

@@ -8,26 +8,41 @@ import numpy as np
 
 from . import entropy
 from .archive import ArchiveContents
-from .archive.format import version_field
+from .archive.format import header_cells, version_field
 from .errors import CorruptArchiveError, FormatError
 from .patches import compact_faces
 from .pca import reconstruct
-from .pca.storage import decode_columns
+from .pca.storage import decode_bases
 from .readers import reader_for, stored_bytes
 from .tasks import patch_task, patch_to_scratch_task, serial_map
 
 
-def stored_basis(contents: ArchiveContents) -> tuple[np.ndarray, np.ndarray]:
-    """The basis (3F, N) and mean (3F,) as float64, whichever way they are stored."""
+def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every cell's basis (3F, N_k) and mean (3F,) as float64, whichever way they are stored."""
     h = contents.header
-    rows = 3 * h["frames"]
-    if h["basis_codec"] == "quantized":
-        basis = decode_columns(contents.streams["basis"], rows, h["basis_size"], "basis")
-        mean = decode_columns(contents.streams["mean"], rows, 1, "mean")[:, 0] if h["mean"] else np.zeros(rows)
-        return basis, mean
-    basis = contents.basis.astype(np.float64)
-    mean = contents.mean.astype(np.float64) if contents.mean is not None else np.zeros(rows)
-    return basis, mean
+    arrays = {name: a for name, a in (("basis", contents.basis), ("mean", contents.mean)) if a is not None}
+    streams = contents.streams if h["basis_codec"] == "quantized" else {}
+    return decode_bases(streams, arrays, 3 * h["frames"], [c.basis_size for c in header_cells(h)], h["mean"])
+
+
+def reconstruct_cells(coefficients: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice,
+                      steps: list[float] | None = None) -> np.ndarray:
+    """Trajectories (F', v, 3) float32 of ``rows`` (3F' of the basis rows) from the (v, N)
+    coefficients of vertices in ``vertex_cells`` (v,): each cell's first N_k columns times its
+    basis, plus its mean (times its step first, given ``steps``: integer coefficients)."""
+    def rebuild(k, c):
+        basis, mean = bases[k]
+        c = c[:, :basis.shape[1]]
+        return reconstruct(c if steps is None else c * steps[k], basis[rows], mean[rows])
+
+    if len(bases) == 1:
+        return rebuild(0, coefficients)
+    frames = (rows.stop - rows.start) // 3
+    out = np.empty((frames, len(coefficients), 3), dtype=np.float32)
+    for k in np.unique(vertex_cells):
+        ids = np.flatnonzero(vertex_cells == k)
+        out[:, ids] = rebuild(int(k), coefficients[ids])
+    return out
 
 
 def _where(contents: ArchiveContents) -> str:
@@ -45,10 +60,20 @@ def patch_jobs(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
     reader = reader_for(h["format_version"])
     blobs = reader.sources(contents, where)
     stored = sum(map(stored_bytes, blobs))
-    if h["vertices"] * h["basis_size"] > entropy.INTS_PER_BYTE * stored:
-        raise CorruptArchiveError(f"{where}: the header's {h['vertices']} vertices of "
-                                  f"{h['basis_size']} coefficients do not fit in {stored} bytes of patches")
+    fewest = min(c.basis_size for c in header_cells(h))
+    if h["vertices"] * fewest > entropy.INTS_PER_BYTE * stored:
+        raise CorruptArchiveError(f"{where}: the header's {h['vertices']} vertices of at least "
+                                  f"{fewest} coefficients do not fit in {stored} bytes of patches")
     return reader.jobs(contents, blobs, where)
+
+
+def job_cells(contents: ArchiveContents, jobs: list) -> np.ndarray:
+    """The cell of every piece (one piece a patch, the cells runs of them)."""
+    cells = header_cells(contents.header)
+    of_job = np.repeat(np.arange(len(cells)), [c.patches for c in cells])
+    if len(of_job) != len(jobs):
+        raise CorruptArchiveError(f"{_where(contents)}: {len(jobs)} pieces, the header's cells cover {len(of_job)}")
+    return of_job
 
 
 def _faces(contents: ArchiveContents, mesh_faces, patch_faces: list) -> np.ndarray:
@@ -86,33 +111,43 @@ def _groups(contents: ArchiveContents, jobs: list):
         yield jobs[first:first + per_group]
 
 
-def coefficients(contents: ArchiveContents, map_fn=serial_map, scaled: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Coefficients (V, N) in original vertex order, and the faces (T, 3).
+def coefficients(contents: ArchiveContents, map_fn=serial_map,
+                 scaled: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coefficients (V, N) in original vertex order, the faces (T, 3) and every vertex's cell
+    (V,) int32; N is the header's basis_size, the largest cell's (a vertex of a smaller cell has
+    zeros past its cell's N_k).
 
     Quantized integers (int32 unless some value needs more), or with ``scaled`` float32 values
-    (quantized x step: what the trajectories are rebuilt from; their rounding, 1e-7 relative,
-    is far below the step). ``map_fn(function, items)`` runs the pieces' decoding (serially by
-    default), a group of pieces at a time so that only one group's results are held besides
-    the (V, N) array."""
+    (quantized x its cell's step: what the trajectories are rebuilt from; their rounding, 1e-7
+    relative, is far below the step). ``map_fn(function, items)`` runs the pieces' decoding
+    (serially by default), a group of pieces at a time so that only one group's results are held
+    besides the (V, N) array."""
     h = contents.header
     jobs, mesh_faces = patch_jobs(contents)
-    out = np.empty((h["vertices"], h["basis_size"]), dtype=np.float32 if scaled else np.int32)
+    of_job = job_cells(contents, jobs)
+    steps = [c.step for c in header_cells(h)]
+    out = np.zeros((h["vertices"], h["basis_size"]), dtype=np.float32 if scaled else np.int32)
     owners = np.zeros(h["vertices"], dtype=np.int32)
-    faces = []
+    vertex_cells = np.zeros(h["vertices"], dtype=np.int32)
+    faces, done = [], 0
     for group in _groups(contents, jobs):
         known = [job.vertices for job in group]
         vertices = sum(known) if None not in known else None
         for patch in map_fn(patch_task, group, stage="patch decoding", vertices=vertices):
+            cell = int(of_job[done])
+            done += 1
             owners[patch.owned] += 1
+            vertex_cells[patch.owned] = cell
+            n = patch.quantized.shape[1]
             if scaled:
-                out[patch.owned] = patch.quantized * h["step"]
+                out[patch.owned, :n] = patch.quantized * steps[cell]
             else:
                 if out.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
                     out = out.astype(np.int64)
-                out[patch.owned] = patch.quantized
+                out[patch.owned, :n] = patch.quantized
             faces.append(patch.faces)
     _require_one_owner(contents, owners, 0)
-    return out, _faces(contents, mesh_faces, faces)
+    return out, _faces(contents, mesh_faces, faces), vertex_cells
 
 
 def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
@@ -122,25 +157,32 @@ def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
     n_vertices = contents.header["vertices"]
     n_blocks = -(-n_vertices // block)
     jobs, mesh_faces = patch_jobs(contents)
-    items = [(scratch, p, block, n_blocks, job) for p, job in enumerate(jobs)]
+    of_job = job_cells(contents, jobs)
+    width = contents.header["basis_size"]
+    items = [(scratch, p, block, n_blocks, int(of_job[p]), job, width) for p, job in enumerate(jobs)]
     results = map_fn(patch_to_scratch_task, items, stage="patch decoding", vertices=n_vertices)
     faces = _faces(contents, mesh_faces, [f for _, _, f in results])
     counts = np.stack([c for c, _, _ in results])
     return counts, np.array([size for _, size, _ in results], dtype=np.int64), faces
 
 
-def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c: int, block: int) -> np.ndarray:
-    """float32 coefficients (quantized x step) of vertices ``c * block`` onward (one block), read
-    from what :func:`decode_to_scratch` wrote; checks every vertex is owned exactly once."""
+def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c: int,
+                       block: int) -> tuple[np.ndarray, np.ndarray]:
+    """float32 coefficients (quantized x step) of vertices ``c * block`` onward (one block) and
+    their cells, read from what :func:`decode_to_scratch` wrote; checks every vertex is owned
+    exactly once."""
     h = contents.header
+    steps = np.array([cell.step for cell in header_cells(h)])
     start, stop = c * block, min(h["vertices"], (c + 1) * block)
-    rows = scratch.read(c, counts, itemsizes, h["basis_size"] + 1)
+    rows = scratch.read(c, counts, itemsizes, h["basis_size"] + 2)
     local = rows[:, 0] - start
     # The ids lie in the block: the scratch sorted them so.
     _require_one_owner(contents, np.bincount(local, minlength=stop - start), start)
+    cells = np.empty(stop - start, dtype=np.int32)
+    cells[local] = rows[:, 1]
     out = np.empty((stop - start, h["basis_size"]), dtype=np.float32)
-    out[local] = rows[:, 1:] * h["step"]
-    return out
+    out[local] = rows[:, 2:] * steps[rows[:, 1]][:, None]
+    return out, cells
 
 
 def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, int]:
@@ -168,8 +210,7 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     """
     h = contents.header
     start, stop = frame_range(h["frames"], frames)
-    quantized, faces = coefficients(contents)
-    basis, mean = stored_basis(contents)
-    rows = slice(3 * start, 3 * stop)
-    vertices = reconstruct(quantized * h["step"], basis[rows], mean[rows])
+    quantized, faces, vertex_cells = coefficients(contents)
+    steps = [c.step for c in header_cells(h)]
+    vertices = reconstruct_cells(quantized, vertex_cells, stored_bases(contents), slice(3 * start, 3 * stop), steps)
     return vertices, faces

@@ -39,11 +39,14 @@ from . import metrics
 from .archive import FORMAT_VERSION, ArchiveBuilder, ArchiveContents, read_archive
 from .archive.blob import patch_index
 from .io import Animation, AnimationSource
-from .patches import bisection_cells, code_mesh, mesh_patches, partition
+from .patches import code_mesh, mesh_patches, partition
+from .patches.cells import CellLevel, cell_levels, leaf_count
 from .pca import eigenbasis, gram_combine, gram_finalize
 from .pca.gram import centered_energy
+from .pca.storage import join_bases
 from .ratecontrol import grid_index, grid_step
-from .ratecontrol.sample import RateControl, RateSample
+from .ratecontrol.cells import CellRates
+from .ratecontrol.sample import RateControl, RateSample, samples_every_patch
 from .storage.remote import remove_location
 from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
@@ -122,6 +125,80 @@ def _chunk_rows(sampled: np.ndarray, spans) -> list[np.ndarray]:
     return [np.flatnonzero(sampled[a:b]) for a, b in spans]
 
 
+@dataclass
+class _Option:
+    """One level of cells the encoder weighs: its partition, patches, rate sample, the cell of
+    every vertex (V,) (of its owning patch), every cell's patch count, and its rate controls."""
+
+    level: CellLevel
+    parts: object
+    patch_items: list
+    sample: RateSample
+    cell_of: np.ndarray
+    cell_patches: list
+    rates: CellRates | None = None
+
+    @property
+    def n_cells(self) -> int:
+        return self.level.cells
+
+
+def _options(levels, n_vertices: int, faces: np.ndarray, predictor: str, map_fn) -> list[_Option]:
+    """Every level's partition and rate sample. Level 1 is the one basis over the user's patches;
+    a level of K > 1 cells has K patches, one a cell."""
+    options = []
+    for level in levels:
+        parts = partition(n_vertices, faces, level.chunk_vertices, cells=level.bisection)
+        items = [(*patch, predictor) for patch in mesh_patches(parts, faces)]
+        sample = RateSample.choose(items, parts.n_patches, n_vertices, map_fn)
+        if level.cells == 1:
+            cell_of, cell_patches = np.zeros(n_vertices, dtype=np.int32), [parts.n_patches]
+        else:
+            cell_of, cell_patches = parts.owner.astype(np.int32), [1] * level.cells
+        options.append(_Option(level, parts, items, sample, cell_of, cell_patches))
+    return options
+
+
+def _cell_grams(option: _Option, leaf_grams: list, n_leaves: int) -> list:
+    """The Gram partial of every cell of ``option``: the runs of leaves it is the union of."""
+    per_cell = n_leaves // option.n_cells
+    return [gram_combine(g for g in leaf_grams[k * per_cell:(k + 1) * per_cell] if g is not None)
+            for k in range(option.n_cells)]
+
+
+def _cell_rates(option: _Option, grams: list, profile, settings: Settings, lowest: float, spans, kept,
+                mask: np.ndarray, samples, map_fn, n_vertices: int, rows: int) -> CellRates:
+    """Pass 2 for one level: every cell's eigenbasis, the kept trajectories (of the vertices in
+    ``mask``, every level's sample) projected on it, and the rate control of each cell."""
+    counts = np.bincount(option.cell_of, minlength=option.n_cells)
+    eigs, means, n_max = [], [], []
+    for k, part in enumerate(grams):
+        gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
+        eig = eigenbasis(gram)
+        eigs.append(eig)
+        means.append(mean64)
+        # No more basis vectors than the motion has directions: past its numerical rank an
+        # eigenvector is rounding noise, whose stored copy may round to nothing.
+        cell_lowest = lowest * max(int(counts[k]), 1) / n_vertices
+        n_max.append(min(settings.basis_size or _largest_useful_basis(eig, cell_lowest, rows), eig.rank))
+    bases = [(eig.basis(n), mean) for eig, n, mean in zip(eigs, n_max, means)]
+    sampled = _chunk_rows(mask, spans)
+    items = [(chunk, None if option.n_cells == 1 else option.cell_of[spans[chunk][0] + sampled[chunk]])
+             for chunk in kept]
+    full = np.concatenate(map_fn(functools.partial(projection_pass, bases=bases, samples=samples), items,
+                                 stage="projection (pass 2)", vertices=int(mask.sum())))
+    ids = np.flatnonzero(mask)
+    rates = []
+    for k in range(option.n_cells):
+        codings = [g for g in option.sample.codings if option.n_cells == 1 or
+                   (len(g.owned) and option.cell_of[g.owned[0]] == k)]
+        sample = option.sample if option.n_cells == 1 else option.sample.of_cell(option.cell_of, k, codings)
+        cell_full = full[np.searchsorted(ids, sample.ids), :n_max[k]]
+        rates.append(RateControl(profile, eigs[k], means[k] if profile.subtract_mean else None, sample,
+                                 cell_full, int(counts[k]), rows))
+    return CellRates(rates, [int(c) for c in counts])
+
+
 def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -> EncodeResult:
     """Compress an animation read by vertex ranges into the archive ``builder`` makes.
 
@@ -144,30 +221,35 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     frames, n_vertices, faces = source.n_frames, source.n_vertices, np.asarray(source.faces, np.int64)
     rows = 3 * frames
     spans = [(a, min(n_vertices, a + settings.read_vertices)) for a in range(0, n_vertices, settings.read_vertices)]
+    leaves = leaf_count(n_vertices, frames, -(-n_vertices // settings.patch_vertices),
+                        profile.cell_bases and samples_every_patch(n_vertices), settings.max_cells)
     # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
     # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
     # faces on a thread while the mesh is coded, then the restored faces are assigned to them.
     with ThreadPoolExecutor(1) as cutter:
-        cells = cutter.submit(bisection_cells, n_vertices, faces, settings.patch_vertices)
+        levels = cutter.submit(cell_levels, n_vertices, faces, settings.patch_vertices, leaves)
         mesh_streams, faces = code_mesh(faces, n_vertices)
-        parts = partition(n_vertices, faces, settings.patch_vertices, cells=cells.result())
-    patch_items = [(*patch, profile.predictor) for patch in mesh_patches(parts, faces)]
-    sample = RateSample.choose(patch_items, parts.n_patches, n_vertices, map_fn)
+        levels = levels.result()
+    options = _options(levels, n_vertices, faces, profile.predictor, map_fn)
+    n_leaves = levels[-1].cells
+    leaf_of = levels[-1].bisection if n_leaves > 1 else None
+    mask = np.logical_or.reduce([option.sample.mask for option in options])
     samples = TrajectoryScratch(f"{builder.root}/scratch/sample", builder.storage_options)
 
-    # Pass 1: the Gram matrix, and the sampled trajectories.
-    items = list(zip(range(len(spans)), spans, _chunk_rows(sample.mask, spans)))
-    results = map_fn(functools.partial(gram_pass, source, samples=samples), _gram_runs(items),
+    # Pass 1: the Gram matrix of every leaf cell, and the sampled trajectories.
+    items = [(c, span, r, None if leaf_of is None else leaf_of[span[0]:span[1]])
+             for c, (span, r) in enumerate(zip(spans, _chunk_rows(mask, spans)))]
+    results = map_fn(functools.partial(gram_pass, source, samples=samples, leaves=n_leaves), _gram_runs(items),
                      stage="Gram matrix (pass 1)", vertices=n_vertices)
-    part = gram_combine(g for g, _, _ in results)
+    leaf_grams = [gram_combine(r[0][k] for r in results if r[0][k] is not None)
+                  if any(r[0][k] is not None for r in results) else None for k in range(n_leaves)]
     kept = [k for _, run, _ in results for k in run]
     peak = max((peak for _, _, peak in results), key=lambda p: p[0])
     check_scale(*peak, source.source)
     if settings.max_error is not None:
         _max_error_bound(settings.max_error, peak[0])
     results = None
-    gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
-    eig = eigenbasis(gram)
+    part = gram_combine(g for g in leaf_grams if g is not None)
     # The squared error of KG 100 (a bit target's and a max error's budgets are scaled from it).
     scale = max(centered_energy(part), 0.0)
     budget = (settings.target_kg / 100.0) ** 2 * scale
@@ -176,35 +258,25 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         budget = 1e-12 * max(float(np.trace(part.gram)), 1e-30)
         scale = budget / (settings.target_kg / 100.0) ** 2
 
-    # Pass 2: the sample's coefficients in the unrounded basis, enough of them to choose N.
-    # No more basis vectors than the motion has directions: past its numerical rank an
-    # eigenvector is rounding noise, whose stored copy may round to nothing. (A bit target or a
-    # max error considers every size the lowest budget it may reach could use.)
+    # Pass 2, for every level: each cell's coefficients of the sample in its unrounded basis,
+    # enough of them to choose N. (A bit target or a max error considers every size the lowest
+    # budget it may reach could use.)
     lowest = budget
     if settings.target_bpvf is not None:
         lowest = (LOWEST_KG / 100.0) ** 2 * scale
     elif settings.max_error is not None:
         lowest = budget * 0.5 ** MAX_ERROR_ATTEMPTS
-    n_max = min(settings.basis_size or _largest_useful_basis(eig, lowest, rows), eig.rank)
-    pass2 = functools.partial(projection_pass, basis=eig.basis(n_max), mean=mean64, samples=samples)
-    rate = RateControl(profile, eig, mean64 if profile.subtract_mean else None, sample,
-                        np.concatenate(map_fn(pass2, kept, stage="projection (pass 2)", vertices=len(sample.ids))),
-                        n_vertices, rows)
-    kept = None
-    if settings.target_bpvf is not None:
-        fixed = _fixed_bits(mesh_streams, parts.n_patches)
-        room = (settings.target_bpvf * n_vertices * frames - fixed) / (1 + ZSTD_FRAMING)
-        fewest = rate.search(scale, settings)[2]
-        if fewest > room:
-            least = (fewest * (1 + ZSTD_FRAMING) + fixed) / (n_vertices * frames)
-            raise InputError(f"{source.source}: {settings.target_bpvf:g} bpvf is too few: the mesh, its vertex "
-                             f"order and the smallest coefficients take {least:.4g} bpvf")
-        n, step, budget = rate.search_for_bits(room, settings, lowest, scale)
-    else:
-        n, step, _ = rate.search(budget, settings)
+    for option in options:
+        option.rates = _cell_rates(option, _cell_grams(option, leaf_grams, n_leaves), profile, settings, lowest,
+                                   spans, kept, mask, samples, map_fn, n_vertices, rows)
+    kept = leaf_grams = None
+    option, choice, budget = _choose_option(options, settings, mesh_streams, budget, lowest, scale,
+                                            n_vertices * frames, source.source)
+    options = None
+    rates, parts, patch_items = option.rates, option.parts, option.patch_items
 
     predictor = profile.predictor
-    if predictor == "weighted-parallelogram" and not rate.adaptive_weights_pay(n, step):
+    if predictor == "weighted-parallelogram" and not rates.adaptive_weights_pay(choice):
         predictor = "multi-parallelogram"
         patch_items = [(faces_p, owned, predictor) for faces_p, owned, _ in patch_items]
 
@@ -212,17 +284,18 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     attempts = itertools.count()
     kg_target = settings.target_kg if settings.target_bpvf is None else None
     if settings.max_error is None:
-        rate.release(n)
-    stored, step, error, rows_of = _quantize_all(source, spans, parts, settings, rate, n, step, budget, map_fn,
-                                                 builder, attempts, kg_target)
+        rates.release(choice)
+    stored, choice, error, rows_of = _quantize_all(source, spans, option, settings, choice, budget, map_fn,
+                                                   builder, attempts, kg_target)
     if settings.max_error is not None:
-        n, (stored, step, error, rows_of) = _meet_max_error(
-            source, spans, parts, settings, rate, n, budget, scale, map_fn, builder, attempts,
-            (stored, step, error, rows_of), peak[0])
-    rate = sample = None
+        choice, (stored, error, rows_of) = _meet_max_error(source, spans, option, settings, choice, budget, scale,
+                                                           map_fn, builder, attempts, (stored, error, rows_of),
+                                                           peak[0])
+    option.rates = rates = None
     writer = builder.start(parts.n_patches)
-    lengths = map_fn(blob_task, [(p, *item, rows_of(p), writer) for p, item in enumerate(patch_items)],
-                     stage="patch coding", vertices=n_vertices)
+    cell_of_patch = np.repeat(np.arange(len(choice)), option.cell_patches)
+    blobs = [(p, *item, rows_of(p), choice[cell_of_patch[p]][0], writer) for p, item in enumerate(patch_items)]
+    lengths = map_fn(blob_task, blobs, stage="patch coding", vertices=n_vertices)
     remove_location(f"{builder.root}/scratch", builder.storage_options)
     header = {
         "format_version": FORMAT_VERSION,
@@ -230,79 +303,118 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         "frames": int(frames),
         "vertices": int(n_vertices),
         "triangles": int(len(faces)),
-        "basis_size": int(n),
-        "step": float(step),
+        "basis_size": int(max(n for n, _ in choice)),
+        "cells": [[int(count), int(n), float(q)] for count, (n, q) in zip(option.cell_patches, choice)],
         "basis_codec": profile.basis_codec,
         "predictor": predictor,
         "mean": profile.subtract_mean,
-        "chunk_vertices": int(settings.patch_vertices),
+        "chunk_vertices": int(option.level.chunk_vertices),
         "patches": int(parts.n_patches),
         "error": {k: float(v) for k, v in error.items()},
         "target": settings.target(),
     }
-    streams = {**mesh_streams, "patch_index": patch_index(lengths), **stored.streams}
-    contents = ArchiveContents(header=header, streams=streams, basis=stored.arrays.get("basis"),
-                               mean=stored.arrays.get("mean"))
+    basis_streams, basis_arrays = join_bases(stored)
+    streams = {**mesh_streams, "patch_index": patch_index(lengths), **basis_streams}
+    contents = ArchiveContents(header=header, streams=streams, basis=basis_arrays.get("basis"),
+                               mean=basis_arrays.get("mean"))
     return EncodeResult(contents, error)
 
 
-def _quantize_all(source, spans, parts, settings: Settings, rate: RateControl, n: int, step: float,
-                  budget: float, map_fn, builder: ArchiveBuilder, attempts, target_kg: float | None):
-    """Pass 3: refit to the stored basis, quantize, measure the error; tighten the step if it
-    missed ``target_kg`` (None: a bit target, which the error does not steer). Returns (stored
-    basis, step, error, rows_of(p) giving patch p's coefficients for its task). The coefficients
-    go to a scratch beside the archive, one per attempt (numbered by ``attempts``, a counter the
-    whole encoding shares), so a resumed job never mixes two steps' values."""
+def _choose_option(options: list[_Option], settings: Settings, mesh_streams: dict, budget: float, lowest: float,
+                   scale: float, vertex_frames: int, where: str) -> tuple[_Option, list, float]:
+    """The level of cells, its choice of (N, q) a cell and the error budget: for a bit target,
+    the level reaching the smallest error in the bits; else the fewest bits at ``budget``
+    (ties: fewer cells)."""
+    best = None
+    if settings.target_bpvf is not None:
+        least = math.inf
+        for option in options:
+            fixed = _fixed_bits(mesh_streams, option.parts.n_patches)
+            room = (settings.target_bpvf * vertex_frames - fixed) / (1 + ZSTD_FRAMING)
+            fewest = option.rates.search(scale, settings)[1]
+            least = min(least, (fewest * (1 + ZSTD_FRAMING) + fixed) / vertex_frames)
+            if fewest > room:
+                continue
+            choice, found = option.rates.search_for_bits(room, settings, lowest, scale)
+            if best is None or found < best[2]:
+                best = (option, choice, found)
+        if best is None:
+            raise InputError(f"{where}: {settings.target_bpvf:g} bpvf is too few: the mesh, its vertex order and "
+                             f"the smallest coefficients take {least:.4g} bpvf")
+        return best
+    for option in options:
+        choice, bits = option.rates.search(budget, settings)
+        total = bits * (1 + ZSTD_FRAMING) + PATCH_FRAMING_BITS * option.parts.n_patches
+        if best is None or total < best[2]:
+            best = (option, choice, total)
+    return best[0], best[1], budget
+
+
+def _quantize_all(source, spans, option: _Option, settings: Settings, choice: list, budget: float, map_fn,
+                  builder: ArchiveBuilder, attempts, target_kg: float | None):
+    """Pass 3: refit to the stored bases, quantize, measure the error; tighten every cell's
+    step if it missed ``target_kg`` (None: a bit target, which the error does not steer).
+    Returns (every cell's stored basis, the choice, error, rows_of(p) giving patch p's
+    coefficients for its task). The coefficients go to a scratch beside the archive, one per
+    attempt (numbered by ``attempts``, a counter the whole encoding shares), so a resumed job
+    never mixes two steps' values."""
+    rates, parts = option.rates, option.parts
     auto_step = settings.step is None and target_kg is not None
+    one_cell = option.n_cells == 1
     for _ in range(8):
-        stored = rate.stored_for(n, step)
+        stored = rates.stored_for(choice)
         scratch = CoefficientScratch(f"{builder.root}/scratch/{next(attempts)}", builder.storage_options)
-        items = [(c, span, parts.owner[span[0]:span[1]]) for c, span in enumerate(spans)]
+        items = [(c, (a, b), parts.owner[a:b], None if one_cell else option.cell_of[a:b])
+                 for c, (a, b) in enumerate(spans)]
         task = functools.partial(final_pass_to_scratch, source, scratch=scratch, n_patches=parts.n_patches,
-                                 basis=stored.basis, mean=stored.mean, step=step)
+                                 bases=[(s.basis, s.mean) for s in stored], steps=[q for _, q in choice])
         results = map_fn(task, items, stage="quantization and error (pass 3)", vertices=source.n_vertices)
         counts = np.stack([r[0] for r in results])
         itemsizes = np.array([r[1] for r in results], dtype=np.int64)
+        width = max(n for n, _ in choice)
 
-        def rows_of(p, scratch=scratch, counts=counts, itemsizes=itemsizes):
-            return ScratchRows(scratch, p, counts, itemsizes, n)
+        def rows_of(p, scratch=scratch, counts=counts, itemsizes=itemsizes, width=width):
+            return ScratchRows(scratch, p, counts, itemsizes, width)
         error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))
         results = None
-        # Rounding the basis makes the error model only nearly exact: tighten the step until the
-        # target holds (unless the user fixed it, or a fixed N alone misses the target).
+        # Rounding the basis makes the error model only nearly exact: tighten the steps until
+        # the target holds (unless the user fixed them, or a fixed N alone misses the target).
         if not auto_step:
             break
-        excess = _excess(error, target_kg, budget, rate.rows * rate.n_vertices)
-        if excess <= 1.0 or rate.eig.truncation_error(n) >= budget:
+        excess = _excess(error, target_kg, budget, rates.rows * rates.n_vertices)
+        if excess <= 1.0 or rates.truncation_error(choice) >= budget:
             break
-        step = grid_step(grid_index(step * 0.97 / excess))
-    return stored, step, error, rows_of
+        choice = [(n, grid_step(grid_index(q * 0.97 / excess))) for n, q in choice]
+    return stored, choice, error, rows_of
 
 
-def _meet_max_error(source, spans, parts, settings: Settings, rate: RateControl, n: int, budget: float,
-                    scale: float, map_fn, builder: ArchiveBuilder, attempts, result: tuple, peak: float):
+def _meet_max_error(source, spans, option: _Option, settings: Settings, choice: list, budget: float, scale: float,
+                    map_fn, builder: ArchiveBuilder, attempts, result: tuple, peak: float):
     """Lower the error budget until no vertex is farther than ``settings.max_error`` from its
     original, as pass 3 measures it (what the decoder rebuilds, to within float32 rounding: the
-    measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q for the
-    lower budget and runs pass 3 again. ``result`` is the first attempt's :func:`_quantize_all`;
-    returns (N, the result that meets the bound)."""
+    measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q of every
+    cell for the lower budget and runs pass 3 again. ``result`` is the first attempt's
+    (stored, error, rows_of); returns (the choice, the result that meets the bound)."""
     bound = _max_error_bound(settings.max_error, peak)
+    rates = option.rates
     for _ in range(MAX_ERROR_ATTEMPTS):
-        error = result[2]
+        error = result[1]
         if error["max_error"] <= bound:
-            rate.release(n)
-            return n, result
+            rates.release(choice)
+            return choice, result
         # The largest distance shrinks more slowly than the total error: aim below the ratio.
         budget *= min(0.5, (bound / error["max_error"]) ** 2)
-        n, step, _ = rate.search(budget, settings)
-        result = _quantize_all(source, spans, parts, settings, rate, n, step, budget, map_fn, builder, attempts,
-                               100.0 * math.sqrt(budget / scale))
-    error = result[2]
+        choice = rates.search(budget, settings)[0]
+        stored, choice, error, rows_of = _quantize_all(source, spans, option, settings, choice, budget, map_fn,
+                                                       builder, attempts, 100.0 * math.sqrt(budget / scale))
+        result = (stored, error, rows_of)
+    error = result[1]
     if error["max_error"] <= bound:
-        rate.release(n)
-        return n, result
+        rates.release(choice)
+        return choice, result
+    sizes = "/".join(str(n) for n, _ in choice)
     raise InputError(f"max error {settings.max_error:g} not reached in {MAX_ERROR_ATTEMPTS} attempts (the "
-                     f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={n}; a vertex whose motion "
+                     f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={sizes}; a vertex whose motion "
                      f"needs more than {MAX_BASIS} basis vectors cannot be bounded closer)")
 
 

@@ -21,12 +21,15 @@ class Profile:
     basis_codec : str -- how the basis is stored ("float64", "float32" or "quantized")
     predictor : str -- "parallelogram" (one per new vertex, the paper), "multi-parallelogram"
         (their average) or "weighted-parallelogram" (their adaptive weighting)
+    cell_bases : bool -- weigh a basis per region of the mesh (cells of the patches' bisection)
+        against one basis for all, where the rate control can measure each (format version 7)
     """
 
     name: str
     subtract_mean: bool
     basis_codec: str
     predictor: str
+    cell_bases: bool = False
 
 
 PROFILES = {
@@ -34,9 +37,10 @@ PROFILES = {
     "paper": Profile("paper", subtract_mean=False, basis_codec="float64", predictor="parallelogram"),
     # Measurably better at equal error: centred PCA, the basis and mean quantized and coded along
     # time with the coefficients refitted to them, every available parallelogram, weighed by how
-    # well it predicted the vertex's earlier coefficients.
+    # well it predicted the vertex's earlier coefficients; parts that move differently may get
+    # bases of their own.
     "default": Profile("default", subtract_mean=True, basis_codec="quantized",
-                       predictor="weighted-parallelogram"),
+                       predictor="weighted-parallelogram", cell_bases=True),
 }
 
 
@@ -60,6 +64,8 @@ class Settings:
         scheduler
     patch_vertices : int -- most vertices per independently coded patch of the archive
         (``--patch-vertices``; the header's ``chunk_vertices``)
+    max_cells : int -- most regions of the mesh with a basis of their own that the encoder
+        weighs (``--max-cells``; 1: one basis, as before format version 7)
     """
 
     profile: str = "default"
@@ -70,6 +76,7 @@ class Settings:
     step: float | None = None
     read_vertices: int = 8192
     patch_vertices: int = 65536
+    max_cells: int = 16
 
     def __post_init__(self):
         if self.profile not in PROFILES:
@@ -89,8 +96,8 @@ class Settings:
             raise ValueError(f"basis size must be at least 1, got {self.basis_size}")
         if self.step is not None and not (self.step > 0):
             raise ValueError(f"step must be positive, got {self.step}")
-        if self.read_vertices < 1 or self.patch_vertices < 1:
-            raise ValueError("read_vertices and patch_vertices must be at least 1")
+        if self.read_vertices < 1 or self.patch_vertices < 1 or self.max_cells < 1:
+            raise ValueError("read_vertices, patch_vertices and max_cells must be at least 1")
 
     def target(self) -> dict:
         """What was asked, as the archive's header records it: {"kg": K} or {"bpvf": R}, with

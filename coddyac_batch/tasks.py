@@ -26,24 +26,32 @@ def _sub_blocks(block: np.ndarray):
         yield start, block[:, start:start + SUB_BLOCK]
 
 
-def gram_pass(source, items, samples=None):
-    """Pass 1 of a run of chunks: their partial Gram matrix, and the trajectories of their
-    vertices that the choice of N and q samples.
+def gram_pass(source, items, samples=None, leaves: int = 1):
+    """Pass 1 of a run of chunks: the partial Gram matrix of every leaf cell (None for a leaf
+    none of the run's vertices is in), and the trajectories of their vertices that the choice
+    of N and q samples.
 
-    ``items`` are (chunk number, span, sampled rows of the chunk). The sampled trajectories come
-    back as (F, k, 3) arrays, or, given a :class:`TrajectoryScratch`, are written there and come
-    back as chunk numbers; the run's largest coordinate magnitude and where it is come last
-    (:func:`_peak`). A task takes a run of chunks, so that only a few (3F x 3F) partial
-    results are held at once however many chunks there are."""
-    partials, kept, peaks = [], [], []
-    for chunk, span, rows in items:
+    ``items`` are (chunk number, span, sampled rows of the chunk, leaf of each of its vertices,
+    or None where there is one leaf). The sampled trajectories come back as (F, k, 3) arrays,
+    or, given a :class:`TrajectoryScratch`, are written there and come back as chunk numbers;
+    the run's largest coordinate magnitude and where it is come last (:func:`_peak`). A task
+    takes a run of chunks, so that only a few (3F x 3F) partial results a leaf are held at once
+    however many chunks there are."""
+    partials, kept, peaks = [[] for _ in range(leaves)], [], []
+    for chunk, span, rows, leaf in items:
         block = source.read(*span)
-        partials.extend(gram_chunk(sub) for _, sub in _sub_blocks(block))
-        partials = [gram_combine(partials)]
+        for start, sub in _sub_blocks(block):
+            if leaf is None:
+                partials[0].append(gram_chunk(sub))
+                continue
+            here = leaf[start:start + sub.shape[1]]
+            for k in np.unique(here):
+                partials[k].append(gram_chunk(sub[:, here == k]))
+        partials = [[gram_combine(p)] if p else [] for p in partials]
         picked = np.ascontiguousarray(block[:, rows])
         kept.append(picked if samples is None else samples.write(chunk, picked))
         peaks.append(_peak(block, span[0]))
-    return partials[0], kept, max(peaks, key=lambda p: p[0])
+    return [p[0] if p else None for p in partials], kept, max(peaks, key=lambda p: p[0])
 
 
 def _peak(block: np.ndarray, start: int) -> tuple[float, int, int, int]:
@@ -58,33 +66,63 @@ def _peak(block: np.ndarray, start: int) -> tuple[float, int, int, int]:
     return float(abs(flat[where])), int(frame), start + int(vertex), int(axis)
 
 
-def projection_pass(item, basis, mean, samples=None):
-    """Pass 2 of a chunk: float32 coefficients, in the unrounded basis, of its sampled vertices
-    (``item``: what :func:`gram_pass` kept for it)."""
-    block = item if samples is None else samples.read(item)
-    if block.shape[1] == 0:
-        return np.zeros((0, basis.shape[1]), np.float32)
-    projection = Projection(basis, mean)
-    return np.concatenate([projection(sub).astype(np.float32) for _, sub in _sub_blocks(block)])
+def projection_pass(item, bases, samples=None):
+    """Pass 2 of a chunk: float32 coefficients, in the unrounded bases, of its sampled vertices.
+    ``item`` is (what :func:`gram_pass` kept for it, the cell of each sampled vertex or None for
+    one cell); ``bases`` is every cell's (basis, mean). A vertex has zeros past its cell's N."""
+    kept, cells = item
+    block = kept if samples is None else samples.read(kept)
+    width = max(basis.shape[1] for basis, _ in bases)
+    out = np.zeros((block.shape[1], width), np.float32)
+    for k, ids in _cell_rows(cells, block.shape[1], len(bases)):
+        basis, mean = bases[k]
+        projection = Projection(basis, mean)
+        part = block[:, ids]
+        for start, sub in _sub_blocks(part):
+            out[ids[start:start + sub.shape[1]], :basis.shape[1]] = projection(sub)
+    return out
 
 
-def final_pass(source, span, basis, mean, step):
-    """Pass 3 of a chunk: refitted, quantized coefficients and the error they leave."""
+def _cell_rows(cells, count: int, n_cells: int):
+    """(cell, rows of it) for the cells present among ``count`` vertices whose cells are
+    ``cells`` (None: all in cell 0)."""
+    if cells is None:
+        if count:
+            yield 0, np.arange(count)
+        return
+    for k in range(n_cells):
+        ids = np.flatnonzero(cells == k)
+        if len(ids):
+            yield k, ids
+
+
+def final_pass(source, span, cells, bases, steps):
+    """Pass 3 of a chunk: refitted, quantized coefficients (zeros past a vertex's cell's N) and
+    the error they leave. ``cells``: each vertex's cell (None: one cell); ``bases``: every
+    cell's (basis, mean); ``steps``: every cell's q."""
     block = source.read(*span)
-    projection = Projection(basis, mean)
-    quantized, errors = [], []
-    for _, sub in _sub_blocks(block):
-        q = quantize(projection(sub), step)
-        errors.append(metrics.error_chunk(sub, reconstruct(q * step, basis, mean)))
-        quantized.append(q)
-    return _compact(np.concatenate(quantized)), metrics.error_combine(errors)
+    width = max(basis.shape[1] for basis, _ in bases)
+    quantized = np.zeros((block.shape[1], width), np.int64)
+    rebuilt = np.empty_like(block)
+    for k, ids in _cell_rows(cells, block.shape[1], len(bases)):
+        basis, mean = bases[k]
+        projection = Projection(basis, mean)
+        part = block[:, ids] if cells is not None else block
+        for start, sub in _sub_blocks(part):
+            at = ids[start:start + sub.shape[1]]
+            q = quantize(projection(sub), steps[k])
+            quantized[at, :basis.shape[1]] = q
+            rebuilt[:, at] = reconstruct(q * steps[k], basis, mean)
+    errors = [metrics.error_chunk(sub, rebuilt[:, start:start + sub.shape[1]]) for start, sub in _sub_blocks(block)]
+    return _compact(quantized), metrics.error_combine(errors)
 
 
-def final_pass_to_scratch(source, item, basis, mean, step, scratch, n_patches):
+def final_pass_to_scratch(source, item, bases, steps, scratch, n_patches):
     """Pass 3 of a chunk, its coefficients written to the scratch: ``item`` is (chunk number,
-    span, owning patch of each of its vertices); returns (rows per patch, bytes per value, error)."""
-    chunk, span, owner = item
-    quantized, error = final_pass(source, span, basis, mean, step)
+    span, owning patch of each of its vertices, cell of each or None); returns (rows per patch,
+    bytes per value, error)."""
+    chunk, span, owner, cells = item
+    quantized, error = final_pass(source, span, cells, bases, steps)
     return (*scratch.write(chunk, owner, quantized, n_patches), error)
 
 
@@ -104,14 +142,14 @@ def blob_task(item):
     """Code one patch: its traversal is rebuilt here, so no task holds every patch's. Returns
     the blob, or, given a writer, writes it into the archive itself and returns its length.
 
-    ``item`` is (p, faces, owned, predictor, quantized, writer): ``owned`` the patch's vertices
-    in increasing id, ``quantized`` their coefficient rows in that order (or a ScratchRows to
-    load them from)."""
-    p, faces, owned, predictor, quantized, writer = item
+    ``item`` is (p, faces, owned, predictor, quantized, n, writer): ``owned`` the patch's
+    vertices in increasing id, ``quantized`` their coefficient rows in that order (or a
+    ScratchRows to load them from), of which the first ``n`` (its cell's N) are coded."""
+    p, faces, owned, predictor, quantized, n, writer = item
     if isinstance(quantized, ScratchRows):
         quantized = quantized.load()
     coding = patch_coding(faces, owned, predictor)
-    blob = coding.blob(quantized[np.searchsorted(owned, coding.owned)])
+    blob = coding.blob(quantized[np.searchsorted(owned, coding.owned), :n])
     return blob if writer is None else writer(p, blob)
 
 
@@ -138,13 +176,16 @@ def patch_task(job):
 
 
 def patch_to_scratch_task(item):
-    """Decode one piece and write its coefficients to a scratch, rows ``[id, q_0 .. q_N-1]``
-    sorted by destination vertex block, then id; returns (rows per block, bytes per value, faces).
-    ``item`` is (scratch, piece number, block size, blocks, PatchJob)."""
-    scratch, p, block, n_blocks, job = item
+    """Decode one piece and write its coefficients to a scratch, rows ``[id, cell, q_0 .. q_N-1]``
+    (zeros past the piece's own N, up to the header's) sorted by destination vertex block, then
+    id; returns (rows per block, bytes per value, faces). ``item`` is (scratch, piece number,
+    block size, blocks, the piece's cell, PatchJob, N)."""
+    scratch, p, block, n_blocks, cell, job, width = item
     patch = job.run()
     order = np.argsort(patch.owned, kind="stable")
     ids = patch.owned[order]
-    rows = np.column_stack([ids, patch.quantized[order]]).astype(np.int64)
+    rows = np.zeros((len(ids), width + 2), dtype=np.int64)
+    rows[:, 0], rows[:, 1] = ids, cell
+    rows[:, 2:2 + patch.quantized.shape[1]] = patch.quantized[order]
     counts, size = scratch.write(p, ids // block, rows, n_blocks)
     return counts, size, patch.faces

@@ -17,6 +17,7 @@ import numpy as np
 
 from coddyac_batch import connectivity, entropy, readers
 from coddyac_batch.archive.blob import unpack_blob
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.connectivity._constants import (N_INT_CTX, N_OPS, ORDER_CLASSES, ORDER_MODE_ABS, ORDER_MODE_PREV,
                                                    ORDER_MODE_PREV2)
 from coddyac_batch.connectivity.codec import _header, _parse_header, _side_int_layout
@@ -161,12 +162,15 @@ def ints_seeds() -> list[bytes]:
         h = contents.header
         if "residuals" in contents.streams:
             seeds.append(params(1, h["vertices"], h["basis_size"]) + contents.streams["residuals"])
+        cells = header_cells(h)
         if h["format_version"] >= 2:
-            for blob in _blobs(contents):
+            sizes = [cell.basis_size for cell in cells for _ in range(cell.patches)]
+            for blob, n in zip(_blobs(contents), sizes):
                 fields, streams = unpack_blob(blob, "patch", h["format_version"])
-                seeds.append(params(1, fields["owned"], h["basis_size"]) + streams["residuals"])
+                seeds.append(params(1, fields["owned"], n) + streams["residuals"])
+        # (Several cells' columns are in the contexts of their ranks, which no layout here has.)
         for name, k in (("basis", h["basis_size"]), ("mean", 1)):
-            if name in contents.streams:
+            if name in contents.streams and len(cells) == 1:
                 rows = 3 * h["frames"]
                 values = contents.streams[name][COLUMN_HEADER.size * k:]
                 seeds.append(params(0, rows * k, MAX_CONTEXTS, 2, rows) + values)
@@ -186,9 +190,12 @@ def columns_seeds() -> list[bytes]:
     for path in golden_archives():
         contents = golden_contents(path)
         h = contents.header
-        for name, k in (("basis", h["basis_size"]), ("mean", 1)):
-            if name in contents.streams:
-                seeds.append(params(h["frames"] - 1, k - 1) + contents.streams[name])
+        sizes = [cell.basis_size for cell in header_cells(h)]
+        if "basis" in contents.streams:
+            layout = params(h["frames"] - 1, 0, len(sizes) - 1, *(n - 1 for n in sizes))
+            seeds.append(layout + contents.streams["basis"])
+        if "mean" in contents.streams:
+            seeds.append(params(h["frames"] - 1, 1, len(sizes) - 1) + contents.streams["mean"])
     return seeds
 
 

@@ -36,7 +36,7 @@ from coddyac_batch.archive.format import HEADER_KEY, PATCH_CHUNK_BYTES, PATCH_ZS
 from coddyac_batch.connectivity._constants import MAX_ITEMS_PER_BYTE, N_INT_CTX, N_OPS
 from coddyac_batch.connectivity.codec import _header, _side_int_layout
 from coddyac_batch.errors import CoddyacError
-from coddyac_batch.pca.storage import decode_columns
+from coddyac_batch.pca.storage import COLUMN_HEADER, decode_columns
 from coddyac_batch.varint import MAX_VARINT, put_varint
 
 __all__ = ["TARGETS", "MemoryBoundExceeded", "memory_bound", "params", "golden_archives"]
@@ -338,18 +338,25 @@ def fuzz_symbols(data: bytes) -> None:
 
 
 def fuzz_columns(data: bytes) -> None:
-    """``pca.storage.decode_columns`` (the quantized basis and mean): varints give the frames F
-    (rows 3F) and the columns K (1 to 3F), the rest is the stream."""
+    """``pca.storage.decode_columns`` (the quantized basis and mean of every cell): varints give
+    the frames F (rows 3F), whether the columns are means (one a cell, all in context 0) or
+    bases (each cell's columns in the contexts of their ranks), the cells C (1 to 16) and, for
+    bases, each cell's columns (1 to 3F); the rest is the stream."""
     reader = _Input(data)
     frames = reader.varint() + 1
-    columns = reader.varint() % (3 * frames) + 1
+    means = reader.varint() % 2 == 1
+    cells = reader.varint() % 16 + 1
+    sizes = [1] * cells if means else [reader.varint() % (3 * frames) + 1 for _ in range(cells)]
     stream = reader.rest()
+    if COLUMN_HEADER.size * sum(sizes) > len(stream):
+        return  # decode_columns refuses it before anything; the ranks are not built for it
+    ranks = np.zeros(cells, dtype=np.int64) if means else np.concatenate([np.arange(n) for n in sizes])
     with memory_bound(len(stream)):
         try:
-            out = decode_columns(stream, 3 * frames, columns, "basis")
+            out = decode_columns(stream, 3 * frames, len(ranks), "basis", ranks)
         except CoddyacError:
             return
-        assert out.shape == (3 * frames, columns)
+        assert out.shape == (3 * frames, len(ranks))
 
 
 def fuzz_patch_blob(data: bytes) -> None:

@@ -115,6 +115,9 @@ def _parser() -> argparse.ArgumentParser:
                    default=defaults.patch_vertices, metavar="P",
                    help=f"most vertices per independently coded patch (default {defaults.patch_vertices}; "
                         "--chunk-vertices is the old spelling)")
+    c.add_argument("--max-cells", type=_positive_int, default=defaults.max_cells, metavar="K",
+                   help=f"most regions of the mesh given a basis of their own, where they code smaller "
+                        f"(default {defaults.max_cells}; 1: one basis)")
     c.add_argument("--read-vertices", type=_positive_int, default=defaults.read_vertices, metavar="R",
                    help=f"vertices each task reads at a time (default {defaults.read_vertices}; memory "
                         "grows with it)")
@@ -167,8 +170,7 @@ def _table(info: dict) -> str:
         ("patches", f"{info['patches']} of at most {info['chunk_vertices']} vertices, "
                     f"{info['ghost_vertices']} ghost vertices"),
         ("triangles", info["triangles"]),
-        ("basis size N", info["basis_size"]),
-        ("step q", f"{info['step']:.6g}"),
+        *_basis_rows(info["cells"]),
         ("basis / predictor", f"{info['basis_codec']} / {info['predictor']}"),
         ("target", _target_text(info["target"])),
     ]
@@ -188,6 +190,29 @@ def _table(info: dict) -> str:
     return "\n".join(f"{k:<{width}}  {v}" for k, v in rows)
 
 
+def _basis_rows(cells: list[dict]) -> list[tuple[str, str]]:
+    """N and q: the archive's, or every cell's (its patches, N, q) where the cells have bases
+    of their own."""
+    if len(cells) == 1:
+        return [("basis size N", str(cells[0]["basis_size"])), ("step q", f"{cells[0]['step']:.6g}")]
+    rows = [("bases", f"{len(cells)} cells, N {min(c['basis_size'] for c in cells)} to "
+                      f"{max(c['basis_size'] for c in cells)}")]
+    first = 0
+    for k, c in enumerate(cells):
+        patches = f"patch {first}" if c["patches"] == 1 else f"patches {first}-{first + c['patches'] - 1}"
+        rows.append((f"  cell {k}", f"{patches}: N {c['basis_size']}, q {c['step']:.6g}"))
+        first += c["patches"]
+    return rows
+
+
+def _basis_text(cells: list[dict]) -> str:
+    """N and q in a line: the archive's, or the cells' count and range of N."""
+    if len(cells) == 1:
+        return f"N={cells[0]['basis_size']}, step={cells[0]['step']:.4g}"
+    sizes = [c["basis_size"] for c in cells]
+    return f"{len(cells)} cells of N={min(sizes)}-{max(sizes)}"
+
+
 def _target_text(target: dict | None) -> str:
     """What the archive's compress was asked for, as a line (older archives did not record it)."""
     if target is None:
@@ -202,7 +227,8 @@ def _run(args) -> int:
         try:
             settings = Settings(profile=args.profile, target_kg=args.target_kg, target_bpvf=args.target_bpvf,
                                 max_error=args.max_error, basis_size=args.basis, step=args.step,
-                                patch_vertices=args.patch_vertices, read_vertices=args.read_vertices)
+                                patch_vertices=args.patch_vertices, read_vertices=args.read_vertices,
+                                max_cells=args.max_cells)
         except ValueError as exc:  # options that contradict each other
             return _fail(exc, EXIT_USAGE)
         from .compress import compress
@@ -213,7 +239,7 @@ def _run(args) -> int:
             print(json.dumps(info))
         else:
             print(f"wrote {info['path']}: {info['total_bits'] / 8:.0f} bytes, {info['bpvf']:.4f} bpvf, "
-                  f"N={info['basis_size']}, step={info['step']:.4g}, KG {info['kg']:.4f}, "
+                  f"{_basis_text(info['cells'])}, KG {info['kg']:.4f}, "
                   f"MSE {info['mse']:.4g}, max error {info['max_error']:.4g}")
     elif args.command == "decompress":
         from .decompress import decompress

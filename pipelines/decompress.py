@@ -15,7 +15,6 @@ from coddyac_batch.archive import read_archive
 from coddyac_batch.storage.atomic import scratch_directory
 from coddyac_batch.io import open_sink
 from coddyac_batch.io.dispatch import sink_kind
-from coddyac_batch.pca import reconstruct
 from coddyac_batch.storage.scratch import CoefficientScratch
 
 from .scheduler import dask_map
@@ -34,7 +33,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     contents = read_archive(archive, storage_options)
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
-    basis, mean = decoder.stored_basis(contents)
+    bases = decoder.stored_bases(contents)
     by_vertex = sink_kind(output, fmt) == "zarr"
     block = max(1, BLOCK_VALUES // (3 * (stop - start)))
     scratch_place = scratch_directory(output) if by_vertex else contextlib.nullcontext()
@@ -48,16 +47,16 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
             def coefficients_of(a, b):
                 return decoder.block_coefficients(contents, scratch, counts, itemsizes, a // block, block)
         else:
-            coefficients, faces = decoder.coefficients(contents, map_fn, scaled=True)
+            coefficients, faces, cells = decoder.coefficients(contents, map_fn, scaled=True)
 
             def coefficients_of(a, b):
-                return coefficients[a:b]
+                return coefficients[a:b], cells[a:b]
         sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite)
         n_faces = len(faces)
         del faces
         try:
             for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
-                values = reconstruct(coefficients_of(a, b), basis[3 * f:3 * g], mean[3 * f:3 * g])
+                values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g))
                 sink.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
             sink.close()
         except BaseException:

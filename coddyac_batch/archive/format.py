@@ -3,7 +3,7 @@ a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
 
 from dataclasses import dataclass
 
-FORMAT_VERSION = 6
+FORMAT_VERSION = 7
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
@@ -50,6 +50,13 @@ HEADER_FIELDS_V2 = {
 }
 
 
+#: Version 7: the patches fall in runs ("cells"), each with a basis of its own: the header lists
+#: them, in patch order, as [patches, basis_size, step] triples; ``basis_size`` is the largest of
+#: their sizes (the width of the decoder's coefficient arrays) and the header has no one step.
+HEADER_FIELDS_V7 = {k: v for k, v in dict(HEADER_FIELDS, **HEADER_FIELDS_V2).items() if k != "step"}
+HEADER_FIELDS_V7["cells"] = list
+
+
 @dataclass(frozen=True)
 class Layout:
     """What the store of one format version holds: the one place where the archive layer asks
@@ -87,6 +94,8 @@ LAYOUTS = {
     5: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",)),
     # as version 5, and the predictor may weigh each vertex's parallelograms adaptively
     6: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
+    # as version 6, and every run of patches (a cell) may have a basis, a mean and a step of its own
+    7: Layout(HEADER_FIELDS_V7, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)
 
@@ -95,3 +104,29 @@ def version_field(header: dict, name: str, default):
     """The header's field ``name`` where its version has that field (so the reader checked it),
     else ``default``: a field the version lacks may be present, unchecked, and is never read."""
     return header[name] if name in LAYOUTS[header["format_version"]].header else default
+
+
+@dataclass(frozen=True)
+class BasisCell:
+    """A run of consecutive patches sharing one basis, mean and step (FORMAT.md section 4).
+
+    first_patch, patches : the run, patches ``first_patch .. first_patch + patches - 1``
+    basis_size : N of its basis; step : q of its coefficients
+    """
+
+    first_patch: int
+    patches: int
+    basis_size: int
+    step: float
+
+
+def header_cells(header: dict) -> list[BasisCell]:
+    """The archive's cells: the header's list from version 7 on, else one cell of every patch
+    (the reader has checked the fields)."""
+    if "cells" not in LAYOUTS[header["format_version"]].header:
+        return [BasisCell(0, version_field(header, "patches", 1), header["basis_size"], header["step"])]
+    cells, first = [], 0
+    for patches, basis_size, step in header["cells"]:
+        cells.append(BasisCell(first, patches, basis_size, float(step)))
+        first += patches
+    return cells

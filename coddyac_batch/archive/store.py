@@ -30,7 +30,7 @@ from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, 
                       StorageError, UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
 from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_KEY, LAYOUTS, PATCH_CHUNK_BYTES, PATCH_ROW_BYTES,
-                     PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES, READABLE_VERSIONS, STREAM_NAMES)
+                     PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES, READABLE_VERSIONS, STREAM_NAMES, header_cells)
 
 
 @dataclass
@@ -218,20 +218,29 @@ class ArchivePatches:
         self.root = str(root)
         self.storage_options = storage_options
         self.lengths = lengths
+        self._array = None  # opened on the first read, in the process that reads
+
+    def __getstate__(self) -> dict:
+        return dict(self.__dict__, _array=None)
 
     def __len__(self) -> int:
         return len(self.lengths)
+
+    def _patches(self):
+        # Opening parses the array's metadata: once, not once a patch (archives of many cells
+        # have a patch a cell).
+        if self._array is None:
+            path, options = _store_location(self.root, self.storage_options)
+            self._array = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
+        return self._array
 
     def read(self, p: int, limit: int | None = None) -> bytes:
         """Patch ``p``'s blob (only its first ``limit`` bytes when given)."""
         length = self.lengths[p] if limit is None else min(limit, self.lengths[p])
         if length == 0:
             return b""
-        path, options = _store_location(self.root, self.storage_options)
-
         def read():
-            arr = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
-            return arr[p, :length].tobytes()
+            return self._patches()[p, :length].tobytes()
 
         return storage_call(read, self.root, f"patch {p}", _corrupt(f"{self.root}: patch {p} is corrupt"))
 
@@ -292,12 +301,37 @@ def _read_header(path: Path, group) -> dict:
     if header["predictor"] not in LAYOUTS[version].predictors:
         raise CorruptArchiveError(f"{path}: predictor {header['predictor']!r} appears from format version 6 on, "
                                   f"this archive is version {version}")
+    if "cells" in fields:
+        _check_cells(path, header)
     counts = [header[k] for k in ("frames", "vertices", "basis_size")] + \
         [header[k] for k in ("patches", "chunk_vertices") if k in fields]
     if min(counts) < 1 or header["basis_size"] > 3 * header["frames"] or header["triangles"] < 0 \
-            or not (header["step"] > 0 and header["step"] < float("inf")):
+            or not all(0 < cell.step < float("inf") for cell in header_cells(header)):
         raise FormatError(f"{path}: header counts or step out of range")
     return header
+
+
+def _check_cells(path, header: dict) -> None:
+    """A version-7 header's 'cells': [patches, basis_size, step] triples whose runs cover the
+    patches, whose largest basis is the header's basis_size, and of which the float codecs (one
+    plain basis array) allow one. Steps become floats, as every float field does."""
+    cells = header["cells"]
+    triples = all(isinstance(c, list) and len(c) == 3 and all(isinstance(v, int) and not isinstance(v, bool)
+                                                             for v in c[:2])
+                  and isinstance(c[2], (int, float)) and not isinstance(c[2], bool) for c in cells)
+    if not cells or not triples or min(min(c[0], c[1]) for c in cells) < 1:
+        raise FormatError(f"{path}: header field 'cells' is not a list of [patches, basis_size, step]")
+    try:
+        header["cells"] = [[c[0], c[1], float(c[2])] for c in cells]
+    except OverflowError:
+        raise FormatError(f"{path}: header field 'cells' has a step out of range") from None
+    if sum(c[0] for c in cells) != header["patches"] or max(c[1] for c in cells) != header["basis_size"]:
+        raise FormatError(f"{path}: header field 'cells' covers {sum(c[0] for c in cells)} patches with at most "
+                          f"{max(c[1] for c in cells)} basis vectors, the header says {header['patches']} and "
+                          f"{header['basis_size']}")
+    if header["basis_codec"] != "quantized" and len(cells) != 1:
+        raise FormatError(f"{path}: a {header['basis_codec']} basis is one array: it has one cell, "
+                          f"not {len(cells)}")
 
 
 def _member(path, group, name: str):

@@ -111,13 +111,15 @@ def _cost(r: np.ndarray) -> float:
     return float(np.log2(1.0 + np.abs(r)).sum())
 
 
-def encode_columns(columns: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.ndarray]:
+def encode_columns(columns: np.ndarray, steps: np.ndarray, ranks: np.ndarray | None = None) -> tuple[bytes, np.ndarray]:
     """Quantize and code trajectory-shaped columns.
 
     Parameters
     ----------
     columns : (R, K) float64, R = 3F rows in frame-major xyz order
     steps : (K,) float64 from :func:`column_steps`
+    ranks : (K,) int, each column's entropy context (past MAX_CONTEXTS, the last): its rank in
+        its basis (default ``0 .. K-1``: one basis)
 
     Returns
     -------
@@ -136,15 +138,17 @@ def encode_columns(columns: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.nd
         residuals.append(candidates[order].ravel())
         stored[:, j] = q.ravel() * steps[j]
     values = np.concatenate(residuals) if residuals else np.zeros(0, np.int64)
-    contexts = _contexts(rows, k)
+    contexts = _contexts(rows, k, ranks)
     return bytes(header) + entropy.encode_ints(values, contexts, MAX_CONTEXTS), stored
 
 
-def _contexts(rows: int, k: int) -> np.ndarray:
-    return np.repeat(np.minimum(np.arange(k), MAX_CONTEXTS - 1), rows).astype(np.int32)
+def _contexts(rows: int, k: int, ranks: np.ndarray | None) -> np.ndarray:
+    ranks = np.arange(k) if ranks is None else np.asarray(ranks, dtype=np.int64)
+    return np.repeat(np.minimum(ranks, MAX_CONTEXTS - 1), rows).astype(np.int32)
 
 
-def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis") -> np.ndarray:
+def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis",
+                   ranks: np.ndarray | None = None) -> np.ndarray:
     """Inverse of :func:`encode_columns`: (R, K) float64."""
     size = COLUMN_HEADER.size * k
     if len(stream) < size:
@@ -158,7 +162,7 @@ def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis") -> np.
     if rows * k > entropy.INTS_PER_BYTE * (len(stream) - size):
         raise CorruptArchiveError(f"stream '{what}': {len(stream) - size} bytes cannot hold {k} columns "
                                   f"of {rows} rows")
-    values = entropy.decode_ints(stream[size:], _contexts(rows, k), MAX_CONTEXTS)
+    values = entropy.decode_ints(stream[size:], _contexts(rows, k, ranks), MAX_CONTEXTS)
     out = np.empty((rows, k))
     for j in range(k):
         r = values[j * rows:(j + 1) * rows].reshape(-1, 3)
@@ -168,7 +172,7 @@ def decode_columns(stream: bytes, rows: int, k: int, what: str = "basis") -> np.
 
 @dataclass
 class StoredBasis:
-    """The basis and mean as the decoder will see them, and how they are stored.
+    """One basis and mean as the decoder will see them, and how they are stored on their own.
 
     Attributes
     ----------
@@ -176,12 +180,15 @@ class StoredBasis:
     mean : (3F,) float64 -- what the decoder adds (zeros without a mean)
     arrays : dict -- "basis" / "mean" plain arrays for the archive (float codecs)
     streams : dict -- "basis" / "mean" coded streams (quantized codec)
+    steps : (N,) float64 basis column steps, and mean_step, as coded (quantized codec)
     """
 
     basis: np.ndarray
     mean: np.ndarray
     arrays: dict
     streams: dict
+    steps: np.ndarray | None = None
+    mean_step: float | None = None
 
     @property
     def bits(self) -> int:
@@ -216,8 +223,46 @@ def store_basis(codec: str, basis: np.ndarray, mean: np.ndarray | None, energies
     steps = column_steps(rows, weights, max(budget, 1e-300), np.abs(columns).max(axis=0), largest)
     stream, stored = encode_basis(basis, steps[:basis.shape[1]])
     streams = {"basis": stream}
-    stored_mean = zero
+    stored_mean, mean_step = zero, None
     if mean is not None:
         streams["mean"], m = encode_columns(mean[:, None], steps[-1:])
-        stored_mean = m[:, 0]
-    return StoredBasis(stored, stored_mean, {}, streams)
+        stored_mean, mean_step = m[:, 0], float(steps[-1])
+    coded_steps = np.array([COLUMN_HEADER.unpack_from(stream, COLUMN_HEADER.size * j)[0]
+                            for j in range(basis.shape[1])], dtype=np.float64)
+    return StoredBasis(stored, stored_mean, {}, streams, coded_steps, mean_step)
+
+
+def join_bases(cells: list[StoredBasis]) -> tuple[dict, dict]:
+    """The archive's "basis" and "mean" (streams, arrays) for the bases of its cells (FORMAT.md
+    section 4): one cell's as they are; several cells' (quantized only) coded together, every
+    cell's columns in turn, each in the context of its rank in its basis, and the means as one
+    column each, sharing one context (they are alike)."""
+    if len(cells) == 1:
+        return cells[0].streams, cells[0].arrays
+    if any(cell.steps is None for cell in cells):
+        raise ValueError("only quantized bases of several cells are stored together")
+    columns = np.column_stack([cell.basis for cell in cells])
+    ranks = np.concatenate([np.arange(cell.basis.shape[1]) for cell in cells])
+    streams = {"basis": encode_columns(columns, np.concatenate([cell.steps for cell in cells]), ranks)[0]}
+    if cells[0].mean_step is not None:
+        means = np.column_stack([cell.mean for cell in cells])
+        streams["mean"] = encode_columns(means, np.array([cell.mean_step for cell in cells]),
+                                         np.zeros(len(cells), dtype=np.int64))[0]
+    return streams, {}
+
+
+def decode_bases(streams: dict, arrays: dict, rows: int, sizes: list[int], has_mean: bool) -> list[tuple]:
+    """Inverse of :func:`join_bases`: the (basis (3F, N_k), mean (3F,)) float64 of every cell
+    whose basis sizes are ``sizes``, from the archive's streams (quantized) or arrays (float
+    codecs, one cell)."""
+    if "basis" not in streams:
+        mean = arrays["mean"].astype(np.float64) if has_mean else np.zeros(rows)
+        return [(arrays["basis"].astype(np.float64), mean)]
+    ranks = np.concatenate([np.arange(n) for n in sizes])
+    columns = decode_columns(streams["basis"], rows, int(ranks.size), "basis", ranks)
+    if has_mean:
+        means = decode_columns(streams["mean"], rows, len(sizes), "mean", np.zeros(len(sizes), dtype=np.int64))
+    else:
+        means = np.zeros((rows, len(sizes)))
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    return [(columns[:, a:b], means[:, k]) for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:]))]

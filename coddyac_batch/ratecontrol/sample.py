@@ -7,7 +7,6 @@ pass 1 keeps its trajectories on the way; pass 2 projects only them.
 
 from __future__ import annotations
 
-import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -25,15 +24,17 @@ from .search import choose_basis_and_step, quantization_error
 RATE_SAMPLE_VERTICES = 50_000
 #: Vertices whose coefficients estimate the quantization error while choosing N and q.
 ERROR_SAMPLE_VERTICES = 65_536
-#: A search for a bit budget narrows the error budget to within this factor (of e^x): 0.5%,
-#: so 0.25% in KG, finer than the step grid's 0.27% ratio.
-BUDGET_PRECISION = 0.005
 
 
 def _rate_sample(n_patches: int, n_vertices: int) -> list[int]:
     """Evenly spaced patches holding about RATE_SAMPLE_VERTICES vertices (all when fewer)."""
     stride = max(1, round(n_vertices / RATE_SAMPLE_VERTICES))
     return list(range(0, n_patches, stride))
+
+
+def samples_every_patch(n_vertices: int) -> bool:
+    """Whether the rate sample of a mesh this size is every patch (every cell's rate measured)."""
+    return max(1, round(n_vertices / RATE_SAMPLE_VERTICES)) == 1
 
 
 @dataclass
@@ -50,6 +51,15 @@ class RateSample:
     ids: np.ndarray
     error_rows: np.ndarray
     codings: list
+
+    def of_cell(self, cell_of: np.ndarray, k: int, codings: list) -> "RateSample":
+        """The part of the sample in cell ``k`` (``cell_of``: (V,) cell of every vertex), whose
+        rate patches are ``codings``."""
+        inside = cell_of[self.ids] == k
+        rows = np.full(len(self.ids), -1, dtype=np.int64)
+        rows[inside] = np.arange(int(inside.sum()))
+        error_rows = rows[self.error_rows]
+        return RateSample(self.mask & (cell_of == k), self.ids[inside], error_rows[error_rows >= 0], codings)
 
     @classmethod
     def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> "RateSample":
@@ -122,29 +132,17 @@ class RateControl:
                                         coefficient_share=1.0 - self._basis_share())
         return n, step, self._measure_bits(n, step)
 
-    def search_for_bits(self, bits: float, settings: Settings, low: float, high: float) -> tuple[int, float, float]:
-        """The smallest squared-error budget in [low, high] whose (N, q) take at most ``bits``
-        (the caller has checked that ``high``'s do): (N, q, budget). The bits fall as the budget
-        grows; a bisection of its logarithm to BUDGET_PRECISION finds it."""
-        lo, hi = math.log(low), math.log(high)
-        while hi - lo > BUDGET_PRECISION:
-            mid = 0.5 * (lo + hi)
-            if self.search(math.exp(mid), settings)[2] <= bits:
-                hi = mid
-            else:
-                lo = mid
-        return (*self.search(math.exp(hi), settings)[:2], math.exp(hi))
-
-    def adaptive_weights_pay(self, n: int, step: float) -> bool:
-        """Whether the adaptive parallelogram weights ("weighted-parallelogram") code the sampled
-        patches at (N, q) in fewer bytes than their plain average ("multi-parallelogram", the
-        same plan with the weights off): where motion has few coefficients to learn from they
-        may not, and the header then names the average."""
-        if not any(g.plan.adaptive for g in self.codings):
-            return False
+    def weighted_and_plain_bytes(self, n: int, step: float) -> tuple[int, int]:
+        """Bytes of the sampled patches at (N, q) with the adaptive parallelogram weights
+        ("weighted-parallelogram") and with their plain average ("multi-parallelogram", the same
+        plan with the weights off): where motion has few coefficients to learn from the weights
+        may not pay, and the header then names the average. Equal where no plan adapts."""
         self._measure_bits(n, step)  # the sample's bytes with the weights, cached
+        weighted = self._coded[(n, step)]
+        if not any(g.plan.adaptive for g in self.codings):
+            return weighted, weighted
         plain = [replace(g, plan=replace(g.plan, adaptive=False)) for g in self.codings]
-        return self._coded[(n, step)] <= self._coded_bytes(n, step, plain)
+        return weighted, self._coded_bytes(n, step, plain)
 
     def release(self, n: int) -> None:
         """Only the chosen size sets basis steps from now on: let the rest of the sample go."""

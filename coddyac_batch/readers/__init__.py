@@ -5,12 +5,13 @@ new module and one entry here (and one in :data:`coddyac_batch.archive.format.LA
 
 from __future__ import annotations
 
-from . import v1, v2, v3, v5
+from . import v1, v2, v3, v5, v7
 from .job import PatchJob, VersionReader, read_source, stored_bytes
 
 #: Format version -> its reader (3 and 4 differ only inside the vertex-order stream, 5 and 6 only
 #: in the predictors a header may name, which the archive layer checks).
-READERS = {1: v1.READER, 2: v2.READER, 3: v3.READER, 4: v3.READER, 5: v5.READER, 6: v5.READER}
+READERS = {1: v1.READER, 2: v2.READER, 3: v3.READER, 4: v3.READER, 5: v5.READER, 6: v5.READER,
+           7: v7.READER}
 
 
 def reader_for(version: int) -> VersionReader:

@@ -1,4 +1,4 @@
-"""Format versions 5 and 6 (6 is the current one; it adds the predictor
+"""Format versions 5 and 6 (6 adds the predictor
 "weighted-parallelogram"): the whole mesh's connectivity and vertex order are coded
 once; both sides cut the decoded mesh into the same patches (:mod:`coddyac_batch.patches.partition`),
 and each patch blob holds only its residuals (:func:`coddyac_batch.patches.decode_patch`)."""

@@ -2,17 +2,14 @@
 asked for: read when present and sound, refused when malformed, absent from older archives) and
 a predictor newer than the version."""
 
-import json
-import shutil
 from pathlib import Path
 
 import pytest
 
 from coddyac_batch.api import inspect_archive
 from coddyac_batch.archive import read_archive
-from coddyac_batch.archive.format import HEADER_KEY
-from coddyac_batch.archive.store import _header_checksum
 from coddyac_batch.errors import FormatError
+from tests.archive.header_edit import with_header
 
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "v5" / "messy-default.zarr"
 
@@ -22,16 +19,7 @@ def _with_target(tmp_path, target):
 
 
 def _with_header(tmp_path, **fields):
-    root = tmp_path / "a.zarr"
-    shutil.copytree(GOLDEN, root)
-    meta = json.loads((root / "zarr.json").read_text())
-    header = dict(meta["attributes"][HEADER_KEY])
-    header.pop("checksum")
-    header.update(fields)
-    header["checksum"] = _header_checksum(header)
-    meta["attributes"][HEADER_KEY] = header
-    (root / "zarr.json").write_text(json.dumps(meta))
-    return root
+    return with_header(GOLDEN, tmp_path, **fields)
 
 
 def test_an_archive_without_a_target_reads_as_not_recorded():

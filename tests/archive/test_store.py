@@ -11,7 +11,7 @@ from coddyac_batch.errors import (CorruptArchiveError, FormatError, IncompleteAr
 
 def _contents():
     header = {"profile": "default", "frames": 2, "vertices": 3, "triangles": 1, "basis_size": 2,
-              "step": 0.5, "basis_codec": "float32", "predictor": "multi-parallelogram",
+              "cells": [[1, 2, 0.5]], "basis_codec": "float32", "predictor": "multi-parallelogram",
               "mean": True, "chunk_vertices": 32768, "patches": 1,
               "error": {"kg": 0.1, "mse": 0.01, "max_error": 0.2}}
     # One patch blob: header varints (3 owned, 0 ghosts, residual stream length 10), the residuals.
@@ -28,7 +28,7 @@ def test_round_trip_and_sizes(tmp_path):
     assert back.streams == _contents().streams
     assert back.patches[0] == _contents().patches[0]
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == FORMAT_VERSION == 6
+    assert back.header["format_version"] == FORMAT_VERSION == 7
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total

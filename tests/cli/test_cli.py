@@ -224,3 +224,21 @@ def test_contradicting_or_impossible_targets_are_one_line_errors(sample_npz, tmp
     proc = run("compress", sample_npz, tmp_path / "a.zarr", *options, "--quiet")
     assert_clean_error(proc, fragment)
     assert not (tmp_path / "a.zarr").exists()
+
+
+def test_cells_are_listed_by_inspect_and_max_cells_1_keeps_one_basis(tmp_path):
+    golden = Path(__file__).resolve().parents[1] / "fixtures" / "v7" / "cells.zarr"
+    table = run("inspect", golden)
+    assert table.returncode == 0, table.stderr
+    assert "2 cells" in table.stdout and "cell 1" in table.stdout
+    src = tmp_path / "two.npz"
+    from tests.fixtures.regenerate import _two_motions_mesh
+    vertices, faces = _two_motions_mesh()
+    np.savez(src, vertices=vertices, faces=faces)
+    for cells, expected in (("16", 2), ("1", 1)):
+        out = tmp_path / f"max{cells}.zarr"
+        proc = run("compress", src, out, "--target-kg", "0.3", "--max-cells", cells, "--json")
+        assert proc.returncode == 0, proc.stderr
+        assert len(json.loads(proc.stdout)["cells"]) == expected
+    refused = run("compress", src, tmp_path / "bad.zarr", "--max-cells", "0")
+    assert refused.returncode == 2 and "--max-cells: must be at least 1" in refused.stderr.splitlines()[-1]

@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from coddyac_batch import decoder, encoder, metrics
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.settings import Settings
 from coddyac_batch.testing.compare import same_oriented_faces
 from tests.shared_data import dataset_names, load_dataset
@@ -34,7 +35,8 @@ def test_fixed_basis_and_step_are_used(sample):
     vertices, faces = sample
     result, _ = roundtrip(vertices, faces, Settings(basis_size=7, step=0.01))
     assert result.contents.header["basis_size"] == 7
-    assert result.contents.header["step"] == 0.01
+    # every cell (one, or the regions the encoder found it pays to give bases of their own)
+    assert {(c.basis_size, c.step) for c in header_cells(result.contents.header)} == {(7, 0.01)}
 
 
 def test_smaller_target_costs_more_and_errs_less(sample):

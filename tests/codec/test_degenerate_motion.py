@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from coddyac_batch import decoder, encoder
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.errors import InputError
 from coddyac_batch.pca import Projection, eigenbasis, gram_chunk, gram_finalize
 from coddyac_batch.pca.projection import MIN_INDEPENDENCE, independence
@@ -122,7 +123,9 @@ def test_power_of_two_scales_code_the_same_values(power):
     plain = encoder.encode(vertices, faces, Settings())
     scaled_input = vertices * np.float32(2.0 ** power)
     scaled = encoder.encode(scaled_input, faces, Settings())
-    assert scaled.contents.header["step"] == plain.contents.header["step"] * 2.0 ** power
+    steps = [(c.basis_size, c.step) for c in header_cells(plain.contents.header)]
+    assert [(c.basis_size, c.step) for c in header_cells(scaled.contents.header)] == \
+        [(n, q * 2.0 ** power) for n, q in steps]
     for name in ("connectivity", "order", "basis", "patch_index"):
         assert bytes(scaled.contents.streams[name]) == bytes(plain.contents.streams[name])
     assert scaled.error["kg"] == pytest.approx(plain.error["kg"], rel=1e-6)

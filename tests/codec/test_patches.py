@@ -139,19 +139,20 @@ def _sample_contents():
     from coddyac_batch.sample import sample_animation
     from coddyac_batch.settings import Settings
     vertices, faces = sample_animation(6)
-    return encoder.encode(vertices, faces, Settings(target_kg=1.0, patch_vertices=500)).contents
+    return encoder.encode(vertices, faces, Settings(target_kg=1.0, patch_vertices=500, max_cells=1)).contents
 
 
 @pytest.mark.parametrize("make", [_sample_contents, lambda: read_archive(V4_PATCHED)], ids=["v5", "v4"])
 def test_decoding_through_a_scratch_by_vertex_block_matches_decoding_in_memory(tmp_path, make):
     contents = make()
-    whole, faces = decoder.coefficients(contents, scaled=True)
+    whole, faces, cells = decoder.coefficients(contents, scaled=True)
     scratch = CoefficientScratch(tmp_path)
     counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, serial_map, scratch, 30)
     assert np.array_equal(scratch_faces, faces)
     blocks = [decoder.block_coefficients(contents, scratch, counts, itemsizes, c, 30)
               for c in range(-(-len(whole) // 30))]
-    assert np.array_equal(np.concatenate(blocks), whole)
+    assert np.array_equal(np.concatenate([b for b, _ in blocks]), whole)
+    assert np.array_equal(np.concatenate([c for _, c in blocks]), cells)
 
 
 def test_a_vertex_owned_by_two_v4_patches_is_reported_by_its_block(tmp_path):
@@ -176,7 +177,7 @@ def test_cutting_into_patches_costs_no_connectivity_or_vertex_order_bits():
     from coddyac_batch.sample import sample_animation
     from coddyac_batch.settings import Settings
     vertices, faces = sample_animation(6)
-    one = encoder.encode(vertices, faces, Settings(target_kg=1.0)).contents
+    one = encoder.encode(vertices, faces, Settings(target_kg=1.0, max_cells=1)).contents
     cut = _sample_contents()
     assert one.header["patches"] == 1 and cut.header["patches"] >= 4
     for name in ("connectivity", "order"):

@@ -5,7 +5,9 @@ import numpy as np
 
 from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.patches import patch_coding
+from coddyac_batch.ratecontrol.sample import samples_every_patch
 from coddyac_batch.readers import v5
 from coddyac_batch.sample import sample_animation
 from coddyac_batch.settings import Settings
@@ -16,12 +18,13 @@ from tests.shared_data import load_dataset
 def _residual_bytes(contents, predictor: str) -> int:
     """Bytes of every patch's residual stream if the archive's coefficients were coded with
     ``predictor``."""
-    quantized, _ = decoder.coefficients(contents)
+    quantized, _, _ = decoder.coefficients(contents)
     _, pieces = v5.mesh(contents, "archive")
+    sizes = [cell.basis_size for cell in header_cells(contents.header) for _ in range(cell.patches)]
     total = 0
-    for faces, owned in pieces:
+    for (faces, owned), n in zip(pieces, sizes):
         coding = patch_coding(faces, owned, predictor)
-        total += len(coding.residual_stream(quantized[coding.owned].astype(np.int64)))
+        total += len(coding.residual_stream(quantized[coding.owned, :n].astype(np.int64)))
     return total
 
 
@@ -34,8 +37,8 @@ def _compress(vertices, faces, settings, tmp_path):
 def _check_choice(contents):
     chosen = contents.header["predictor"]
     other = {"weighted-parallelogram": "multi-parallelogram", "multi-parallelogram": "weighted-parallelogram"}[chosen]
-    # One patch and a mesh smaller than the rate sample: the choice saw every vertex.
-    assert contents.header["patches"] == 1
+    # A mesh smaller than the rate sample: the choice saw every patch.
+    assert samples_every_patch(contents.header["vertices"])
     assert _residual_bytes(contents, chosen) <= _residual_bytes(contents, other)
     return chosen
 

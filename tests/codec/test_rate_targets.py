@@ -78,8 +78,7 @@ def test_a_max_error_the_kg_target_already_meets_changes_nothing(sample, tmp_pat
     plain, _ = _compress(vertices, faces, Settings(target_kg=1.0), tmp_path / "plain.zarr")
     loose = 2 * plain.header["error"]["max_error"]
     bounded, _ = _compress(vertices, faces, Settings(target_kg=1.0, max_error=loose), tmp_path / "loose.zarr")
-    assert bounded.header["step"] == plain.header["step"]
-    assert bounded.header["basis_size"] == plain.header["basis_size"]
+    assert bounded.header["cells"] == plain.header["cells"]
 
 
 def test_a_max_error_below_float32_rounding_is_refused(sample, tmp_path):

@@ -159,4 +159,5 @@ def test_real_data_through_a_store_in_small_chunks(tmp_path):
     ingest(npz, tmp_path / "horse-store.zarr", chunk_vertices=512)
     info = compress(tmp_path / "horse-store.zarr", tmp_path / "store.zarr", settings, workers=2)
     assert archive_bytes(tmp_path / "store.zarr") == archive_bytes(tmp_path / "memory.zarr")
-    assert info["kg"] <= 0.5 and info["patches"] == 5
+    # at least the patches of 2048 vertices asked for (more where regions get bases of their own)
+    assert info["kg"] <= 0.5 and info["patches"] >= 5 and info["chunk_vertices"] <= 2048

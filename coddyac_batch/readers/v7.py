@@ -1,0 +1,23 @@
+"""Format version 7 (the current one): as version 6, and the patches fall in runs ("cells"),
+each with a basis, a mean and a step of its own (the header's ``cells``): a patch's blob holds
+the residuals of its cell's N coefficients a vertex."""
+
+from __future__ import annotations
+
+from ..archive.format import header_cells
+from ..patches import decode_patch
+from .job import PatchJob, VersionReader
+from .v3 import array_sources
+from .v5 import mesh
+
+
+def jobs(contents, blobs: list, where: str):
+    h = contents.header
+    faces, pieces = mesh(contents, where)
+    sizes = [cell.basis_size for cell in header_cells(h) for _ in range(cell.patches)]
+    return [PatchJob(decode_patch, blob, (*pieces[p], sizes[p], h["predictor"], f"{where}: patch {p}"),
+                     len(pieces[p][1]))
+            for p, blob in enumerate(blobs)], faces
+
+
+READER = VersionReader(array_sources, jobs)
