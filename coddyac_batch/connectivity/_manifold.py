@@ -21,8 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from . import _manifold_kernels as K
 
@@ -57,12 +55,6 @@ class ClosedManifold:
     flip: np.ndarray
     manifold_idx: np.ndarray
     extra_idx: np.ndarray
-
-
-def _components(n: int, a: np.ndarray, b: np.ndarray) -> tuple[int, np.ndarray]:
-    g = coo_matrix((np.ones(a.size, dtype=np.int8), (a, b)), shape=(n, n))
-    n_comp, labels = connected_components(g, directed=False)
-    return int(n_comp), labels.astype(np.int64)
 
 
 def split_extra_faces(faces: np.ndarray, n_v: int) -> tuple[np.ndarray, np.ndarray]:
@@ -131,9 +123,10 @@ def build_closed_manifold(faces: np.ndarray) -> ClosedManifold:
     out_bnd = np.full(n_split, -1, dtype=np.int64)
     out_bnd[su] = np.arange(nb)
     succ = out_bnd[sw]  # the boundary edge leaving the end of each boundary edge
-    if nb and (succ.min() < 0 or np.bincount(su, minlength=n_split).max() > 1):
+    if nb and (succ.min() < 0 or np.bincount(su, minlength=n_split).max() > 1 or np.bincount(succ).max() > 1):
         raise AssertionError("internal error: boundary of the cut mesh is not a set of loops")
-    n_loops, loop = _components(nb, np.arange(nb), succ) if nb else (0, np.zeros(0, np.int64))
+    loop = np.empty(nb, dtype=np.int64)
+    n_loops = K._loop_labels(succ, loop)
     # The corner tables the traversal reads are int32 (ids and corners are below 2**31): they
     # are held through the traversal, the peak of a large mesh.
     cv = np.empty(3 * (tm + nb), dtype=np.int32)

@@ -320,3 +320,23 @@ def _orient_bfs(mate, same, flip, comp):
                 tail += 1
         n_comp += 1
     return n_comp
+
+
+@njit(cache=True, nogil=True)
+def _loop_labels(succ, labels):
+    """Label the cycles of the permutation ``succ`` (boundary edge -> the next one on its loop)
+    0, 1, .. in the order of their lowest edge; returns the number of loops. ``succ`` must be a
+    permutation (the caller checked that every edge has one successor and one predecessor)."""
+    n = succ.shape[0]
+    for i in range(n):
+        labels[i] = -1
+    count = 0
+    for i in range(n):
+        if labels[i] >= 0:
+            continue
+        j = i
+        while labels[j] < 0:
+            labels[j] = count
+            j = succ[j]
+        count += 1
+    return count
