@@ -41,7 +41,7 @@ from .archive.blob import patch_index
 from .io import Animation, AnimationSource
 from .patches import code_mesh, mesh_patches, partition
 from .patches.cells import CellLevel, cell_levels, leaf_count
-from .pca import eigenbasis, gram_combine, gram_finalize
+from .pca import gram_combine
 from .pca.gram import centered_energy
 from .pca.storage import join_bases
 from .ratecontrol import grid_index, grid_step
@@ -50,7 +50,7 @@ from .ratecontrol.sample import RateControl, RateSample, samples_every_patch
 from .storage.remote import remove_location
 from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 from .settings import PROFILES, Settings
-from .tasks import blob_task, final_pass_to_scratch, gram_pass, projection_pass, serial_map
+from .tasks import blob_task, eigen_task, final_pass_to_scratch, gram_pass, projection_pass, serial_map
 from .errors import InputError
 from .validate import check_scale
 
@@ -166,17 +166,15 @@ def _cell_grams(option: _Option, leaf_grams: list, n_leaves: int) -> list:
             for k in range(option.n_cells)]
 
 
-def _cell_rates(option: _Option, grams: list, profile, settings: Settings, lowest: float, spans, kept,
+def _cell_rates(option: _Option, decomposed: list, profile, settings: Settings, lowest: float, spans, kept,
                 mask: np.ndarray, samples, map_fn, n_vertices: int, rows: int) -> CellRates:
-    """Pass 2 for one level: every cell's eigenbasis, the kept trajectories (of the vertices in
-    ``mask``, every level's sample) projected on it, and the rate control of each cell."""
+    """Pass 2 for one level: the kept trajectories (of the vertices in ``mask``, every level's
+    sample) projected on every cell's eigenbasis (``decomposed``: (Eigenbasis, mean) a cell),
+    and the rate control of each cell."""
     counts = np.bincount(option.cell_of, minlength=option.n_cells)
-    eigs, means, n_max = [], [], []
-    for k, part in enumerate(grams):
-        gram, mean64 = gram_finalize(part, center=profile.subtract_mean)
-        eig = eigenbasis(gram)
-        eigs.append(eig)
-        means.append(mean64)
+    eigs, means = [eig for eig, _ in decomposed], [mean for _, mean in decomposed]
+    n_max = []
+    for k, eig in enumerate(eigs):
         # No more basis vectors than the motion has directions: past its numerical rank an
         # eigenvector is rounding noise, whose stored copy may round to nothing.
         cell_lowest = lowest * max(int(counts[k]), 1) / n_vertices
@@ -266,10 +264,13 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         lowest = (LOWEST_KG / 100.0) ** 2 * scale
     elif settings.max_error is not None:
         lowest = budget * 0.5 ** MAX_ERROR_ATTEMPTS
+    grams = [_cell_grams(option, leaf_grams, n_leaves) for option in options]
+    decomposed = iter(map_fn(functools.partial(eigen_task, center=profile.subtract_mean),
+                             [g for level in grams for g in level], stage="eigenbases"))
     for option in options:
-        option.rates = _cell_rates(option, _cell_grams(option, leaf_grams, n_leaves), profile, settings, lowest,
-                                   spans, kept, mask, samples, map_fn, n_vertices, rows)
-    kept = leaf_grams = None
+        option.rates = _cell_rates(option, [next(decomposed) for _ in range(option.n_cells)], profile, settings,
+                                   lowest, spans, kept, mask, samples, map_fn, n_vertices, rows)
+    kept = leaf_grams = grams = decomposed = None
     option, choice, budget = _choose_option(options, settings, mesh_streams, budget, lowest, scale,
                                             n_vertices * frames, source.source)
     options = None

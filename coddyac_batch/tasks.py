@@ -11,7 +11,7 @@ import numpy as np
 from . import metrics
 from .errors import InputError
 from .patches import patch_coding
-from .pca import Projection, gram_chunk, gram_combine, reconstruct
+from .pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
 from .storage.scratch import ScratchRows
 
 #: Largest |quantized coefficient| allowed, far inside int64 so predictor sums never overflow.
@@ -52,6 +52,14 @@ def gram_pass(source, items, samples=None, leaves: int = 1):
         kept.append(picked if samples is None else samples.write(chunk, picked))
         peaks.append(_peak(block, span[0]))
     return [p[0] if p else None for p in partials], kept, max(peaks, key=lambda p: p[0])
+
+
+def eigen_task(part, center: bool):
+    """A cell's Gram partial decomposed: (Eigenbasis, the mean trajectory it was centred on). A
+    task of its own, so that a scheduler decomposes the cells of every level side by side
+    (LAPACK on one thread each: the bytes do not depend on how many run at once)."""
+    gram, mean = gram_finalize(part, center=center)
+    return eigenbasis(gram), mean
 
 
 def _peak(block: np.ndarray, start: int) -> tuple[float, int, int, int]:
