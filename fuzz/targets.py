@@ -36,6 +36,7 @@ from coddyac_batch.archive.format import HEADER_KEY, PATCH_CHUNK_BYTES, PATCH_ZS
 from coddyac_batch.connectivity._constants import MAX_ITEMS_PER_BYTE, N_INT_CTX, N_OPS
 from coddyac_batch.connectivity.codec import _header, _side_int_layout
 from coddyac_batch.errors import CoddyacError
+from coddyac_batch.archive.format import header_cells
 from coddyac_batch.pca.storage import COLUMN_HEADER, decode_columns
 from coddyac_batch.varint import MAX_VARINT, put_varint
 
@@ -176,14 +177,15 @@ def order_contexts() -> tuple[OrderContext, ...]:
 
 @functools.cache
 def patch_contexts() -> tuple[tuple, ...]:
-    """(:func:`tasks.patch_task` job, V, N) of every patch of every golden archive of version 2
-    on (the job's blob is what the target replaces)."""
+    """(:func:`tasks.patch_task` job, V, N of its cell) of every patch of every golden archive of
+    version 2 on (the job's blob is what the target replaces)."""
     items = []
     for path in golden_archives():
         contents = golden_contents(path)
         h = contents.header
         if h["format_version"] >= 2:
-            items.extend((job, h["vertices"], h["basis_size"]) for job in decoder.patch_jobs(contents)[0])
+            sizes = [cell.basis_size for cell in header_cells(h) for _ in range(cell.patches)]
+            items.extend((job, h["vertices"], n) for job, n in zip(decoder.patch_jobs(contents)[0], sizes))
     return tuple(items)
 
 
