@@ -121,11 +121,13 @@ def render(results: dict) -> list[str]:
             cells.append(f"{row['bpvf']:.3f} ({change:+.1f}%)")
         at = rows[LEVELS.index(0.3)]
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {at['N']} | {at['predictor']} |")
-    medians = []
+    medians, median_changes = [], []
     for kg in LEVELS:
         now, base = (statistics.median(v) for v in zip(*changes[kg]))
         medians.append(f"{now:.3f} ({100 * (now / base - 1):+.1f}%)")
-    lines += ["| median | " + " | ".join(medians) + " | | |", "",
+        median_changes.append(f"{100 * statistics.median(a / b - 1 for a, b in changes[kg]):+.1f}%")
+    lines += ["| median | " + " | ".join(medians) + " | | |",
+              "| median of the changes | " + " | ".join(median_changes) + " | | |", "",
               "Where the bits go at KG 0.3, by part (percent of the archive):", "",
               "| data | " + " | ".join(PARTS) + " |", "|---|" + "---|" * len(PARTS)]
     for name, rows in results.items():
@@ -163,10 +165,10 @@ TECHNIQUES = [
     "with its own basis, mean and step, the error budget shared at one MSE, the level of the fewest measured bits "
     "kept (one basis included), on meshes whose every patch is in the rate sample (up to 75 000 vertices) | whole "
     "archives in the table above: at KG 0.3 -26% (cow) to -38% (elephant) against the baseline, -23% to -37% "
-    "against version 6 (estimated from its gains over the baseline); at KG 1 -13% to -26%. Cells of at least "
-    "1024 vertices instead of 256 (cow and chicken then get 2 cells, dance 4): KG 0.3 median -24.9% instead of "
-    "-30.9%, KG 1 -17.7% instead of -23.5%. Decoding is slower: every cell is a patch decoded on its own "
-    "(section below) | yes |",
+    "against version 6 (the table before this change: 0.376, 0.685, 1.390, 0.816, 1.616); at KG 1 -13% to -26% "
+    "(2026-12-20). Cells of at least 1024 vertices instead of 256 (cow and chicken then get 2 cells, dance 4): "
+    "KG 0.3 median -24.9% instead of -30.9%, KG 1 -17.7% instead of -23.5%. Compressing and decoding take longer "
+    "(the paragraph below) | yes |",
     "| the weights with forgetting (E x 7/8, 3/4, 1/2 a coefficient), errors scaled by the coefficient's magnitude, "
     "floor 2 or 8 instead of 4 | residual bits -1.4% to +2.8% (dance, cow, horse), no setting better on all three | no |",
     "| the same weights from the first 4 coefficients only, for the rest (two-pass) | bands >= 4: -8.5% dance, "
@@ -196,6 +198,18 @@ TECHNIQUES = [
     "Decoding with the adaptive weights (decoder.decode at KG 0.3, medians of 7, the code before and after run "
     "alternately twice, 2026-12-16): dance 0.061-0.062 s -> 0.066-0.069 s, horse_gallop 0.047-0.055 s -> "
     "0.052 s, chicken_crossing 0.047-0.056 s -> 0.047-0.050 s: within the 20% issue 11 allows.",
+    "",
+    "Time with cells (format version 7 against version 6, commit 74d6085, on the same idle machine minutes "
+    "apart, 2026-12-20; KG 0.3). Decoding (decoder.decode, medians of 7, two alternating runs): dance "
+    "0.057-0.069 s -> 0.076-0.081 s (8 cells), chicken_crossing 0.050-0.052 -> 0.057-0.060 (4), horse_gallop "
+    "0.042-0.049 -> 0.082-0.089 (16), elephant_gallop 0.204-0.227 -> 0.240-0.279 (16), cow 0.043-0.048 -> "
+    "0.049-0.053 (4): 2-110% slower, NOT within the 20% issue 11 allows where the cells are small. Each cell is "
+    "a patch decoded on its own, about 1.3 ms of fixed work a patch (its traversal rebuilt, its blob read "
+    "through zarr: 0.35 ms a read) and the partition of the mesh into 16 cells (6 ms on horse_gallop). "
+    "Compressing (encoder.encode, fastest of 3): dance 0.61 -> 2.56 s, chicken_crossing 0.83 -> 2.56, "
+    "horse_gallop 0.34 -> 1.08, elephant_gallop 1.51 -> 4.40, cow 0.49 -> 1.93: every level's rate is "
+    "measured (elephant: 31 cells' searches code 227 patches, 2.6 s of the 4.4) and every cell's Gram "
+    "matrix decomposed (chicken_crossing: 7 of 1200 x 1200, 1.8 s).",
     "",
 ]
 
