@@ -15,9 +15,12 @@ see dask). Partial results are combined in chunk order, so the archive's bytes d
 the scheduler.
 
 The passes: code the connectivity and vertex order of the whole mesh, cut the faces as the decoder
-restores them into patches and pick the sample that chooses N and q (from the faces alone);
-pass 1 sums the Gram matrix and keeps the sample's trajectories; pass 2 projects the sample;
-N and q are chosen; pass 3 refits, quantizes and measures the error; then every patch is coded.
+restores them into patches, for every level of cells weighed (one basis, or a basis per patch of
+2, 4, .. patches: :mod:`coddyac_batch.patches.cells`), and pick the samples that choose N and q
+(from the faces alone); pass 1 sums a Gram matrix per leaf cell and keeps the samples'
+trajectories; every cell's Gram matrix is decomposed and pass 2 projects the sample on it; the
+level and every cell's N and q are chosen; pass 3 refits, quantizes and measures the error; then
+every patch is coded.
 What passes from task to task goes through scratches beside the archive
 (:mod:`coddyac_batch.storage.scratch`) and each patch task writes its own part of the archive, so
 no process holds anything the size of the mesh's trajectories or coefficients.
@@ -39,7 +42,7 @@ from . import metrics
 from .archive import FORMAT_VERSION, ArchiveBuilder, ArchiveContents, read_archive
 from .archive.blob import patch_index
 from .io import Animation, AnimationSource
-from .patches import code_mesh, mesh_patches, partition
+from .patches import Partition, code_mesh, mesh_patches, partition
 from .patches.cells import CellLevel, cell_levels, leaf_count
 from .pca import gram_combine
 from .pca.gram import centered_energy
@@ -131,7 +134,7 @@ class _Option:
     every vertex (V,) (of its owning patch), every cell's patch count, and its rate controls."""
 
     level: CellLevel
-    parts: object
+    parts: Partition
     patch_items: list
     sample: RateSample
     cell_of: np.ndarray
@@ -145,10 +148,13 @@ class _Option:
 
 def _options(levels, n_vertices: int, faces: np.ndarray, predictor: str, map_fn) -> list[_Option]:
     """Every level's partition and rate sample. Level 1 is the one basis over the user's patches;
-    a level of K > 1 cells has K patches, one a cell."""
+    a level of K > 1 cells has K patches, one a cell (a level where a patch would own no vertex,
+    all of them owned by its neighbours, has a cell with nothing to code and is left out)."""
     options = []
     for level in levels:
         parts = partition(n_vertices, faces, level.chunk_vertices, cells=level.bisection)
+        if level.cells > 1 and np.bincount(parts.owner, minlength=level.cells).min() == 0:
+            continue
         items = [(*patch, predictor) for patch in mesh_patches(parts, faces)]
         sample = RateSample.choose(items, parts.n_patches, n_vertices, map_fn)
         if level.cells == 1:
