@@ -156,9 +156,15 @@ def multi_parallelogram_plan(traversal_faces: np.ndarray, prediction_triples: np
     pos = (ptr[target] + 3 * rank)[:, None] + np.arange(3)
     refs[pos] = np.stack([x, y, o], axis=1)
     weights[pos] = np.array([1, 1, -1], dtype=np.int64)
-    for s in np.flatnonzero(~has):
-        refs[ptr[s]:ptr[s + 1]] = single.refs[single.ptr[s]:single.ptr[s + 1]]
-        weights[ptr[s]:ptr[s + 1]] = single.weights[single.ptr[s]:single.ptr[s + 1]]
+    # The slots without a parallelogram keep the single plan's terms, copied all at once (a
+    # patch border has many of them: a loop over them was a third of a small patch's plan).
+    missing = np.flatnonzero(~has)
+    lens = single_len[missing]
+    within = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
+    source = np.repeat(single.ptr[missing], lens) + within
+    destination = np.repeat(ptr[missing], lens) + within
+    refs[destination] = single.refs[source]
+    weights[destination] = single.weights[source]
     return PredictionPlan(ptr, refs, weights, den)
 
 
