@@ -85,8 +85,7 @@ def projection_pass(item, bases, samples=None):
     for k, ids in _cell_rows(cells, block.shape[1], len(bases)):
         basis, mean = bases[k]
         projection = Projection(basis, mean)
-        part = block[:, ids]
-        for start, sub in _sub_blocks(part):
+        for start, sub in _sub_blocks(block if cells is None else block[:, ids]):
             out[ids[start:start + sub.shape[1]], :basis.shape[1]] = projection(sub)
     return out
 
@@ -111,17 +110,15 @@ def final_pass(source, span, cells, bases, steps):
     block = source.read(*span)
     width = max(basis.shape[1] for basis, _ in bases)
     quantized = np.zeros((block.shape[1], width), np.int64)
-    rebuilt = np.empty_like(block)
+    errors = []
     for k, ids in _cell_rows(cells, block.shape[1], len(bases)):
         basis, mean = bases[k]
         projection = Projection(basis, mean)
-        part = block[:, ids] if cells is not None else block
-        for start, sub in _sub_blocks(part):
-            at = ids[start:start + sub.shape[1]]
+        for start, sub in _sub_blocks(block if cells is None else block[:, ids]):
             q = quantize(projection(sub), steps[k])
-            quantized[at, :basis.shape[1]] = q
-            rebuilt[:, at] = reconstruct(q * steps[k], basis, mean)
-    errors = [metrics.error_chunk(sub, rebuilt[:, start:start + sub.shape[1]]) for start, sub in _sub_blocks(block)]
+            quantized[ids[start:start + sub.shape[1]], :basis.shape[1]] = q
+            # The error a sub-block at a time: no rebuilt copy of the chunk is held.
+            errors.append(metrics.error_chunk(sub, reconstruct(q * steps[k], basis, mean)))
     return _compact(quantized), metrics.error_combine(errors)
 
 
