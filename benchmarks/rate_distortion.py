@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import statistics
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -56,13 +57,21 @@ def _bands(path: Path) -> list[dict]:
     quantized, _, _ = decoder.coefficients(contents)
     _, pieces = v5.mesh(contents, str(path))
     sizes = [cell.basis_size for cell in header_cells(h) for _ in range(cell.patches)]
-    columns, coded = [[] for _ in range(h["basis_size"])], 0
+    width = h["basis_size"]
+    columns, coded = [[] for _ in range(width)], 0
+    # Squared coefficients, and squared residuals with the archive's predictor and with the plain
+    # average of the parallelograms, per coefficient: the prediction gain.
+    energy = np.zeros((3, width))
     for (faces, owned), n in zip(pieces, sizes):
         coding = patch_coding(faces, owned, h["predictor"])
-        r = residuals_from_coefficients(quantized[coding.owned, :n].astype(np.int64), coding.plan)
+        q = quantized[coding.owned, :n].astype(np.int64)
+        r = residuals_from_coefficients(q, coding.plan)
+        plain = residuals_from_coefficients(q, replace(coding.plan, adaptive=False))
         coded += 8 * len(encode_residual_matrix(r))  # what coding.residual_stream writes
         for k in range(n):
             columns[k].append(r[:, k])
+        energy[:, :n] += [(q.astype(float) ** 2).sum(0), (r.astype(float) ** 2).sum(0),
+                          (plain.astype(float) ** 2).sum(0)]
     columns = [np.concatenate(c) for c in columns]
     entropy = np.array([_order0_bits(c) for c in columns])
     rows = []
@@ -72,8 +81,11 @@ def _bands(path: Path) -> list[dict]:
         b = min(b, len(columns))
         share = entropy[a:b].sum() / max(entropy.sum(), 1e-300)
         values = sum(len(c) for c in columns[a:b])
+        coefficient, residual, averaged = energy[:, a:b].sum(axis=1)
         rows.append({"band": f"{a}-{b - 1}", "order0": float(entropy[a:b].sum() / values),
-                     "coded": float(coded * share / values), "share": float(share)})
+                     "coded": float(coded * share / values), "share": float(share),
+                     "gain": float(residual / max(coefficient, 1e-300)),
+                     "gain_plain": float(averaged / max(coefficient, 1e-300))})
     return rows
 
 
@@ -135,12 +147,15 @@ def render(results: dict) -> list[str]:
         lines.append(f"| {name} | " + " | ".join(f"{100 * parts[p]:.1f}" for p in PARTS) + " |")
     lines += ["", "The residuals at KG 0.3 by coefficient band: bits per coded value (the patch streams' "
               "bits shared out by each band's order-0 entropy), the order-0 entropy of the same "
-              "residuals per coefficient, and the band's share of the residual bits:", "",
-              "| data | band | coded bits/value | order-0 entropy bits/value | share |", "|---|---|---|---|---|"]
+              "residuals per coefficient, the band's share of the residual bits, and the prediction "
+              "gain, residual energy / coefficient energy (quantized units), with the archive's "
+              "predictor and with the plain average of the parallelograms it improves on:", "",
+              "| data | band | coded bits/value | order-0 entropy bits/value | share | residual / coefficient "
+              "energy | with the plain average |", "|---|---|---|---|---|---|---|"]
     for name, rows in results.items():
         for band in rows[LEVELS.index(0.3)]["bands"]:
             lines.append(f"| {name} | {band['band']} | {band['coded']:.3f} | {band['order0']:.3f} | "
-                         f"{100 * band['share']:.1f}% |")
+                         f"{100 * band['share']:.1f}% | {band['gain']:.4f} | {band['gain_plain']:.4f} |")
     return lines + [""] + TECHNIQUES
 
 
@@ -199,17 +214,18 @@ TECHNIQUES = [
     "alternately twice, 2026-12-16): dance 0.061-0.062 s -> 0.066-0.069 s, horse_gallop 0.047-0.055 s -> "
     "0.052 s, chicken_crossing 0.047-0.056 s -> 0.047-0.050 s: within the 20% issue 11 allows.",
     "",
-    "Time with cells (format version 7 against version 6, commit 74d6085, on the same idle machine minutes "
-    "apart, 2026-12-20; KG 0.3). Decoding (decoder.decode, medians of 7, two alternating runs): dance "
-    "0.057-0.069 s -> 0.076-0.081 s (8 cells), chicken_crossing 0.050-0.052 -> 0.057-0.060 (4), horse_gallop "
-    "0.042-0.049 -> 0.082-0.089 (16), elephant_gallop 0.204-0.227 -> 0.240-0.279 (16), cow 0.043-0.048 -> "
-    "0.049-0.053 (4): 2-110% slower, NOT within the 20% issue 11 allows where the cells are small. Each cell is "
-    "a patch decoded on its own, about 1.3 ms of fixed work a patch (its traversal rebuilt, its blob read "
+    "Time with cells (format version 7 against version 6, commit 74d6085, the same machine minutes apart, "
+    "2026-12-20; KG 0.3; two sessions of runs, the second after the plan and boundary-loop fixes). Decoding "
+    "(decoder.decode, medians of 7, old and new alternating twice a session): dance 0.049-0.069 s -> "
+    "0.052-0.081 s (8 cells), chicken_crossing 0.036-0.052 -> 0.043-0.060 (4), horse_gallop 0.041-0.049 -> "
+    "0.064-0.089 (16), elephant_gallop 0.170-0.227 -> 0.219-0.279 (16), cow 0.033-0.048 -> 0.042-0.053 (4): "
+    "5-75% slower in the second session, NOT within the 20% issue 11 allows where the cells are small. Each cell "
+    "is a patch decoded on its own, about 1.3 ms of fixed work a patch (its traversal rebuilt, its blob read "
     "through zarr: 0.35 ms a read) and the partition of the mesh into 16 cells (6 ms on horse_gallop). "
-    "Compressing (encoder.encode, fastest of 3): dance 0.61 -> 2.56 s, chicken_crossing 0.83 -> 2.56, "
-    "horse_gallop 0.34 -> 1.08, elephant_gallop 1.51 -> 4.40, cow 0.49 -> 1.93: every level's rate is "
-    "measured (elephant: 31 cells' searches code 227 patches, 2.6 s of the 4.4) and every cell's Gram "
-    "matrix decomposed (chicken_crossing: 7 of 1200 x 1200, 1.8 s).",
+    "Compressing (encoder.encode, fastest of 3): dance 0.52-0.61 -> 2.56-3.07 s, chicken_crossing 0.78-0.83 -> "
+    "2.56-2.99, horse_gallop 0.31-0.34 -> 1.08-1.30, elephant_gallop 1.51-1.59 -> 3.76-4.40, cow 0.49-0.55 -> "
+    "1.93: every level's rate is measured (elephant: 31 cells' searches code 227 patches, 2.6 s of the 4.4) and "
+    "every cell's Gram matrix decomposed (chicken_crossing: 7 of 1200 x 1200, 1.8 s).",
     "",
 ]
 
