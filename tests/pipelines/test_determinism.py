@@ -106,3 +106,30 @@ def test_a_100k_vertex_archive_is_the_same_whatever_blas_threads_workers_or_sche
                                   dashboard_address=None) as cluster:
         got = _compress(large_npz, tmp_path / "cluster.zarr", 2, "--scheduler", cluster.scheduler_address)
     assert got == reference
+
+
+def _two_halves(frames: int):
+    """A 60 x 30 grid whose two bisection halves move in modes of their own: a basis each pays."""
+    from coddyac_batch.patches import bisection_cells
+    faces, n = grid(60, 30)
+    u, v = np.meshgrid(np.linspace(0, 1, 61), np.linspace(0, 0.5, 31), indexing="ij")
+    rest = np.c_[u.ravel(), v.ravel(), np.zeros(n)]
+    halves = bisection_cells(n, faces, -(-n // 2))
+    rng = np.random.default_rng(7)
+    t = np.linspace(0, 1, frames)
+    out = np.repeat(rest[None], frames, axis=0)
+    for half in (0, 1):
+        for mode in range(3):
+            temporal = np.sin((mode + 1) * 2.3 * t + rng.uniform(0, 6))
+            spatial = rng.normal(size=n) * (halves == half)
+            out += 0.05 * temporal[:, None, None] * spatial[None, :, None] * rng.normal(size=3)
+    return out.astype(np.float32), faces
+
+
+def test_an_archive_of_cells_is_the_same_whatever_blas_threads_or_workers(tmp_path):
+    vertices, faces = _two_halves(frames=60)  # 180 rows: where two BLAS threads sum differently
+    source = tmp_path / "halves.npz"
+    np.savez(source, vertices=vertices, faces=faces)
+    reference = _compress(source, tmp_path / "two-blas-threads.zarr", 2, "--workers", "1", "--target-kg", "0.3")
+    assert len(json.loads(reference["zarr.json"])["attributes"]["coddyac"]["cells"]) > 1
+    assert _compress(source, tmp_path / "one-blas-thread.zarr", 1, "--workers", "2", "--target-kg", "0.3") == reference
