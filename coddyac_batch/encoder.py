@@ -168,8 +168,7 @@ def _options(levels, n_vertices: int, faces: np.ndarray, predictor: str, map_fn)
 def _cell_grams(option: _Option, leaf_grams: list, n_leaves: int) -> list:
     """The Gram partial of every cell of ``option``: the runs of leaves it is the union of."""
     per_cell = n_leaves // option.n_cells
-    return [gram_combine(g for g in leaf_grams[k * per_cell:(k + 1) * per_cell] if g is not None)
-            for k in range(option.n_cells)]
+    return [gram_combine(leaf_grams[k * per_cell:(k + 1) * per_cell]) for k in range(option.n_cells)]
 
 
 def _cell_rates(option: _Option, decomposed: list, profile, settings: Settings, lowest: float, spans, kept,
@@ -245,15 +244,15 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
              for c, (span, r) in enumerate(zip(spans, _chunk_rows(mask, spans)))]
     results = map_fn(functools.partial(gram_pass, source, samples=samples, leaves=n_leaves), _gram_runs(items),
                      stage="Gram matrix (pass 1)", vertices=n_vertices)
-    leaf_grams = [gram_combine(r[0][k] for r in results if r[0][k] is not None)
-                  if any(r[0][k] is not None for r in results) else None for k in range(n_leaves)]
+    # Every leaf holds a vertex (a bisection cell is never empty), so some run summed it.
+    leaf_grams = [gram_combine(r[0][k] for r in results if r[0][k] is not None) for k in range(n_leaves)]
     kept = [k for _, run, _ in results for k in run]
     peak = max((peak for _, _, peak in results), key=lambda p: p[0])
     check_scale(*peak, source.source)
     if settings.max_error is not None:
         _max_error_bound(settings.max_error, peak[0])
     results = None
-    part = gram_combine(g for g in leaf_grams if g is not None)
+    part = gram_combine(leaf_grams)
     # The squared error of KG 100 (a bit target's and a max error's budgets are scaled from it).
     scale = max(centered_energy(part), 0.0)
     budget = (settings.target_kg / 100.0) ** 2 * scale

@@ -67,15 +67,16 @@ def _as_stored(steps: np.ndarray) -> np.ndarray:
     return np.maximum(steps, _FLOAT32_TINY).astype(np.float32).astype(np.float64)
 
 
-def encode_basis(basis: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.ndarray]:
+def encode_basis(basis: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.ndarray, np.ndarray]:
     """:func:`encode_columns` for basis columns, none of which rounding may make dependent on
     the columns before it: a column whose step would (a column of little energy gets a coarse
     step, and may round to zero or to a copy of another) gets finer steps until it no longer does.
+    Returns (stream, stored columns, the steps coded).
 
     Parameters
     ----------
     basis : (R, K) float64 with orthonormal columns
-    steps : (K,) float64 from :func:`column_steps`
+    steps : (K,) float64 from :func:`column_steps` (float32 values, as every refined one is)
     """
     steps = np.asarray(steps, dtype=np.float64)
     floor = _as_stored(np.abs(basis).max(axis=0, initial=0.0) * MIN_RELATIVE_STEP)
@@ -83,7 +84,7 @@ def encode_basis(basis: np.ndarray, steps: np.ndarray) -> tuple[bytes, np.ndarra
         stream, stored = encode_columns(basis, steps)
         weak = independence(stored) < STORED_INDEPENDENCE
         if not weak.any() or np.all(steps[weak] <= floor[weak]):
-            return stream, stored
+            return stream, stored, steps
         steps = np.where(weak, np.maximum(_as_stored(steps / 2), floor), steps)
 
 
@@ -221,14 +222,12 @@ def store_basis(codec: str, basis: np.ndarray, mean: np.ndarray | None, energies
     weights = np.concatenate([energies, [float(n_vertices)] if mean is not None else []])
     largest = np.where(np.arange(columns.shape[1]) < basis.shape[1], MAX_STEP, np.inf)
     steps = column_steps(rows, weights, max(budget, 1e-300), np.abs(columns).max(axis=0), largest)
-    stream, stored = encode_basis(basis, steps[:basis.shape[1]])
+    stream, stored, coded_steps = encode_basis(basis, steps[:basis.shape[1]])
     streams = {"basis": stream}
     stored_mean, mean_step = zero, None
     if mean is not None:
         streams["mean"], m = encode_columns(mean[:, None], steps[-1:])
         stored_mean, mean_step = m[:, 0], float(steps[-1])
-    coded_steps = np.array([COLUMN_HEADER.unpack_from(stream, COLUMN_HEADER.size * j)[0]
-                            for j in range(basis.shape[1])], dtype=np.float64)
     return StoredBasis(stored, stored_mean, {}, streams, coded_steps, mean_step)
 
 

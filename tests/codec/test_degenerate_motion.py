@@ -104,7 +104,7 @@ def test_a_column_that_would_round_away_gets_finer_steps():
     basis = np.linalg.qr(np.random.default_rng(3).normal(size=(rows, 4)))[0]
     # The last column's step is so coarse that it would round to zero.
     steps = np.array([1e-3, 1e-3, 1e-3, 1.0])
-    _, stored = encode_basis(basis, steps)
+    _, stored, _ = encode_basis(basis, steps)
     assert independence(stored).min() >= STORED_INDEPENDENCE
     Projection(stored, np.zeros(rows))  # the refit is well posed
 
