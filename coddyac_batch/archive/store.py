@@ -22,7 +22,8 @@ from pathlib import Path
 import crc32c
 import numpy as np
 import zarr
-from zarr.codecs import Crc32cCodec, ZstdCodec
+from numcodecs import Zstd
+from zarr.codecs import BytesCodec, Crc32cCodec, ZstdCodec
 
 from ..storage.atomic import atomic_directory
 from ..storage.remote import exists, filesystem, is_url, sizes, storage_call, url_options
@@ -219,9 +220,10 @@ class ArchivePatches:
         self.storage_options = storage_options
         self.lengths = lengths
         self._array = None  # opened on the first read, in the process that reads
+        self._direct = None
 
     def __getstate__(self) -> dict:
-        return dict(self.__dict__, _array=None)
+        return dict(self.__dict__, _array=None, _direct=None)
 
     def __len__(self) -> int:
         return len(self.lengths)
@@ -232,6 +234,7 @@ class ArchivePatches:
         if self._array is None:
             path, options = _store_location(self.root, self.storage_options)
             self._array = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
+            self._direct = None if is_url(self.root) else _DirectChunks.of(Path(self.root) / "patches", self._array)
         return self._array
 
     def read(self, p: int, limit: int | None = None) -> bytes:
@@ -240,12 +243,51 @@ class ArchivePatches:
         if length == 0:
             return b""
         def read():
-            return self._patches()[p, :length].tobytes()
+            array = self._patches()
+            if self._direct is not None:
+                return self._direct.read(p, length, f"{self.root}: patch {p}")
+            return array[p, :length].tobytes()
 
         return storage_call(read, self.root, f"patch {p}", _corrupt(f"{self.root}: patch {p} is corrupt"))
 
     def __getitem__(self, p: int) -> bytes:
         return self.read(p)
+
+
+class _DirectChunks:
+    """The rows of a local 'patches' array of the documented codecs (bytes, zstd, crc32c; FORMAT.md
+    section 1) read as files: zarr-python 3.1 spends about 0.4 ms of scheduling on each chunk it
+    reads (zarr-python PR 3885), more than decoding a whole small patch, and an archive of
+    cells reads a chunk a cell. Arrays of any other codecs are read through zarr."""
+
+    def __init__(self, base: Path, array, width: int):
+        self.base, self.array, self.width = base, array, width
+        self.zstd = Zstd()
+
+    @classmethod
+    def of(cls, base: Path, array) -> "_DirectChunks | None":
+        kinds = [type(codec) for codec in array.metadata.codecs]
+        if array.dtype != np.uint8 or kinds != [BytesCodec, ZstdCodec, Crc32cCodec]:
+            return None
+        return cls(base, array, array.chunks[1])
+
+    def read(self, p: int, length: int, what: str) -> bytes:
+        parts = []
+        for j in range(-(-length // self.width)):
+            key = self.array.metadata.encode_chunk_key((p, j))
+            try:
+                stored = (self.base / key).read_bytes()
+            except FileNotFoundError:
+                raise IncompleteArchiveError(f"{what} is missing (array 'patches' chunk {p}/{j})") from None
+            payload, checksum = stored[:-4], stored[-4:]
+            if len(stored) < 4 or crc32c.crc32c(payload).to_bytes(4, "little") != checksum:
+                raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} fails its checksum)")
+            chunk = self.zstd.decode(payload)
+            if len(chunk) != self.width:
+                raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} holds {len(chunk)} bytes, "
+                                          f"not {self.width})")
+            parts.append(chunk)
+        return b"".join(parts)[:length]
 
 
 def _open_group(path, storage_options=None):

@@ -91,6 +91,61 @@ def test_missing_or_corrupt_patch_is_named(tmp_path):
         read_archive(path)
 
 
+def _big_blob_archive(tmp_path, name="big.zarr"):
+    """An archive whose second patch spans three chunks of the 'patches' array."""
+    from coddyac_batch.archive.format import PATCH_CHUNK_BYTES
+    contents = _contents()
+    big = np.random.default_rng(5).integers(0, 256, 2 * PATCH_CHUNK_BYTES + 777, dtype=np.uint8).tobytes()
+    from coddyac_batch.varint import put_varint
+    contents.patches = [contents.patches[0], big]
+    index = bytearray()
+    for blob in contents.patches:
+        put_varint(index, len(blob))
+    contents.streams["patch_index"] = bytes(index)
+    contents.header.update(patches=2, cells=[[2, 2, 0.5]])
+    return write_archive(tmp_path / name, contents), big
+
+
+def test_patch_rows_read_as_files_match_zarrs_reading(tmp_path):
+    """Local rows are read as chunk files (zarr's per-chunk scheduling costs more than a small
+    patch's decoding): the bytes must be zarr's, of one chunk or several, whole or a prefix."""
+    import zarr
+    path, big = _big_blob_archive(tmp_path)
+    patches = read_archive(path).patches
+    patches.read(0)
+    assert patches._direct is not None
+    rows = zarr.open_array(str(path / "patches"), mode="r")
+    for p, blob in enumerate((_contents().patches[0], big)):
+        assert patches.read(p) == blob == rows[p, :len(blob)].tobytes()
+        assert patches.read(p, 5) == blob[:5]
+
+
+def test_a_bad_chunk_of_a_long_patch_is_named(tmp_path):
+    path, _ = _big_blob_archive(tmp_path)
+    _flip(path / "patches" / "c" / "1" / "2", 7)
+    with pytest.raises(CorruptArchiveError, match="patch 1 .*chunk 1/2"):
+        read_archive(path).patches.read(1)
+    path, _ = _big_blob_archive(tmp_path, "b.zarr")
+    patches = read_archive(path).patches
+    os.remove(path / "patches" / "c" / "1" / "1")  # after the archive was opened and checked
+    with pytest.raises(IncompleteArchiveError, match="patch 1 is missing"):
+        patches.read(1)
+
+
+def test_patch_rows_of_other_codecs_are_read_through_zarr(tmp_path):
+    """An archive rewritten with other codecs (a tool repacking it) still reads, through zarr."""
+    import zarr
+    path, big = _big_blob_archive(tmp_path)
+    rows = zarr.open_array(str(path / "patches"), mode="r")
+    data = rows[:, :len(big)]
+    lengths = [len(_contents().patches[0]), len(big)]
+    zarr.create_array(str(path / "patches"), shape=rows.shape, dtype=np.uint8, chunks=rows.chunks,
+                      fill_value=0, compressors=None, overwrite=True)[:, :len(big)] = data
+    patches = read_archive(path).patches
+    assert patches.read(1) == big and patches.read(0) == data[0, :lengths[0]].tobytes()
+    assert patches._direct is None
+
+
 def test_header_tampering_and_versions(tmp_path):
     path = write_archive(tmp_path / "a.zarr", _contents())
     meta = path / "zarr.json"
