@@ -30,18 +30,14 @@ def reconstruct_cells(coefficients: np.ndarray, vertex_cells: np.ndarray, bases:
     """Trajectories (F', v, 3) float32 of ``rows`` (3F' of the basis rows) from the (v, N)
     coefficients of vertices in ``vertex_cells`` (v,): each cell's first N_k columns times its
     basis, plus its mean (times its step first, given ``steps``: integer coefficients)."""
-    def rebuild(k, c):
-        basis, mean = bases[k]
-        c = c[:, :basis.shape[1]]
-        return reconstruct(c if steps is None else c * steps[k], basis[rows], mean[rows])
-
-    if len(bases) == 1:
-        return rebuild(0, coefficients)
     frames = (rows.stop - rows.start) // 3
     out = np.empty((frames, len(coefficients), 3), dtype=np.float32)
-    for k in np.unique(vertex_cells):
-        ids = np.flatnonzero(vertex_cells == k)
-        out[:, ids] = rebuild(int(k), coefficients[ids])
+    cells = [0] if len(bases) == 1 else np.unique(vertex_cells)
+    for k in cells:
+        basis, mean = bases[k]
+        ids = np.arange(len(coefficients)) if len(bases) == 1 else np.flatnonzero(vertex_cells == k)
+        c = coefficients[ids, :basis.shape[1]]
+        reconstruct(c if steps is None else c * steps[k], basis[rows], mean[rows], out, ids)
     return out
 
 

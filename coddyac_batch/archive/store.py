@@ -276,7 +276,7 @@ class _DirectChunks:
         for j in range(-(-length // self.width)):
             key = self.array.metadata.encode_chunk_key((p, j))
             try:
-                stored = (self.base / key).read_bytes()
+                stored = _chunk_file_bytes(self.base / key)
             except FileNotFoundError:
                 raise IncompleteArchiveError(f"{what} is missing (array 'patches' chunk {p}/{j})") from None
             payload, checksum = stored[:-4], stored[-4:]
@@ -288,6 +288,11 @@ class _DirectChunks:
                                           f"not {self.width})")
             parts.append(chunk)
         return b"".join(parts)[:length]
+
+
+def _chunk_file_bytes(path: Path) -> bytes:
+    """A chunk file's bytes (one place, where tests inject the storage's failures)."""
+    return path.read_bytes()
 
 
 def _open_group(path, storage_options=None):

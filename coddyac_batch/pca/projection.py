@@ -6,6 +6,7 @@ import numpy as np
 import scipy.linalg
 
 from ..determinism import single_threaded_blas
+from . import _kernels
 from .gram import trajectories
 
 #: Vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
@@ -79,15 +80,28 @@ def project(vertices: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.nda
 
 
 @single_threaded_blas()
-def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.ndarray:
+def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, out: np.ndarray | None = None,
+                vertices: np.ndarray | None = None) -> np.ndarray:
     """Trajectories from coefficients: (v, N) x basis (3F, N) + mean (3F,) -> (F, v, 3) float32,
-    computed in float64 a block of vertices at a time."""
+    computed in float64 a block of vertices at a time.
+
+    Given ``out`` ((F, V, 3) float32, C-contiguous) and ``vertices`` ((v,) distinct ids below V),
+    the trajectory of coefficient row i goes to ``out[:, vertices[i]]`` instead (the vertices of
+    one basis among several) and ``out`` is returned."""
     b = np.asarray(basis, dtype=np.float64)
-    m = np.asarray(mean, dtype=np.float64)[:, None]
+    m = np.ascontiguousarray(mean, dtype=np.float64)
     frames = b.shape[0] // 3
-    out = np.empty((frames, len(coefficients), 3), dtype=np.float32)
+    if b.shape[0] != 3 * frames or m.shape != (b.shape[0],) or coefficients.shape[1:] != b.shape[1:]:
+        raise ValueError(f"coefficients {coefficients.shape}, basis {b.shape} and mean {m.shape} do not agree")
+    if out is None:
+        out, vertices = np.empty((frames, len(coefficients), 3), dtype=np.float32), np.arange(len(coefficients))
+    vertices = np.asarray(vertices, dtype=np.int64)
+    fits = out.dtype == np.float32 and out.flags.c_contiguous and out.shape[0] == frames and out.shape[2:] == (3,)
+    in_range = not vertices.size or 0 <= vertices.min() <= vertices.max() < out.shape[1]
+    if not (fits and in_range and vertices.shape == (len(coefficients),)):
+        raise ValueError(f"no place in an output {out.shape} {out.dtype} for {len(coefficients)} "
+                         f"trajectories of {frames} frames")
     for a in range(0, len(coefficients), RECONSTRUCT_BLOCK):
-        x = b @ np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64).T
-        x += m
-        out[:, a:a + RECONSTRUCT_BLOCK] = x.reshape(frames, 3, -1).transpose(0, 2, 1)
+        product = b @ np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64).T
+        _kernels.put_trajectories(product, m, vertices[a:a + RECONSTRUCT_BLOCK], out)
     return out

@@ -70,6 +70,22 @@ def fail_local(monkeypatch, method: str, key: str, error, times: int | None = No
     return failures
 
 
+def fail_patch_file(monkeypatch, key: str, error, times: int | None = None) -> list:
+    """Make the reads of a local archive's patch chunk file ``key`` raise ``error()`` (the first
+    ``times``, or every one): local patch rows are read as files, not through the LocalStore."""
+    from coddyac_batch.archive import store
+    real, failures = store._chunk_file_bytes, []
+
+    def failing(path):
+        if path.as_posix().endswith(key) and (times is None or len(failures) < times):
+            failures.append(path)
+            raise error()
+        return real(path)
+
+    monkeypatch.setattr(store, "_chunk_file_bytes", failing)
+    return failures
+
+
 def decoded(npz: Path) -> np.ndarray:
     with np.load(npz) as d:
         return d["vertices"]
@@ -82,7 +98,7 @@ def only_line(stderr: str) -> str:
 
 
 def test_a_local_read_error_that_passes_is_retried(sample_run, expected, tmp_path, monkeypatch):
-    failures = fail_local(monkeypatch, "get", PATCH_CHUNK, EIO, times=2)
+    failures = fail_patch_file(monkeypatch, PATCH_CHUNK, EIO, times=2)
     decompress(sample_run.archive, tmp_path / "back.npz")
     assert len(failures) == 2
     assert np.array_equal(decoded(tmp_path / "back.npz"), expected)
@@ -103,7 +119,7 @@ def test_a_lasting_local_read_error_ends_in_exit_3(sample_run, tmp_path, monkeyp
 
 def test_permission_denied_is_a_storage_error_and_not_retried(sample_run, tmp_path, monkeypatch):
     denied = functools.partial(PermissionError, errno.EACCES, "Permission denied")
-    failures = fail_local(monkeypatch, "get", PATCH_CHUNK, denied)
+    failures = fail_patch_file(monkeypatch, PATCH_CHUNK, denied)
     with pytest.raises(StorageError, match=r"patch 1: the storage refused \(PermissionError"):
         decompress(sample_run.archive, tmp_path / "back.npz")
     assert len(failures) == 1
