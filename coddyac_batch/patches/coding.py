@@ -113,10 +113,12 @@ def patch_coding(faces: np.ndarray, owned: np.ndarray, predictor: str) -> PatchC
     predictor : "parallelogram", "multi-parallelogram" or "weighted-parallelogram"
     """
     owned = np.asarray(owned, dtype=np.int64)
-    local_ids = np.union1d(np.unique(faces), owned)
-    local_faces = np.searchsorted(local_ids, faces) if len(faces) else np.zeros((0, 3), np.int64)
-    decoded, d2o = connectivity.traverse(local_faces, len(local_ids))
-    is_owned = np.isin(local_ids, owned, assume_unique=True)
+    corners = np.asarray(faces, dtype=np.int64).ravel()
+    # One sort gives the local ids, the faces in them and which are owned.
+    local_ids, local_of = np.unique(np.concatenate([corners, owned]), return_inverse=True)
+    decoded, d2o = connectivity.traverse(local_of[:corners.size].reshape(-1, 3), len(local_ids))
+    is_owned = np.zeros(len(local_ids), dtype=bool)
+    is_owned[local_of[corners.size:]] = True
     owned_index = np.cumsum(is_owned) - 1
     local = np.maximum(d2o, 0)
     owned_of_decoded = np.where((d2o >= 0) & is_owned[local], owned_index[local], -1)

@@ -124,3 +124,117 @@ def _weighted(values, ptr, refs, weights, den, out, decoding):
             if weighted:
                 _update_errors(q[s, k], d, err, parallelograms)
     return 0
+
+
+# ----------------------------------------------------------------------------- plans
+@njit(cache=True, nogil=True)
+def _across(faces):
+    """The tip of the corner across the edge each corner faces, -1 on a border: corner 3f+k
+    faces the edge (faces[f, k+1], faces[f, k+2]); the corners of one edge are found by a stable
+    sort of the edge keys, and consecutive equal keys paired in both directions (first every
+    pair's first corner, then every pair's second: where an edge has three corners, the middle
+    one keeps its predecessor's tip)."""
+    t = faces.shape[0]
+    span = np.int64(faces.max()) + 1
+    key = np.empty(3 * t, np.int64)
+    for f in range(t):
+        for k in range(3):
+            a = np.int64(faces[f, (k + 1) % 3])
+            b = np.int64(faces[f, (k + 2) % 3])
+            key[3 * f + k] = min(a, b) * span + max(a, b)
+    order = np.argsort(key, kind="mergesort")
+    across = np.full(3 * t, -1, np.int64)
+    for i in range(3 * t - 1):
+        c, d = order[i], order[i + 1]
+        if key[c] == key[d]:
+            across[c] = faces[d // 3, d % 3]
+    for i in range(3 * t - 1):
+        c, d = order[i], order[i + 1]
+        if key[c] == key[d]:
+            across[d] = faces[c // 3, c % 3]
+    return across
+
+
+@njit(cache=True, nogil=True)
+def _sort_quads(quads, lo, hi):
+    """Sort rows lo..hi of ``quads`` (x, y, o) lexicographically (insertion sort: a vertex has
+    few parallelograms; stable argsorts from the last column when it has many)."""
+    if hi - lo > 32:
+        block = quads[lo:hi].copy()
+        perm = np.arange(hi - lo)
+        for col in range(2, -1, -1):
+            perm = perm[np.argsort(block[perm, col], kind="mergesort")]
+        for i in range(hi - lo):
+            quads[lo + i] = block[perm[i]]
+        return
+    for i in range(lo + 1, hi):
+        x0, x1, x2 = quads[i, 0], quads[i, 1], quads[i, 2]
+        j = i - 1
+        while j >= lo and (quads[j, 0] > x0 or (quads[j, 0] == x0 and (
+                quads[j, 1] > x1 or (quads[j, 1] == x1 and quads[j, 2] > x2)))):
+            quads[j + 1, 0], quads[j + 1, 1], quads[j + 1, 2] = quads[j, 0], quads[j, 1], quads[j, 2]
+            j -= 1
+        quads[j + 1, 0], quads[j + 1, 1], quads[j + 1, 2] = x0, x1, x2
+
+
+@njit(cache=True, nogil=True)
+def multi_parallelogram_terms(faces, slot_of_decoded, n_slots, single_ptr, single_refs, single_weights,
+                              single_den):
+    """(ptr, refs, weights, den) of predictor "multi-parallelogram": each slot's parallelograms
+    (x, y, o) in increasing order, weights (1, 1, -1), den their count; a slot with none keeps
+    the single plan's terms. A parallelogram of slot s is a corner whose tip, edge ends and
+    across tip are all coded before s."""
+    counts = np.zeros(n_slots, np.int64)
+    t = faces.shape[0]
+    across = _across(faces) if t else np.empty(0, np.int64)
+    target = np.full(3 * t, -1, np.int64)
+    for c in range(3 * t):
+        if across[c] < 0:
+            continue
+        f, k = c // 3, c % 3
+        s = slot_of_decoded[faces[f, k]]
+        x = slot_of_decoded[faces[f, (k + 1) % 3]]
+        y = slot_of_decoded[faces[f, (k + 2) % 3]]
+        o = slot_of_decoded[across[c]]
+        if s >= 0 and 0 <= x < s and 0 <= y < s and 0 <= o < s:
+            target[c] = s
+            counts[s] += 1
+    first = np.zeros(n_slots + 1, np.int64)
+    for s in range(n_slots):
+        first[s + 1] = first[s] + counts[s]
+    quads = np.empty((first[n_slots], 3), np.int64)
+    fill = first[:n_slots].copy()
+    for c in range(3 * t):
+        s = target[c]
+        if s >= 0:
+            f, k = c // 3, c % 3
+            i = fill[s]
+            quads[i, 0] = slot_of_decoded[faces[f, (k + 1) % 3]]
+            quads[i, 1] = slot_of_decoded[faces[f, (k + 2) % 3]]
+            quads[i, 2] = slot_of_decoded[across[c]]
+            fill[s] += 1
+    ptr = np.zeros(n_slots + 1, np.int64)
+    den = np.empty(n_slots, np.int64)
+    for s in range(n_slots):
+        if counts[s]:
+            ptr[s + 1] = ptr[s] + 3 * counts[s]
+            den[s] = counts[s]
+        else:
+            ptr[s + 1] = ptr[s] + single_ptr[s + 1] - single_ptr[s]
+            den[s] = single_den[s]
+    refs = np.empty(ptr[n_slots], np.int64)
+    weights = np.empty(ptr[n_slots], np.int64)
+    for s in range(n_slots):
+        p = ptr[s]
+        if counts[s]:
+            _sort_quads(quads, first[s], first[s + 1])
+            for i in range(first[s], first[s + 1]):
+                refs[p], refs[p + 1], refs[p + 2] = quads[i, 0], quads[i, 1], quads[i, 2]
+                weights[p], weights[p + 1], weights[p + 2] = 1, 1, -1
+                p += 3
+        else:
+            for j in range(single_ptr[s], single_ptr[s + 1]):
+                refs[p] = single_refs[j]
+                weights[p] = single_weights[j]
+                p += 1
+    return ptr, refs, weights, den

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
+
 
 @dataclass
 class PredictionPlan:
@@ -136,67 +138,15 @@ def multi_parallelogram_plan(traversal_faces: np.ndarray, prediction_triples: np
     traversal_faces : (T', 3) int64, consistently oriented faces in decoded ids
     prediction_triples, slot_of_decoded, n_slots : as in :func:`single_parallelogram_plan`
     """
-    faces = np.asarray(traversal_faces, dtype=np.int64).reshape(-1, 3)
-    target, x, y, o = _parallelograms(faces, slot_of_decoded)
-    order = np.lexsort((o, y, x, target))
-    target, x, y, o = target[order], x[order], y[order], o[order]
-    counts = np.bincount(target, minlength=n_slots)
+    faces = np.ascontiguousarray(traversal_faces, dtype=np.int64).reshape(-1, 3)
+    slots = np.ascontiguousarray(slot_of_decoded, dtype=np.int64)
+    if faces.size and not 0 <= faces.min() <= faces.max() < len(slots):
+        raise ValueError(f"traversal faces name decoded vertices outside 0..{len(slots) - 1}")
+    if slots.size and not -1 <= slots.min() <= slots.max() < n_slots:
+        raise ValueError(f"slots outside -1..{n_slots - 1}")
     single = single_parallelogram_plan(prediction_triples, slot_of_decoded, n_slots)
-    ptr = np.zeros(n_slots + 1, dtype=np.int64)
-    has = counts > 0
-    single_len = np.diff(single.ptr)
-    lengths = np.where(has, 3 * counts, single_len)
-    ptr[1:] = np.cumsum(lengths)
-    refs = np.empty(ptr[-1], dtype=np.int64)
-    weights = np.empty(ptr[-1], dtype=np.int64)
-    den = np.where(has, counts, single.den).astype(np.int64)
-    # Parallelogram i of target s lands at ptr[s] + 3 * (its rank among s's parallelograms).
-    group_start = np.cumsum(counts) - counts
-    rank = np.arange(len(target)) - group_start[target]
-    pos = (ptr[target] + 3 * rank)[:, None] + np.arange(3)
-    refs[pos] = np.stack([x, y, o], axis=1)
-    weights[pos] = np.array([1, 1, -1], dtype=np.int64)
-    # The slots without a parallelogram keep the single plan's terms, copied all at once (a
-    # patch border has many of them: a loop over them was a third of a small patch's plan).
-    missing = np.flatnonzero(~has)
-    lens = single_len[missing]
-    within = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
-    source = np.repeat(single.ptr[missing], lens) + within
-    destination = np.repeat(ptr[missing], lens) + within
-    refs[destination] = single.refs[source]
-    weights[destination] = single.weights[source]
-    return PredictionPlan(ptr, refs, weights, den)
-
-
-def _parallelograms(faces: np.ndarray, slot_of_decoded: np.ndarray):
-    """All (target, x, y, o) slot quadruples usable when the target is decoded."""
-    if len(faces) == 0:
-        empty = np.zeros(0, dtype=np.int64)
-        return empty, empty, empty, empty
-    t = len(faces)
-    # Corner k of face f is opposite the edge (faces[f, k+1], faces[f, k+2]).
-    tip = faces.ravel()
-    e0 = np.roll(faces, -1, axis=1).ravel()
-    e1 = np.roll(faces, -2, axis=1).ravel()
-    lo, hi = np.minimum(e0, e1), np.maximum(e0, e1)
-    key = lo * (int(faces.max()) + 1) + hi
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    same_next = np.flatnonzero(sk[1:] == sk[:-1])
-    # Manifold edges have exactly two corners facing them: pair them up both ways.
-    c1, c2 = order[same_next], order[same_next + 1]
-    across = np.full(3 * t, -1, dtype=np.int64)
-    across[c1] = tip[c2]
-    across[c2] = tip[c1]
-    corners = np.flatnonzero(across >= 0)
-    target = slot_of_decoded[tip[corners]]
-    x = slot_of_decoded[e0[corners]]
-    y = slot_of_decoded[e1[corners]]
-    o = slot_of_decoded[across[corners]]
-    ok = (target >= 0) & (x >= 0) & (y >= 0) & (o >= 0) & (x < target) & (y < target) & (o < target)
-    # Only the first decoded copy of a vertex is coded; its slot equals that of later copies, so
-    # keep quadruples from every copy (they all describe the same original vertex).
-    return target[ok], x[ok], y[ok], o[ok]
+    return PredictionPlan(*_kernels.multi_parallelogram_terms(faces, slots, n_slots, single.ptr, single.refs,
+                                                              single.weights, single.den))
 
 
 def plan_for(predictor: str, decoded, slot_of_decoded: np.ndarray, n_slots: int) -> PredictionPlan:

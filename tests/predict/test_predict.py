@@ -1,10 +1,12 @@
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given, settings, strategies as st
 
 from coddyac_batch.predict import (PredictionPlan, coding_slots, coefficients_from_residuals,
                                    multi_parallelogram_plan, residuals_from_coefficients,
                                    single_parallelogram_plan)
+from coddyac_batch.connectivity import traverse
+from coddyac_batch.testing.strategies import meshes
 from tests.naive import predict as _reference
 
 
@@ -152,3 +154,45 @@ def test_adaptive_weights_follow_the_parallelogram_that_predicted_best():
     adaptive = residuals_from_coefficients(q, plan)
     assert np.all(averaged[4] == -25)
     assert adaptive[4, 0] == -25 and np.all(np.abs(adaptive[4, 2:]) <= 1)
+
+
+@settings(deadline=None, max_examples=120)
+@given(meshes(), st.sampled_from([None, 0.3]))
+def test_the_multi_parallelogram_kernel_builds_numpys_plan(mesh, dummy_share):
+    """The numba plan is the numpy one it replaced (tests.naive.predict), array for array, on
+    meshes of every kind (holes, handles, non-manifold, several components), with or without
+    some decoded vertices unavailable (a patch's ghosts: slot -1)."""
+    faces, n = mesh
+    decoded, d2o = traverse(faces, n)
+    if dummy_share is not None and n:
+        hidden = np.random.default_rng(n).random(n) < dummy_share
+        kept = np.flatnonzero(~hidden)
+        shown = (d2o >= 0) & ~hidden[np.maximum(d2o, 0)]
+        d2o, n = np.where(shown, np.searchsorted(kept, np.maximum(d2o, 0)), -1), len(kept)
+    slots, _ = coding_slots(d2o, n)
+    got = multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples, slots, n)
+    want = _reference.multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples, slots, n)
+    for name in ("ptr", "refs", "weights", "den"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+
+
+def test_a_plan_refuses_faces_or_slots_out_of_range():
+    faces = np.array([[0, 1, 2]])
+    triples = np.full((3, 3), -1)
+    with pytest.raises(ValueError, match="outside"):
+        multi_parallelogram_plan(faces, triples, np.array([0, 1]), 2)
+    with pytest.raises(ValueError, match="slots outside"):
+        multi_parallelogram_plan(faces, triples, np.array([0, 1, 5]), 3)
+
+
+@settings(deadline=None, max_examples=60)
+@given(st.integers(0, 80), st.integers(1, 5), st.integers(0, 2 ** 32 - 1))
+def test_a_vertexs_parallelograms_sort_like_lexsort(count, spread, seed):
+    """The kernel's sort of one vertex's (x, y, o) rows, short (insertion) or long (argsorts)."""
+    from coddyac_batch.predict import _kernels
+    quads = np.random.default_rng(seed).integers(0, spread, (count + 4, 3))
+    got = quads.copy()
+    _kernels._sort_quads(got, 2, 2 + count)
+    block = quads[2:2 + count]
+    assert np.array_equal(got[2:2 + count], block[np.lexsort((block[:, 2], block[:, 1], block[:, 0]))])
+    assert np.array_equal(got[:2], quads[:2]) and np.array_equal(got[2 + count:], quads[2 + count:])
