@@ -1,0 +1,13 @@
+"""coddyac-batch: compression of animated triangle meshes (CoDDyaC). Programs open an archive
+with :func:`open_archive`; the batch jobs are in ``pipelines``."""
+
+
+def __getattr__(name):
+    # Imported on first use: the command line imports this package and must start quickly.
+    if name in ("open_archive", "OpenArchive"):
+        from . import random_access
+        return getattr(random_access, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = ["open_archive", "OpenArchive"]

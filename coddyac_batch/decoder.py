@@ -25,19 +25,17 @@ def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray
     return decode_bases(streams, arrays, 3 * h["frames"], [c.basis_size for c in header_cells(h)], h["mean"])
 
 
-def reconstruct_cells(coefficients: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice,
-                      steps: list[float] | None = None) -> np.ndarray:
+def reconstruct_cells(coefficients: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice) -> np.ndarray:
     """Trajectories (F', v, 3) float32 of ``rows`` (3F' of the basis rows) from the (v, N)
-    coefficients of vertices in ``vertex_cells`` (v,): each cell's first N_k columns times its
-    basis, plus its mean (times its step first, given ``steps``: integer coefficients)."""
+    scaled coefficients (quantized x step) of vertices in ``vertex_cells`` (v,): each cell's
+    first N_k columns times its basis, plus its mean."""
     frames = (rows.stop - rows.start) // 3
     out = np.empty((frames, len(coefficients), 3), dtype=np.float32)
     cells = [0] if len(bases) == 1 else np.unique(vertex_cells)
     for k in cells:
         basis, mean = bases[k]
         ids = np.arange(len(coefficients)) if len(bases) == 1 else np.flatnonzero(vertex_cells == k)
-        c = coefficients[ids, :basis.shape[1]]
-        reconstruct(c if steps is None else c * steps[k], basis[rows], mean[rows], out, ids)
+        reconstruct(coefficients[ids, :basis.shape[1]], basis[rows], mean[rows], out, ids)
     return out
 
 
@@ -206,7 +204,6 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     """
     h = contents.header
     start, stop = frame_range(h["frames"], frames)
-    quantized, faces, vertex_cells = coefficients(contents)
-    steps = [c.step for c in header_cells(h)]
-    vertices = reconstruct_cells(quantized, vertex_cells, stored_bases(contents), slice(3 * start, 3 * stop), steps)
-    return vertices, faces
+    # The coefficients scaled as the decompress job scales them: the same float32 values out.
+    scaled, faces, vertex_cells = coefficients(contents, scaled=True)
+    return reconstruct_cells(scaled, vertex_cells, stored_bases(contents), slice(3 * start, 3 * stop)), faces

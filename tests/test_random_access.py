@@ -1,0 +1,85 @@
+"""coddyac_batch.open_archive: frames on demand, the values `coddyac decompress` writes."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import coddyac_batch
+from coddyac_batch import decoder
+from coddyac_batch.archive import read_archive
+from coddyac_batch.errors import FormatError
+from pipelines.decompress import decompress
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+#: One golden archive of each kind: several patches, several cells, an old version.
+ARCHIVES = [FIXTURES / "v7" / "cells.zarr", FIXTURES / "v7" / "messy-patches.zarr",
+            FIXTURES / "v1" / "messy-default.zarr"]
+
+
+@pytest.fixture(params=[p for p in ARCHIVES if p.exists()], ids=lambda p: f"{p.parent.name}/{p.name}")
+def golden(request, tmp_path):
+    """(archive path, what the decompress job writes for it)."""
+    decompress(request.param, tmp_path / "all.npz")
+    with np.load(tmp_path / "all.npz") as d:
+        return request.param, d["vertices"]
+
+
+def test_the_fixtures_this_test_names_exist():
+    assert all(p.exists() for p in ARCHIVES), [p for p in ARCHIVES if not p.exists()]
+
+
+def test_every_frame_is_what_decompress_writes(golden):
+    path, written = golden
+    anim = coddyac_batch.open_archive(path)
+    assert anim.shape == written.shape == (len(anim), anim.n_vertices, 3) and anim.dtype == np.float32
+    assert np.array_equal(anim[:], written)
+    assert np.array_equal(decoder.decode(read_archive(path))[0], written)
+    for i in range(len(anim)):
+        assert np.array_equal(anim.frame(i), written[i])
+    assert np.array_equal(anim.faces, decoder.decode(read_archive(path))[1])
+
+
+def test_indexing_is_numpys(golden):
+    path, written = golden
+    anim = coddyac_batch.open_archive(path)
+    f = len(anim)
+    keys = [0, -1, f - 1, slice(1, 3), slice(None, None, 2), slice(f, None), slice(-2, None), slice(None, None, -1),
+            [2, 0, 2], np.array([[0, 1], [1, 0]]), (slice(0, 2), 0), (1, slice(0, 3), 2), (slice(None), [0, 1]),
+            (Ellipsis,), (Ellipsis, 1), Ellipsis, (), (0, Ellipsis), ((2, 0), 1)]
+    for key in keys:
+        assert np.array_equal(anim[key], written[key]), key
+
+
+def test_frames_outside_the_animation_are_refused(golden):
+    path, _ = golden
+    anim = coddyac_batch.open_archive(path)
+    with pytest.raises(IndexError):
+        anim.frame(len(anim))
+    with pytest.raises(IndexError):
+        anim[[0, len(anim)]]
+    with pytest.raises(FormatError, match="outside"):
+        anim.frames(1, len(anim) + 1)
+
+
+@pytest.mark.parametrize("per_chunk", [None, 1, 3])
+def test_as_a_dask_array(golden, per_chunk):
+    path, written = golden
+    lazy = coddyac_batch.open_archive(path).to_dask(per_chunk)
+    assert lazy.shape == written.shape and lazy.dtype == np.float32
+    assert lazy.chunks[0][0] == (per_chunk or len(written))
+    assert np.array_equal(lazy.compute(), written)
+    assert np.array_equal(lazy[1:4, ::2].compute(), written[1:4, ::2])
+    # dask sums chunk by chunk: the same mean to rounding
+    assert np.allclose(lazy.mean(axis=0).compute(), written.mean(axis=0), rtol=1e-6, atol=1e-6)
+
+
+def test_a_chunk_of_no_frames_is_refused():
+    anim = coddyac_batch.open_archive(ARCHIVES[0])
+    with pytest.raises(ValueError, match="at least 1"):
+        anim.to_dask(0)
+
+
+def test_an_archive_that_is_not_one_is_named(tmp_path):
+    with pytest.raises(FormatError, match="no such archive"):
+        coddyac_batch.open_archive(tmp_path / "absent.zarr")
