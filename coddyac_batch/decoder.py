@@ -25,18 +25,24 @@ def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray
     return decode_bases(streams, arrays, 3 * h["frames"], [c.basis_size for c in header_cells(h)], h["mean"])
 
 
-def reconstruct_cells(coefficients: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice) -> np.ndarray:
+def reconstruct_cells(quantized: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice,
+                      steps: list[float]) -> np.ndarray:
     """Trajectories (F', v, 3) float32 of ``rows`` (3F' of the basis rows) from the (v, N)
-    scaled coefficients (quantized x step) of vertices in ``vertex_cells`` (v,): each cell's
-    first N_k columns times its basis, plus its mean."""
+    quantized coefficients of vertices in ``vertex_cells`` (v,): each cell's first N_k columns
+    times its step, times its basis, plus its mean."""
     frames = (rows.stop - rows.start) // 3
-    out = np.empty((frames, len(coefficients), 3), dtype=np.float32)
+    out = np.empty((frames, len(quantized), 3), dtype=np.float32)
     cells = [0] if len(bases) == 1 else np.unique(vertex_cells)
     for k in cells:
         basis, mean = bases[k]
-        ids = np.arange(len(coefficients)) if len(bases) == 1 else np.flatnonzero(vertex_cells == k)
-        reconstruct(coefficients[ids, :basis.shape[1]], basis[rows], mean[rows], out, ids)
+        ids = np.arange(len(quantized)) if len(bases) == 1 else np.flatnonzero(vertex_cells == k)
+        reconstruct(quantized[ids, :basis.shape[1]], basis[rows], mean[rows], out, ids, steps[k])
     return out
+
+
+def cell_steps(contents: ArchiveContents) -> list[float]:
+    """Every cell's quantization step."""
+    return [c.step for c in header_cells(contents.header)]
 
 
 def _where(contents: ArchiveContents) -> str:
@@ -105,22 +111,17 @@ def _groups(contents: ArchiveContents, jobs: list):
         yield jobs[first:first + per_group]
 
 
-def coefficients(contents: ArchiveContents, map_fn=serial_map,
-                 scaled: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Coefficients (V, N) in original vertex order, the faces (T, 3) and every vertex's cell
-    (V,) int32; N is the header's basis_size, the largest cell's (a vertex of a smaller cell has
-    zeros past its cell's N_k).
+def coefficients(contents: ArchiveContents, map_fn=serial_map) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Quantized coefficients (V, N) in original vertex order (int32 unless some value needs
+    more), the faces (T, 3) and every vertex's cell (V,) int32; N is the header's basis_size,
+    the largest cell's (a vertex of a smaller cell has zeros past its cell's N_k).
 
-    Quantized integers (int32 unless some value needs more), or with ``scaled`` float32 values
-    (quantized x its cell's step: what the trajectories are rebuilt from; their rounding, 1e-7
-    relative, is far below the step). ``map_fn(function, items)`` runs the pieces' decoding
-    (serially by default), a group of pieces at a time so that only one group's results are held
-    besides the (V, N) array."""
+    ``map_fn(function, items)`` runs the pieces' decoding (serially by default), a group of
+    pieces at a time so that only one group's results are held besides the (V, N) array."""
     h = contents.header
     jobs, mesh_faces = patch_jobs(contents)
     of_job = job_cells(contents, jobs)
-    steps = [c.step for c in header_cells(h)]
-    out = np.zeros((h["vertices"], h["basis_size"]), dtype=np.float32 if scaled else np.int32)
+    out = np.zeros((h["vertices"], h["basis_size"]), dtype=np.int32)
     owners = np.zeros(h["vertices"], dtype=np.int32)
     vertex_cells = np.zeros(h["vertices"], dtype=np.int32)
     faces, done = [], 0
@@ -128,17 +129,12 @@ def coefficients(contents: ArchiveContents, map_fn=serial_map,
         known = [job.vertices for job in group]
         vertices = sum(known) if None not in known else None
         for patch in map_fn(patch_task, group, stage="patch decoding", vertices=vertices):
-            cell = int(of_job[done])
-            done += 1
             owners[patch.owned] += 1
-            vertex_cells[patch.owned] = cell
-            n = patch.quantized.shape[1]
-            if scaled:
-                out[patch.owned, :n] = patch.quantized * steps[cell]
-            else:
-                if out.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
-                    out = out.astype(np.int64)
-                out[patch.owned, :n] = patch.quantized
+            vertex_cells[patch.owned] = of_job[done]
+            done += 1
+            if out.dtype == np.int32 and patch.quantized.size and np.abs(patch.quantized).max() >= 2 ** 31:
+                out = out.astype(np.int64)
+            out[patch.owned, :patch.quantized.shape[1]] = patch.quantized
             faces.append(patch.faces)
     _require_one_owner(contents, owners, 0)
     return out, _faces(contents, mesh_faces, faces), vertex_cells
@@ -162,11 +158,9 @@ def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
 
 def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c: int,
                        block: int) -> tuple[np.ndarray, np.ndarray]:
-    """float32 coefficients (quantized x step) of vertices ``c * block`` onward (one block) and
-    their cells, read from what :func:`decode_to_scratch` wrote; checks every vertex is owned
-    exactly once."""
+    """Quantized coefficients of vertices ``c * block`` onward (one block) and their cells, read
+    from what :func:`decode_to_scratch` wrote; checks every vertex is owned exactly once."""
     h = contents.header
-    steps = np.array([cell.step for cell in header_cells(h)])
     start, stop = c * block, min(h["vertices"], (c + 1) * block)
     rows = scratch.read(c, counts, itemsizes, h["basis_size"] + 2)
     local = rows[:, 0] - start
@@ -174,8 +168,8 @@ def block_coefficients(contents: ArchiveContents, scratch, counts, itemsizes, c:
     _require_one_owner(contents, np.bincount(local, minlength=stop - start), start)
     cells = np.empty(stop - start, dtype=np.int32)
     cells[local] = rows[:, 1]
-    out = np.empty((stop - start, h["basis_size"]), dtype=np.float32)
-    out[local] = rows[:, 2:] * steps[rows[:, 1]][:, None]
+    out = np.empty((stop - start, h["basis_size"]), dtype=rows.dtype)
+    out[local] = rows[:, 2:]
     return out, cells
 
 
@@ -202,8 +196,7 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     vertices : (F', V, 3) float32 in the input's vertex order
     faces : (T, 3) int64, the input's faces (orientation kept, canonical order)
     """
-    h = contents.header
-    start, stop = frame_range(h["frames"], frames)
-    # The coefficients scaled as the decompress job scales them: the same float32 values out.
-    scaled, faces, vertex_cells = coefficients(contents, scaled=True)
-    return reconstruct_cells(scaled, vertex_cells, stored_bases(contents), slice(3 * start, 3 * stop)), faces
+    start, stop = frame_range(contents.header["frames"], frames)
+    quantized, faces, vertex_cells = coefficients(contents)
+    rows = slice(3 * start, 3 * stop)
+    return reconstruct_cells(quantized, vertex_cells, stored_bases(contents), rows, cell_steps(contents)), faces

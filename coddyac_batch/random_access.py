@@ -1,9 +1,9 @@
 """A compressed animation opened for programs: any frame or run of frames on demand, or the whole
 sequence as a dask array, without writing a decompressed copy.
 
-Opening decodes every vertex's coefficients once (V x N float32, the largest cell's N); a frame is
+Opening decodes every vertex's coefficients once (V x N int32, the largest cell's N); a frame is
 then one product of its three basis rows with them, the same values ``coddyac decompress --frames``
-writes for it."""
+writes for it and the encoder measured its error on."""
 
 from __future__ import annotations
 
@@ -25,8 +25,8 @@ class OpenArchive:
     def __init__(self, contents):
         self.header = contents.header
         self.path = contents.path
-        self._coefficients, self.faces, self._cells = decoder.coefficients(contents, scaled=True)
-        self._bases = decoder.stored_bases(contents)
+        self._quantized, self.faces, self._cells = decoder.coefficients(contents)
+        self._bases, self._steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
         self.n_frames, self.n_vertices = self.header["frames"], self.header["vertices"]
 
     @property
@@ -46,7 +46,8 @@ class OpenArchive:
     def frames(self, start: int, stop: int) -> np.ndarray:
         """Frames ``start .. stop - 1`` (stop - start, V, 3) float32, each one product."""
         start, stop = decoder.frame_range(self.n_frames, (start, stop))
-        return decoder.reconstruct_cells(self._coefficients, self._cells, self._bases, slice(3 * start, 3 * stop))
+        rows = slice(3 * start, 3 * stop)
+        return decoder.reconstruct_cells(self._quantized, self._cells, self._bases, rows, self._steps)
 
     def frame(self, i: int) -> np.ndarray:
         """Frame ``i`` (V, 3) float32 (negative counts from the end)."""

@@ -2,7 +2,7 @@
 block by block straight into the output, in one loop over the output's blocks. A trajectory store
 takes vertex blocks: the tasks leave their coefficients in a scratch beside the output, by block,
 so only one block is ever in memory. Frame-major outputs (npz, pc2, mdd, frame files) take blocks
-of frames, each needing every vertex: the (V, N) float32 coefficients are held in memory."""
+of frames, each needing every vertex: the (V, N) quantized coefficients are held in memory."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     contents = read_archive(archive, storage_options)
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
-    bases = decoder.stored_bases(contents)
+    bases, steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
     by_vertex = sink_kind(output, fmt) == "zarr"
     block = max(1, BLOCK_VALUES // (3 * (stop - start)))
     scratch_place = scratch_directory(output) if by_vertex else contextlib.nullcontext()
@@ -47,7 +47,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
             def coefficients_of(a, b):
                 return decoder.block_coefficients(contents, scratch, counts, itemsizes, a // block, block)
         else:
-            coefficients, faces, cells = decoder.coefficients(contents, map_fn, scaled=True)
+            coefficients, faces, cells = decoder.coefficients(contents, map_fn)
 
             def coefficients_of(a, b):
                 return coefficients[a:b], cells[a:b]
@@ -56,7 +56,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         del faces
         try:
             for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
-                values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g))
+                values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps)
                 sink.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
             sink.close()
         except BaseException:

@@ -81,9 +81,11 @@ def project(vertices: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.nda
 
 @single_threaded_blas()
 def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, out: np.ndarray | None = None,
-                vertices: np.ndarray | None = None) -> np.ndarray:
+                vertices: np.ndarray | None = None, step: float | None = None) -> np.ndarray:
     """Trajectories from coefficients: (v, N) x basis (3F, N) + mean (3F,) -> (F, v, 3) float32,
-    computed in float64 a block of vertices at a time.
+    computed in float64 a block of vertices at a time. Given ``step``, the coefficients are
+    quantized integers, multiplied by it in float64 (as the encoder does when it measures the
+    error: the decoders rebuild exactly what it measured).
 
     Given ``out`` ((F, V, 3) float32, C-contiguous) and ``vertices`` ((v,) distinct ids below V),
     the trajectory of coefficient row i goes to ``out[:, vertices[i]]`` instead (the vertices of
@@ -102,6 +104,7 @@ def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, o
         raise ValueError(f"no place in an output {out.shape} {out.dtype} for {len(coefficients)} "
                          f"trajectories of {frames} frames")
     for a in range(0, len(coefficients), RECONSTRUCT_BLOCK):
-        product = b @ np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64).T
+        block = np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64)
+        product = b @ (block if step is None else block * step).T
         _kernels.put_trajectories(product, m, vertices[a:a + RECONSTRUCT_BLOCK], out)
     return out

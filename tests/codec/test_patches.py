@@ -145,7 +145,7 @@ def _sample_contents():
 @pytest.mark.parametrize("make", [_sample_contents, lambda: read_archive(V4_PATCHED)], ids=["v5", "v4"])
 def test_decoding_through_a_scratch_by_vertex_block_matches_decoding_in_memory(tmp_path, make):
     contents = make()
-    whole, faces, cells = decoder.coefficients(contents, scaled=True)
+    whole, faces, cells = decoder.coefficients(contents)
     scratch = CoefficientScratch(tmp_path)
     counts, itemsizes, scratch_faces = decoder.decode_to_scratch(contents, serial_map, scratch, 30)
     assert np.array_equal(scratch_faces, faces)
