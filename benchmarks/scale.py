@@ -65,6 +65,22 @@ print(total)
 '''
 
 
+#: open_archive from a fresh process: the time to the first frame (opening, the coefficients
+#: decoded, one product), then frames one at a time.
+RANDOM_ACCESS = r'''
+import json, sys, time
+start = time.perf_counter()
+import coddyac_batch
+anim = coddyac_batch.open_archive(sys.argv[1])
+anim.frame(0)
+first = time.perf_counter() - start
+start = time.perf_counter()
+for i in range(1, len(anim)):
+    anim.frame(i)
+print(json.dumps({"first_frame_s": first, "frames_per_s": (len(anim) - 1) / (time.perf_counter() - start)}))
+'''
+
+
 def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     bin_dir = Path(sys.executable).parent
     store = scratch / f"{name}-L{levels}-F{frames}.zarr"
@@ -99,6 +115,10 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     out = scratch / f"{name}-L{levels}.decoded.zarr"
     dec = _timed([coddyac, "decompress", str(archive), str(out), "--overwrite", "--quiet"])
     shutil.rmtree(out, ignore_errors=True)
+    pc2 = scratch / f"{name}-L{levels}.decoded.pc2"
+    dec_pc2 = _timed([coddyac, "decompress", str(archive), str(pc2), "--overwrite", "--quiet"])
+    pc2.unlink(missing_ok=True)
+    access = json.loads(_timed([sys.executable, "-c", RANDOM_ACCESS, str(archive)])["stdout"])
     vf = row["vertices"] * row["frames"]
     row.update(
         bpvf=summary["bpvf"], kg=summary["kg"], basis_size=summary["basis_size"], patches=summary["patches"],
@@ -108,6 +128,8 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
         bare_pca_s=bare["seconds"], ratio_to_bare_pca=two["seconds"] / bare["seconds"],
         decompress_s=dec["seconds"], decompress_rss_mb=dec["peak_rss_mb"],
         decompress_vf_per_s=vf / dec["seconds"],
+        decompress_pc2_s=dec_pc2["seconds"], decompress_pc2_rss_mb=dec_pc2["peak_rss_mb"],
+        decompress_pc2_vf_per_s=vf / dec_pc2["seconds"], **access,
     )
     return row
 
@@ -144,16 +166,19 @@ def render(rows: list[dict]) -> str:
              "Targets set for this path: peak memory at most 1.5 GB at 1M vertices x 200 frames, growing "
              "at most 1.25x from 250k to 1M; compress at most 2x the bare PCA; the rate with "
              "32768-vertex patches within 3% of one patch.", "",
-             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress s | decompress peak MB | decompress M vf/s |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress to a store s | store peak MB | store M vf/s | to .pc2 s | .pc2 peak MB | .pc2 M vf/s | open_archive: first frame s | frames/s after |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['vertices']} x {r['frames']} | {r['store_gb']:.2f} | {r['basis_size']} | "
                      f"{r['patches']} | {r['ghost_vertices']} | {r['bpvf']:.3f} | {one_patch(r)} | {r['kg']:.3f} | {r['compress_s']:.1f} | "
                      f"{r['compress_rss_mb']:.0f} | {r['bare_pca_s']:.1f} | {r['ratio_to_bare_pca']:.2f} | "
                      f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} | {r['decompress_s']:.1f} | "
-                     f"{r['decompress_rss_mb']:.0f} | {r['decompress_vf_per_s'] / 1e6:.1f} |")
+                     f"{r['decompress_rss_mb']:.0f} | {r['decompress_vf_per_s'] / 1e6:.1f} | "
+                     f"{r['decompress_pc2_s']:.1f} | {r['decompress_pc2_rss_mb']:.0f} | "
+                     f"{r['decompress_pc2_vf_per_s'] / 1e6:.1f} | {r['first_frame_s']:.2f} | {r['frames_per_s']:.0f} |")
     lines += ["", f"Peak memory growth, compress: {growth(rows, 'compress_rss_mb')}; "
-              f"decompress: {growth(rows, 'decompress_rss_mb')}.", ""]
+              f"decompress: {growth(rows, 'decompress_rss_mb')}; to .pc2: {growth(rows, 'decompress_pc2_rss_mb')}.",
+              ""]
     lines += [f"What the patches cost, by part (percent of the one-patch archive): {r['case']}: {excess(r)}."
               for r in rows if "excess_by_part" in r]
     return "\n".join(lines) + "\n"

@@ -7,10 +7,15 @@ writes for it and the encoder measured its error on."""
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from . import decoder
 from .archive import read_archive
+
+#: Vertex positions of a request above which its frames are rebuilt on every core.
+PARALLEL_VALUES = 1 << 20
 
 
 class OpenArchive:
@@ -47,7 +52,9 @@ class OpenArchive:
         """Frames ``start .. stop - 1`` (stop - start, V, 3) float32, each one product."""
         start, stop = decoder.frame_range(self.n_frames, (start, stop))
         rows = slice(3 * start, 3 * stop)
-        return decoder.reconstruct_cells(self._quantized, self._cells, self._bases, rows, self._steps)
+        # A run of frames is rebuilt on every core; one frame is too short to share.
+        threads = (os.cpu_count() or 1) if (stop - start) * self.n_vertices >= PARALLEL_VALUES else 1
+        return decoder.reconstruct_cells(self._quantized, self._cells, self._bases, rows, self._steps, threads)
 
     def frame(self, i: int) -> np.ndarray:
         """Frame ``i`` (V, 3) float32 (negative counts from the end)."""

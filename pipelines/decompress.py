@@ -7,6 +7,7 @@ of frames, each needing every vertex: the (V, N) quantized coefficients are held
 from __future__ import annotations
 
 import contextlib
+import os
 from pathlib import Path
 
 from coddyac_batch import decoder
@@ -34,6 +35,8 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
     bases, steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
+    # The products run here, in this process, whatever the scheduler: on its cores.
+    threads = workers or os.cpu_count() or 1
     by_vertex = sink_kind(output, fmt) == "zarr"
     block = max(1, BLOCK_VALUES // (3 * (stop - start)))
     scratch_place = scratch_directory(output) if by_vertex else contextlib.nullcontext()
@@ -56,7 +59,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         del faces
         try:
             for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
-                values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps)
+                values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps, threads)
                 sink.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
             sink.close()
         except BaseException:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import scipy.linalg
 
@@ -81,7 +83,7 @@ def project(vertices: np.ndarray, basis: np.ndarray, mean: np.ndarray) -> np.nda
 
 @single_threaded_blas()
 def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, out: np.ndarray | None = None,
-                vertices: np.ndarray | None = None, step: float | None = None) -> np.ndarray:
+                vertices: np.ndarray | None = None, step: float | None = None, threads: int = 1) -> np.ndarray:
     """Trajectories from coefficients: (v, N) x basis (3F, N) + mean (3F,) -> (F, v, 3) float32,
     computed in float64 a block of vertices at a time. Given ``step``, the coefficients are
     quantized integers, multiplied by it in float64 (as the encoder does when it measures the
@@ -89,7 +91,11 @@ def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, o
 
     Given ``out`` ((F, V, 3) float32, C-contiguous) and ``vertices`` ((v,) distinct ids below V),
     the trajectory of coefficient row i goes to ``out[:, vertices[i]]`` instead (the vertices of
-    one basis among several) and ``out`` is returned."""
+    one basis among several) and ``out`` is returned.
+
+    ``threads`` > 1 computes the blocks on that many threads (for a caller that is not itself one
+    of several workers): each block's product is the same single-threaded BLAS call whichever
+    thread runs it, so the values do not depend on the count."""
     b = np.asarray(basis, dtype=np.float64)
     m = np.ascontiguousarray(mean, dtype=np.float64)
     frames = b.shape[0] // 3
@@ -103,8 +109,16 @@ def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, o
     if not (fits and in_range and vertices.shape == (len(coefficients),)):
         raise ValueError(f"no place in an output {out.shape} {out.dtype} for {len(coefficients)} "
                          f"trajectories of {frames} frames")
-    for a in range(0, len(coefficients), RECONSTRUCT_BLOCK):
+    def rebuild(a: int) -> None:
         block = np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64)
         product = b @ (block if step is None else block * step).T
         _kernels.put_trajectories(product, m, vertices[a:a + RECONSTRUCT_BLOCK], out)
+
+    starts = range(0, len(coefficients), RECONSTRUCT_BLOCK)
+    if threads > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(min(threads, len(starts))) as pool:
+            list(pool.map(rebuild, starts))
+    else:
+        for a in starts:
+            rebuild(a)
     return out

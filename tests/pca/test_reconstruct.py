@@ -68,3 +68,17 @@ def test_coefficients_that_do_not_fit_the_basis_are_refused():
         reconstruct(np.ones((2, 3)), np.ones((6, 2)), np.zeros(6))
     with pytest.raises(ValueError, match="do not agree"):
         reconstruct(np.ones((2, 2)), np.ones((6, 2)), np.zeros(3))
+
+
+@pytest.mark.parametrize("threads", [2, 3, 8])
+def test_threads_give_the_same_values(monkeypatch, threads):
+    """Blocks on several threads: each block the same single-threaded product, the same bytes."""
+    monkeypatch.setattr(projection, "RECONSTRUCT_BLOCK", 7)
+    rng = np.random.default_rng(threads)
+    q = rng.integers(-500, 500, size=(100, 5))
+    basis, mean = rng.normal(size=(12, 5)), rng.normal(size=12)
+    ids = rng.permutation(130)[:100]
+    one = reconstruct(q, basis, mean, np.zeros((4, 130, 3), np.float32), ids, 0.01)
+    several = reconstruct(q, basis, mean, np.zeros((4, 130, 3), np.float32), ids, 0.01, threads)
+    assert np.array_equal(one, several)
+    assert np.array_equal(one[:, ids], _reference(q * 0.01, basis, mean))
