@@ -26,17 +26,19 @@ def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray
 
 
 def reconstruct_cells(quantized: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice,
-                      steps: list[float], threads: int = 1) -> np.ndarray:
+                      steps: list[float] | None, threads: int = 1) -> np.ndarray:
     """Trajectories (F', v, 3) float32 of ``rows`` (3F' of the basis rows) from the (v, N)
     quantized coefficients of vertices in ``vertex_cells`` (v,): each cell's first N_k columns
-    times its step, times its basis, plus its mean (on ``threads`` threads: the same values)."""
+    times its step, times its basis, plus its mean (on ``threads`` threads: the same values).
+    ``steps`` None: the coefficients are scaled already (float64 quantized x step)."""
     frames = (rows.stop - rows.start) // 3
     out = np.empty((frames, len(quantized), 3), dtype=np.float32)
     cells = [0] if len(bases) == 1 else np.unique(vertex_cells)
     for k in cells:
         basis, mean = bases[k]
         ids = np.arange(len(quantized)) if len(bases) == 1 else np.flatnonzero(vertex_cells == k)
-        reconstruct(quantized[ids, :basis.shape[1]], basis[rows], mean[rows], out, ids, steps[k], threads)
+        step = None if steps is None else steps[k]
+        reconstruct(quantized[ids, :basis.shape[1]], basis[rows], mean[rows], out, ids, step, threads)
     return out
 
 

@@ -1,9 +1,10 @@
 """A compressed animation opened for programs: any frame or run of frames on demand, or the whole
 sequence as a dask array, without writing a decompressed copy.
 
-Opening decodes every vertex's coefficients once (V x N int32, the largest cell's N); a frame is
-then one product of its three basis rows with them, the same values ``coddyac decompress --frames``
-writes for it and the encoder measured its error on."""
+Opening decodes every vertex's coefficients once (V x N, the largest cell's N; kept as float64
+multiples of their steps up to SCALED_BYTES); a frame is then one product of its three basis rows
+with them, the same values ``coddyac decompress --frames`` writes for it and the encoder measured
+its error on."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ from .archive import read_archive
 
 #: Vertex positions of a request above which its frames are rebuilt on every core.
 PARALLEL_VALUES = 1 << 20
+#: Largest float64 copy of the coefficients kept (above it, frames scale the integers anew).
+SCALED_BYTES = 1 << 30
 
 
 class OpenArchive:
@@ -30,9 +33,17 @@ class OpenArchive:
     def __init__(self, contents):
         self.header = contents.header
         self.path = contents.path
-        self._quantized, self.faces, self._cells = decoder.coefficients(contents)
-        self._bases, self._steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
+        quantized, self.faces, self._cells = decoder.coefficients(contents)
+        self._bases, steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
         self.n_frames, self.n_vertices = self.header["frames"], self.header["vertices"]
+        self._coefficients, self._steps = quantized, steps
+        if quantized.size * 8 <= SCALED_BYTES:
+            # Each frame's product would scale every coefficient again: scale them once (the
+            # same float64 values the reconstruction computes block by block).
+            self._coefficients, self._steps = np.empty(quantized.shape), None
+            for k, step in enumerate(steps):
+                ids = self._cells == k
+                self._coefficients[ids] = quantized[ids] * step
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -54,7 +65,7 @@ class OpenArchive:
         rows = slice(3 * start, 3 * stop)
         # A run of frames is rebuilt on every core; one frame is too short to share.
         threads = (os.cpu_count() or 1) if (stop - start) * self.n_vertices >= PARALLEL_VALUES else 1
-        return decoder.reconstruct_cells(self._quantized, self._cells, self._bases, rows, self._steps, threads)
+        return decoder.reconstruct_cells(self._coefficients, self._cells, self._bases, rows, self._steps, threads)
 
     def frame(self, i: int) -> np.ndarray:
         """Frame ``i`` (V, 3) float32 (negative counts from the end)."""

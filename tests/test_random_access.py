@@ -32,6 +32,7 @@ def test_the_fixtures_this_test_names_exist():
 def test_every_frame_is_what_decompress_writes(golden):
     path, written = golden
     anim = coddyac_batch.open_archive(path)
+    assert anim._steps is None  # small: the coefficients held scaled, as float64
     assert anim.shape == written.shape == (len(anim), anim.n_vertices, 3) and anim.dtype == np.float32
     assert np.array_equal(anim[:], written)
     assert np.array_equal(decoder.decode(read_archive(path))[0], written)
@@ -83,3 +84,13 @@ def test_a_chunk_of_no_frames_is_refused():
 def test_an_archive_that_is_not_one_is_named(tmp_path):
     with pytest.raises(FormatError, match="no such archive"):
         coddyac_batch.open_archive(tmp_path / "absent.zarr")
+
+
+def test_frames_from_the_integers_when_a_float_copy_would_be_too_large(golden, monkeypatch):
+    """Above SCALED_BYTES the coefficients stay integers, scaled block by block: the same values."""
+    from coddyac_batch import random_access
+    path, written = golden
+    monkeypatch.setattr(random_access, "SCALED_BYTES", 0)
+    anim = coddyac_batch.open_archive(path)
+    assert anim._steps is not None
+    assert np.array_equal(anim[:], written) and np.array_equal(anim.frame(1), written[1])
