@@ -11,8 +11,15 @@ from ..determinism import single_threaded_blas
 from . import _kernels
 from .gram import trajectories
 
-#: Vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
+#: Most vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
 RECONSTRUCT_BLOCK = 4096
+#: Bytes of one block's float64 product, which sets how many vertices a block has (at least
+#: MIN_RECONSTRUCT_BLOCK): small enough to stay in cache for the pass that writes it out, and below
+#: the mmap threshold the jobs pin (coddyac_batch._memory), where each product would otherwise be
+#: a fresh mapping whose page faults cost more than the product (measured: 0.1 s of a 0.13 s
+#: block of 33 frames of 169k vertices).
+PRODUCT_BYTES = 1 << 19
+MIN_RECONSTRUCT_BLOCK = 64
 
 
 #: A stored basis whose columns keep less than this share of their length independent of the
@@ -109,12 +116,14 @@ def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, o
     if not (fits and in_range and vertices.shape == (len(coefficients),)):
         raise ValueError(f"no place in an output {out.shape} {out.dtype} for {len(coefficients)} "
                          f"trajectories of {frames} frames")
-    def rebuild(a: int) -> None:
-        block = np.asarray(coefficients[a:a + RECONSTRUCT_BLOCK], dtype=np.float64)
-        product = b @ (block if step is None else block * step).T
-        _kernels.put_trajectories(product, m, vertices[a:a + RECONSTRUCT_BLOCK], out)
+    per_block = min(RECONSTRUCT_BLOCK, max(MIN_RECONSTRUCT_BLOCK, PRODUCT_BYTES // (8 * max(1, b.shape[0]))))
 
-    starts = range(0, len(coefficients), RECONSTRUCT_BLOCK)
+    def rebuild(a: int) -> None:
+        block = np.asarray(coefficients[a:a + per_block], dtype=np.float64)
+        product = b @ (block if step is None else block * step).T
+        _kernels.put_trajectories(product, m, vertices[a:a + per_block], out)
+
+    starts = range(0, len(coefficients), per_block)
     if threads > 1 and len(starts) > 1:
         with ThreadPoolExecutor(min(threads, len(starts))) as pool:
             list(pool.map(rebuild, starts))
