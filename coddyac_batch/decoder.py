@@ -33,12 +33,16 @@ def reconstruct_cells(quantized: np.ndarray, vertex_cells: np.ndarray, bases: li
     ``steps`` None: the coefficients are scaled already (float64 quantized x step)."""
     frames = (rows.stop - rows.start) // 3
     out = np.empty((frames, len(quantized), 3), dtype=np.float32)
-    cells = [0] if len(bases) == 1 else np.unique(vertex_cells)
-    for k in cells:
+    for k in [0] if len(bases) == 1 else np.unique(vertex_cells):
         basis, mean = bases[k]
-        ids = np.arange(len(quantized)) if len(bases) == 1 else np.flatnonzero(vertex_cells == k)
+        n = basis.shape[1]
+        if len(bases) == 1:  # every vertex: a view, not a copy of the (v, N) coefficients
+            ids, coefficients = np.arange(len(quantized)), quantized[:, :n]
+        else:
+            ids = np.flatnonzero(vertex_cells == k)
+            coefficients = quantized[ids, :n]
         step = None if steps is None else steps[k]
-        reconstruct(quantized[ids, :basis.shape[1]], basis[rows], mean[rows], out, ids, step, threads)
+        reconstruct(coefficients, basis[rows], mean[rows], out, ids, step, threads)
     return out
 
 
