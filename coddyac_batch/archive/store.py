@@ -282,12 +282,27 @@ class _DirectChunks:
             payload, checksum = stored[:-4], stored[-4:]
             if len(stored) < 4 or crc32c.crc32c(payload).to_bytes(4, "little") != checksum:
                 raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} fails its checksum)")
-            chunk = self.zstd.decode(payload)
-            if len(chunk) != self.width:
-                raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} holds {len(chunk)} bytes, "
+            declared = _zstd_content_size(payload)
+            if declared != self.width:  # checked before decoding: a frame may claim any size
+                raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} declares {declared} bytes, "
                                           f"not {self.width})")
-            parts.append(chunk)
+            parts.append(self.zstd.decode(payload, out=np.empty(self.width, dtype=np.uint8)))
         return b"".join(parts)[:length]
+
+
+def _zstd_content_size(frame: bytes) -> int | None:
+    """The content size a zstd frame's header declares (RFC 8878, 3.1.1.1), None where the frame
+    is not one or declares none."""
+    if len(frame) < 6 or frame[:4] != b"\x28\xb5\x2f\xfd":
+        return None
+    descriptor = frame[4]
+    size_flag, single_segment, dictionary_flag = descriptor >> 6, (descriptor >> 5) & 1, descriptor & 3
+    at = 5 + (0 if single_segment else 1) + (0, 1, 2, 4)[dictionary_flag]
+    width = (1 if single_segment else 0, 2, 4, 8)[size_flag]
+    if width == 0 or len(frame) < at + width:
+        return None
+    size = int.from_bytes(frame[at:at + width], "little")
+    return size + 256 if width == 2 else size
 
 
 def _chunk_file_bytes(path: Path) -> bytes:

@@ -202,3 +202,16 @@ def test_a_resumed_build_drops_the_partial_chunk_writes_a_killed_job_left(tmp_pa
     ArchiveBuilder(root).start(3)
     assert not stray.exists()
     assert (root / "patches" / "c" / "0" / "0").is_file()
+
+
+@pytest.mark.parametrize("size", [1000, 2 * 1048576])
+def test_a_patch_chunk_declaring_another_size_is_refused_before_decoding(tmp_path, size):
+    """A chunk with a valid CRC whose zstd frame declares more (or fewer) bytes than a chunk
+    holds: refused from the frame's header, before anything that size is allocated."""
+    import crc32c
+    from numcodecs import Zstd
+    path, _ = _big_blob_archive(tmp_path)
+    frame = bytes(Zstd(level=1).encode(np.zeros(size, np.uint8)))
+    (path / "patches" / "c" / "1" / "0").write_bytes(frame + crc32c.crc32c(frame).to_bytes(4, "little"))
+    with pytest.raises(CorruptArchiveError, match=f"patch 1 is corrupt .*declares {size} bytes"):
+        read_archive(path).patches.read(1)
