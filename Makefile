@@ -23,10 +23,20 @@ DECODED ?= out/$(NAME)-decoded.npz
 
 install: $(STAMP)
 
+# The numba kernels are compiled into their caches once, here, by a compress (both profiles) and
+# decompresses (frame-major and store outputs) of a generated sample: a user's first compress
+# would otherwise spend about 30 s compiling.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[test]'
+	@echo "compiling the numba kernels (once)"
+	@tmp=$$(mktemp -d) && $(BIN)/coddyac sample $$tmp/s.npz --frames 24 > /dev/null && \
+	  $(BIN)/coddyac compress $$tmp/s.npz $$tmp/s.zarr --quiet > /dev/null && \
+	  $(BIN)/coddyac compress $$tmp/s.npz $$tmp/p.zarr --profile paper --quiet > /dev/null && \
+	  $(BIN)/coddyac decompress $$tmp/s.zarr $$tmp/s.pc2 --quiet > /dev/null && \
+	  $(BIN)/coddyac decompress $$tmp/p.zarr $$tmp/d.zarr --quiet > /dev/null; \
+	  status=$$?; rm -rf $$tmp; exit $$status
 	touch $(STAMP)
 
 $(SAMPLE): | $(STAMP)
