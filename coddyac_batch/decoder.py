@@ -33,14 +33,13 @@ def reconstruct_cells(quantized: np.ndarray, vertex_cells: np.ndarray, bases: li
     ``steps`` None: the coefficients are scaled already (float64 quantized x step)."""
     frames = (rows.stop - rows.start) // 3
     out = np.empty((frames, len(quantized), 3), dtype=np.float32)
-    for k in [0] if len(bases) == 1 else np.unique(vertex_cells):
+    one = len(bases) == 1
+    for k in [0] if one else np.unique(vertex_cells):
         basis, mean = bases[k]
         n = basis.shape[1]
-        if len(bases) == 1:  # every vertex: a view, not a copy of the (v, N) coefficients
-            ids, coefficients = np.arange(len(quantized)), quantized[:, :n]
-        else:
-            ids = np.flatnonzero(vertex_cells == k)
-            coefficients = quantized[ids, :n]
+        # One basis: every vertex, and a view rather than a copy of the (v, N) coefficients.
+        ids = np.arange(len(quantized)) if one else np.flatnonzero(vertex_cells == k)
+        coefficients = quantized[:, :n] if one else quantized[ids, :n]
         step = None if steps is None else steps[k]
         reconstruct(coefficients, basis[rows], mean[rows], out, ids, step, threads)
     return out

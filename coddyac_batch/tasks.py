@@ -118,7 +118,7 @@ def final_pass(source, span, cells, bases, steps):
             q = quantize(projection(sub), steps[k])
             quantized[ids[start:start + sub.shape[1]], :basis.shape[1]] = q
             # The error a sub-block at a time: no rebuilt copy of the chunk is held.
-            errors.append(metrics.error_chunk(sub, reconstruct(q * steps[k], basis, mean)))
+            errors.append(metrics.error_chunk(sub, reconstruct(q, basis, mean, step=steps[k])))
     return _compact(quantized), metrics.error_combine(errors)
 
 
