@@ -117,17 +117,31 @@ def reconstruct(coefficients: np.ndarray, basis: np.ndarray, mean: np.ndarray, o
         raise ValueError(f"no place in an output {out.shape} {out.dtype} for {len(coefficients)} "
                          f"trajectories of {frames} frames")
     per_block = min(RECONSTRUCT_BLOCK, max(MIN_RECONSTRUCT_BLOCK, PRODUCT_BYTES // (8 * max(1, b.shape[0]))))
-
-    def rebuild(a: int) -> None:
-        block = np.asarray(coefficients[a:a + per_block], dtype=np.float64)
-        product = b @ (block if step is None else block * step).T
-        _kernels.put_trajectories(product, m, vertices[a:a + per_block], out)
-
     starts = range(0, len(coefficients), per_block)
-    if threads > 1 and len(starts) > 1:
-        with ThreadPoolExecutor(min(threads, len(starts))) as pool:
-            list(pool.map(rebuild, starts))
+    workers = max(1, min(threads, len(starts)))
+    # Each worker takes a run of blocks and reuses two buffers for all of them: a fresh
+    # block-sized temporary each time is, once freed, trimmed from the heap and faulted back in by
+    # the next (measured: 5x the time of the blocks' arithmetic on the main thread).
+    runs = [starts[w::workers] for w in range(workers)]
+
+    def rebuild(run: range) -> None:
+        scaled = np.empty((per_block, b.shape[1]), dtype=np.float64)
+        products = np.empty(b.shape[0] * per_block, dtype=np.float64)
+        for a in run:
+            n = min(per_block, len(coefficients) - a)
+            block = scaled[:n]
+            # The same float64 values as ``asarray(coefficients, float64) * step``.
+            if step is None:
+                np.copyto(block, coefficients[a:a + n], casting="unsafe")
+            else:
+                np.multiply(coefficients[a:a + n], step, out=block, casting="unsafe")
+            product = products[:b.shape[0] * n].reshape(b.shape[0], n)
+            np.matmul(b, block.T, out=product)
+            _kernels.put_trajectories(product, m, vertices[a:a + n], out)
+
+    if workers > 1:
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(rebuild, runs))
     else:
-        for a in starts:
-            rebuild(a)
+        rebuild(runs[0])
     return out
