@@ -26,13 +26,15 @@ def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray
 
 
 def reconstruct_cells(quantized: np.ndarray, vertex_cells: np.ndarray, bases: list, rows: slice,
-                      steps: list[float] | None, threads: int = 1) -> np.ndarray:
+                      steps: list[float] | None, threads: int = 1, out: np.ndarray | None = None) -> np.ndarray:
     """Trajectories (F', v, 3) float32 of ``rows`` (3F' of the basis rows) from the (v, N)
     quantized coefficients of vertices in ``vertex_cells`` (v,): each cell's first N_k columns
     times its step, times its basis, plus its mean (on ``threads`` threads: the same values).
-    ``steps`` None: the coefficients are scaled already (float64 quantized x step)."""
+    ``steps`` None: the coefficients are scaled already (float64 quantized x step). ``out``: a
+    C-contiguous (F', v, 3) float32 array to fill and return instead of a new one."""
     frames = (rows.stop - rows.start) // 3
-    out = np.empty((frames, len(quantized), 3), dtype=np.float32)
+    if out is None:
+        out = np.empty((frames, len(quantized), 3), dtype=np.float32)
     one = len(bases) == 1
     for k in [0] if one else np.unique(vertex_cells):
         basis, mean = bases[k]

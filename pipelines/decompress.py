@@ -1,7 +1,8 @@
 """The decompress job: the archive's pieces decoded as dask tasks, then the trajectories rebuilt
-block by block straight into the output, in one loop over the output's blocks. A trajectory store
-takes vertex blocks: the tasks leave their coefficients in a scratch beside the output, by block,
-so only one block is ever in memory. Frame-major outputs (npz, pc2, mdd, frame files) take blocks
+block by block straight into the output, in one loop over the output's blocks, each block written
+on a thread while the next is rebuilt. A trajectory store and a point cache (.pc2, .mdd) take
+vertex blocks: the tasks leave their coefficients in a scratch beside the output, by block, so
+only one block is ever in memory. The other frame-major outputs (npz, frame files) take blocks
 of frames, each needing every vertex: the (V, N) quantized coefficients are held in memory."""
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
 from coddyac_batch.storage.atomic import scratch_directory
 from coddyac_batch.io import open_sink
-from coddyac_batch.io.dispatch import sink_kind
+from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, WriteBehind
+from coddyac_batch.io.dispatch import EITHER_AXIS, sink_kind
 from coddyac_batch.storage.scratch import CoefficientScratch
 
 from .scheduler import dask_map
@@ -37,8 +39,12 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     bases, steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
     # The products run here, in this process, whatever the scheduler: on its cores.
     threads = workers or os.cpu_count() or 1
-    by_vertex = sink_kind(output, fmt) == "zarr"
+    kind = sink_kind(output, fmt)
+    by_vertex = kind == "zarr" or kind in EITHER_AXIS
     block = max(1, BLOCK_VALUES // (3 * (stop - start)))
+    if kind == "zarr":
+        # Whole chunks of the store a block: a chunk split between blocks is copied to be joined.
+        block = max(DEFAULT_CHUNK_VERTICES, block - block % DEFAULT_CHUNK_VERTICES)
     scratch_place = scratch_directory(output) if by_vertex else contextlib.nullcontext()
     with dask_map(address, workers, quiet) as map_fn, scratch_place as tmp:
         if by_vertex:
@@ -54,13 +60,19 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
 
             def coefficients_of(a, b):
                 return coefficients[a:b], cells[a:b]
-        sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite)
+        sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite,
+                         axis="vertices" if kind in EITHER_AXIS else None)
         n_faces = len(faces)
         del faces
         try:
-            for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
-                values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps, threads)
-                sink.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
+            largest = 3 * (h["vertices"] * max(1, BLOCK_VALUES // (3 * h["vertices"])) if sink.axis == "frames"
+                           else min(block, h["vertices"]) * (stop - start))
+            with WriteBehind(sink, largest) as writer:
+                for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
+                    out = writer.buffer((g - f, b - a, 3))
+                    values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps,
+                                                       threads, out)
+                    writer.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
             sink.close()
         except BaseException:
             sink.abort()

@@ -29,6 +29,7 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -495,3 +496,57 @@ class Sink:
             f"{type(self).__name__}({self.path!r}, frames={self.n_frames}, "
             f"vertices={self.n_vertices}, axis={self.axis!r}, state={self._state!r})"
         )
+
+
+class WriteBehind:
+    """Blocks written to a sink on a thread while the caller computes the next one.
+
+    One write is in flight at most: :meth:`write` first waits for the one before. The blocks
+    live in two buffers of ``largest`` float32 values, handed out in turn by :meth:`buffer`, so
+    the one being filled is never the one being written, and no block is a fresh allocation
+    (whose pages would be faulted in again for every block).
+
+    Use as a context manager: leaving it waits for the last write and raises its error.
+    """
+
+    def __init__(self, sink: Sink, largest: int) -> None:
+        self._sink = sink
+        self._largest = int(largest)
+        self._buffers: list[np.ndarray | None] = [None, None]
+        self._turn = 0
+        self._pool = ThreadPoolExecutor(1, thread_name_prefix="coddyac-write")
+        self._pending = None
+
+    def buffer(self, shape: tuple[int, ...]) -> np.ndarray:
+        """A C-contiguous float32 array of ``shape`` (at most ``largest`` values), free to fill."""
+        size = int(np.prod(shape))
+        if size > self._largest:
+            raise ValueError(f"a block of {size} values does not fit buffers of {self._largest}")
+        if self._buffers[self._turn] is None:
+            self._buffers[self._turn] = np.empty(self._largest, dtype=np.float32)
+        flat = self._buffers[self._turn]
+        self._turn ^= 1
+        return flat[:size].reshape(shape)
+
+    def write(self, start: int, stop: int, block: np.ndarray) -> None:
+        """Write ``block`` (as :meth:`Sink.write`) once the write before it has finished."""
+        self._wait()
+        self._pending = self._pool.submit(self._sink.write, start, stop, block)
+
+    def _wait(self) -> None:
+        pending, self._pending = self._pending, None
+        if pending is not None:
+            pending.result()
+
+    def __enter__(self) -> "WriteBehind":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is None:
+                self._wait()
+            elif self._pending is not None:
+                self._pending.exception()  # let it finish; the caller's error is the one raised
+        finally:
+            self._pool.shutdown(wait=True)
+            self._buffers = [None, None]

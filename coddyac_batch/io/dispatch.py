@@ -276,6 +276,10 @@ def sink_kind(path, fmt: str | None = None) -> str:
     )
 
 
+#: Output kinds whose sink takes frame blocks or vertex blocks, as asked.
+EITHER_AXIS = ("pc2", "mdd")
+
+
 def open_sink(
     path,
     n_frames: int,
@@ -286,6 +290,7 @@ def open_sink(
     *,
     chunk_vertices: int | None = None,
     source: str = "<memory>",
+    axis: str | None = None,
 ) -> Sink:
     """Open an output to be written block by block, choosing its kind from the path.
 
@@ -307,6 +312,9 @@ def open_sink(
         Store outputs only: vertices per chunk (default 8192).
     source : str
         Store outputs only: the ``source`` recorded in the store's attributes.
+    axis : {None, "frames", "vertices"}
+        The blocks :meth:`~.base.Sink.write` is to take, where the kind can take either
+        (:data:`EITHER_AXIS`: point caches); None: the kind's own (its sink's ``axis``).
 
     Returns
     -------
@@ -322,9 +330,12 @@ def open_sink(
         Bad shape, faces, ``fmt`` or ``chunk_vertices``.
     """
     kind = sink_kind(path, fmt)
+    own_axis = "vertices" if kind == "zarr" else "frames"
+    if axis not in (None, own_axis) and kind not in EITHER_AXIS:
+        raise ValueError(f"{os.fspath(path)}: a {kind} output takes {own_axis} blocks, not {axis} blocks")
     if kind in ("pc2", "mdd"):
         writer = PC2Writer if kind == "pc2" else MDDWriter
-        return writer(path, n_frames, n_vertices, overwrite=overwrite)
+        return writer(path, n_frames, n_vertices, overwrite=overwrite, axis=axis or "frames")
     if kind == "npz":
         return NpzSink(path, n_frames, n_vertices, faces, overwrite=overwrite)
     if kind == "zarr":

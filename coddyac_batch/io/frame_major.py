@@ -213,7 +213,9 @@ class FrameMajorSource(VertexSource):
 
 
 class FrameMajorWriter(Sink):
-    """Base of :class:`~.pc2.PC2Writer` and :class:`~.mdd.MDDWriter`: header, then frame blocks.
+    """Base of :class:`~.pc2.PC2Writer` and :class:`~.mdd.MDDWriter`: header, then frame blocks,
+    or (``axis="vertices"``) vertex blocks of every frame, each frame's part written at its place
+    in the file, so that a writer need not hold every vertex of a frame.
 
     The file is built under a temporary sibling name and renamed into place by :meth:`close`.
 
@@ -226,12 +228,17 @@ class FrameMajorWriter(Sink):
     dtype : {"<f4", ">f4"}
         Byte order of the coordinates.
     overwrite : bool
+    axis : {"frames", "vertices"}
+        Which blocks :meth:`write` takes.
     """
 
     axis = "frames"
 
     def __init__(self, path, n_frames: int, n_points: int, header: bytes, dtype: str,
-                 overwrite: bool) -> None:
+                 overwrite: bool, axis: str = "frames") -> None:
+        if axis not in ("frames", "vertices"):
+            raise ValueError(f"axis must be 'frames' or 'vertices', got {axis!r}")
+        self.axis = axis
         super().__init__(path, n_frames, n_points)
         self._dtype = np.dtype(dtype)
         self._data_offset = len(header)
@@ -244,15 +251,33 @@ class FrameMajorWriter(Sink):
 
     def _write(self, start: int, stop: int, block: np.ndarray) -> None:
         fh = self._staging.target
-        fh.seek(self._data_offset + start * self.n_vertices * POINT_BYTES)
         data = block if block.dtype == self._dtype else block.astype(self._dtype)
-        fh.write(memoryview(data).cast("B"))
+        if self.axis == "frames":
+            fh.seek(self._data_offset + start * self.n_vertices * POINT_BYTES)
+            fh.write(memoryview(data).cast("B"))
+            return
+        # A vertex block: one positioned write per frame, past the file object's buffer.
+        fh.flush()
+        frame_bytes = self.n_vertices * POINT_BYTES
+        for f in range(self.n_frames):
+            _write_all(fh.fileno(), memoryview(data[f]).cast("B"),
+                       self._data_offset + f * frame_bytes + start * POINT_BYTES)
+        # Each block goes to disk while the next is computed (the writes run on a thread: see
+        # WriteBehind), instead of all of them in close's fsync: 0.8 -> 0.3 s at 1.6 GB.
+        os.fdatasync(fh.fileno())
 
     def _finish(self) -> None:
         self._staging.commit()
 
     def _discard(self) -> None:
         self._staging.discard()
+
+
+def _write_all(fd: int, data: memoryview, offset: int) -> None:
+    """``data`` at ``offset`` of ``fd``, however many writes that takes."""
+    while data:
+        n = os.pwrite(fd, data, offset)
+        data, offset = data[n:], offset + n
 
 
 def write_array(open_writer, vertices) -> None:

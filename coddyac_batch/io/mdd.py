@@ -138,7 +138,8 @@ class MDDSource(FrameMajorSource):
 
 
 class MDDWriter(FrameMajorWriter):
-    """An MDD output written frame block by frame block (a sink with ``axis == "frames"``).
+    """An MDD output written frame block by frame block (a sink with ``axis == "frames"``), or
+    vertex block by vertex block (``axis="vertices"``).
 
     Parameters
     ----------
@@ -148,6 +149,7 @@ class MDDWriter(FrameMajorWriter):
     times : (F,) array_like of float, optional
         Frame times in seconds; by default the frame indices 0, 1, 2, ...
     overwrite : bool
+    axis : {"frames", "vertices"}
 
     Raises
     ------
@@ -156,7 +158,7 @@ class MDDWriter(FrameMajorWriter):
     """
 
     def __init__(self, path, n_frames: int, n_points: int, *, times=None,
-                 overwrite: bool = False) -> None:
+                 overwrite: bool = False, axis: str = "frames") -> None:
         name = os.fspath(path)
         f, p = int(n_frames), int(n_points)
         check_int32(name, f, "frame count")
@@ -165,7 +167,7 @@ class MDDWriter(FrameMajorWriter):
         if t.shape != (max(f, 0),):
             raise ValueError(f"{name}: times must have shape ({f},), got {t.shape}")
         header = _COUNTS.pack(f, p) + t.astype(">f4").tobytes()
-        super().__init__(name, f, p, header, ">f4", overwrite)
+        super().__init__(name, f, p, header, ">f4", overwrite, axis)
 
 
 def write_mdd(path, vertices, *, times=None, overwrite: bool = False) -> None:

@@ -134,7 +134,8 @@ class PC2Source(FrameMajorSource):
 
 
 class PC2Writer(FrameMajorWriter):
-    """A PC2 output written frame block by frame block (a sink with ``axis == "frames"``).
+    """A PC2 output written frame block by frame block (a sink with ``axis == "frames"``), or
+    vertex block by vertex block (``axis="vertices"``).
 
     Parameters
     ----------
@@ -144,6 +145,7 @@ class PC2Writer(FrameMajorWriter):
     start_frame, sample_rate : float
         Header fields, informative.
     overwrite : bool
+    axis : {"frames", "vertices"}
 
     Raises
     ------
@@ -152,13 +154,13 @@ class PC2Writer(FrameMajorWriter):
     """
 
     def __init__(self, path, n_frames: int, n_points: int, *, start_frame: float = 0.0,
-                 sample_rate: float = 1.0, overwrite: bool = False) -> None:
+                 sample_rate: float = 1.0, overwrite: bool = False, axis: str = "frames") -> None:
         name = os.fspath(path)
         check_int32(name, int(n_frames), "frame count")
         check_int32(name, int(n_points), "point count")
         header = _HEADER.pack(PC2_MAGIC, PC2_VERSION, int(n_points), float(start_frame),
                               float(sample_rate), int(n_frames))
-        super().__init__(name, n_frames, n_points, header, "<f4", overwrite)
+        super().__init__(name, n_frames, n_points, header, "<f4", overwrite, axis)
 
 
 def write_pc2(path, vertices, *, start_frame: float = 0.0, sample_rate: float = 1.0,

@@ -130,6 +130,35 @@ def test_streaming_writer_any_block_order(tmp_path, kind):
     _bits_equal(v, src.read(0, 50))
 
 
+@pytest.mark.parametrize("kind", ["pc2", "mdd"])
+def test_vertex_block_writer_gives_the_frame_writers_bytes(tmp_path, kind):
+    """axis="vertices": each frame's part of a vertex block lands at its place in the file, in
+    any block order, and the file is the one frame blocks make (header included)."""
+    rng = np.random.default_rng(2)
+    v = rng.standard_normal((6, 40, 3)).astype(np.float32)
+    writer = PC2Writer if kind == "pc2" else MDDWriter
+    by_frames, by_vertices = tmp_path / f"f.{kind}", tmp_path / f"v.{kind}"
+    with writer(by_frames, 6, 40) as sink:
+        sink.write(0, 6, v)
+    with writer(by_vertices, 6, 40, axis="vertices") as sink:
+        assert sink.axis == "vertices"
+        for a, b in [(30, 40), (0, 13), (13, 30), (5, 6)]:  # out of order, one vertex rewritten
+            sink.write(a, b, v[:, a:b])
+        assert not by_vertices.exists()
+    assert by_vertices.read_bytes() == by_frames.read_bytes()
+
+
+def test_vertex_block_writer_refuses_to_close_with_vertices_missing(tmp_path):
+    path = tmp_path / "o.pc2"
+    sink = PC2Writer(path, 3, 10, axis="vertices")
+    sink.write(0, 4, np.zeros((3, 4, 3)))
+    with pytest.raises(ValueError, match=r"vertices \[4, 10\) were never written"):
+        sink.close()
+    assert not path.exists() and not list(tmp_path.iterdir())
+    with pytest.raises(ValueError, match="axis"):
+        PC2Writer(path, 3, 10, axis="points")
+
+
 def test_writer_refuses_existing_output(tmp_path):
     path = tmp_path / "a.pc2"
     path.write_bytes(b"old")

@@ -28,7 +28,7 @@ from coddyac_batch.io import (
     write_store,
 )
 from coddyac_batch.io.dispatch import sink_kind
-from coddyac_batch.io.base import validate_block
+from coddyac_batch.io.base import WriteBehind, validate_block
 
 F, V = 4, 157
 KINDS = ["pc2", "mdd", "mdd-rest", "store", "npz", "obj", "ply"]
@@ -246,6 +246,51 @@ def test_sink_abort_and_exceptions_leave_nothing(tmp_path, name):
         with open_sink(path, F, V, anim.faces, chunk_vertices=40) as sink:
             _write_blocks(sink, anim)
             raise RuntimeError("decoder failed")
+    assert os.listdir(tmp_path) == []
+
+
+@pytest.mark.parametrize("name", ["a.pc2", "a.mdd"])
+def test_point_cache_sinks_take_vertex_blocks_when_asked(tmp_path, name):
+    anim = _animation()
+    path = tmp_path / name
+    with open_sink(path, F, V, anim.faces, axis="vertices") as sink:
+        assert sink.axis == "vertices"
+        for a in reversed(range(0, V, 50)):
+            sink.write(a, min(V, a + 50), anim.vertices[:, a:a + 50])
+    _bits_equal(anim.vertices, open_source(path, faces=anim.faces).read(0, V))
+
+
+@pytest.mark.parametrize("name, axis", [("a.npz", "vertices"), ("objdir", "vertices"), ("a.zarr", "frames")])
+def test_sinks_of_one_axis_refuse_the_other(tmp_path, name, axis):
+    with pytest.raises(ValueError, match=f"not {axis} blocks"):
+        open_sink(tmp_path / name, F, V, _animation().faces, axis=axis)
+    assert os.listdir(tmp_path) == []
+
+
+def test_write_behind_writes_every_block_from_two_alternating_buffers(tmp_path):
+    anim = _animation()
+    path = tmp_path / "a.pc2"
+    seen = []
+    with open_sink(path, F, V, anim.faces) as sink:
+        with WriteBehind(sink, V * 3) as writer:
+            for f in range(F):
+                out = writer.buffer((1, V, 3))
+                seen.append(out.__array_interface__["data"][0])
+                out[...] = anim.vertices[f:f + 1]
+                writer.write(f, f + 1, out)
+    assert seen[0] == seen[2] != seen[1] == seen[3]
+    _bits_equal(anim.vertices, open_source(path, faces=anim.faces).read(0, V))
+
+
+def test_write_behind_raises_the_writes_error_and_refuses_oversized_blocks(tmp_path):
+    anim = _animation()
+    sink = open_sink(tmp_path / "a.pc2", F, V, anim.faces)
+    with pytest.raises(ValueError, match="does not fit"):
+        WriteBehind(sink, 10).buffer((1, V, 3))
+    with pytest.raises(ValueError, match=r"range \[3, 9\)"):
+        with WriteBehind(sink, V * 3) as writer:
+            writer.write(3, 9, writer.buffer((1, V, 3)))  # rejected by the sink, on the thread
+    sink.abort()
     assert os.listdir(tmp_path) == []
 
 

@@ -94,9 +94,10 @@ def test_a_store_compressed_on_a_cluster_gives_the_same_bytes(cluster, sample_np
     assert archive_bytes(tmp_path / "cluster.zarr") == archive_bytes(archive)
 
 
-# A trajectory store is written by vertex blocks from a scratch the patch tasks fill; a point
-# cache by blocks of frames from every vertex's coefficients.
-@pytest.mark.parametrize("suffix, task", [(".zarr", "patch_to_scratch_task"), (".pc2", "patch_task")])
+# A trajectory store and a point cache are written by vertex blocks from a scratch the patch
+# tasks fill; an npz by blocks of frames from every vertex's coefficients.
+@pytest.mark.parametrize("suffix, task", [(".zarr", "patch_to_scratch_task"), (".pc2", "patch_to_scratch_task"),
+                                          (".mdd", "patch_to_scratch_task"), (".npz", "patch_task")])
 def test_decompress_on_a_cluster_or_two_workers_gives_the_same_bytes(cluster, archive, tmp_path, suffix, task):
     decompress(archive, tmp_path / f"one{suffix}", workers=1)
     decompress(archive, tmp_path / f"two{suffix}", workers=2)
