@@ -131,26 +131,54 @@ def _weighted(values, ptr, refs, weights, den, out, decoding):
 def _across(faces):
     """The tip of the corner across the edge each corner faces, -1 on a border: corner 3f+k
     faces the edge (faces[f, k+1], faces[f, k+2]); the corners of one edge are found by a stable
-    sort of the edge keys, and consecutive equal keys paired in both directions (first every
-    pair's first corner, then every pair's second: where an edge has three corners, the middle
-    one keeps its predecessor's tip)."""
+    sort of the edge keys (lower end, higher end), and consecutive equal keys paired in both
+    directions (first every pair's first corner, then every pair's second: where an edge has
+    three corners, the middle one keeps its predecessor's tip). The sort is a counting sort on
+    the lower end, then a stable sort of each end's few corners on the higher end."""
     t = faces.shape[0]
+    n = 3 * t
     span = np.int64(faces.max()) + 1
-    key = np.empty(3 * t, np.int64)
+    low = np.empty(n, np.int64)
+    high = np.empty(n, np.int64)
+    start = np.zeros(span + 1, np.int64)
     for f in range(t):
         for k in range(3):
             a = np.int64(faces[f, (k + 1) % 3])
             b = np.int64(faces[f, (k + 2) % 3])
-            key[3 * f + k] = min(a, b) * span + max(a, b)
-    order = np.argsort(key, kind="mergesort")
-    across = np.full(3 * t, -1, np.int64)
-    for i in range(3 * t - 1):
+            low[3 * f + k] = min(a, b)
+            high[3 * f + k] = max(a, b)
+            start[min(a, b) + 1] += 1
+    for v in range(span):
+        start[v + 1] += start[v]
+    fill = start[:span].copy()
+    order = np.empty(n, np.int64)
+    for c in range(n):
+        order[fill[low[c]]] = c
+        fill[low[c]] += 1
+    for v in range(span):
+        s, e = start[v], start[v + 1]
+        if e - s > 32:
+            sub = order[s:e].copy()
+            keys = high[sub]
+            idx = np.argsort(keys, kind="mergesort")
+            for j in range(e - s):
+                order[s + j] = sub[idx[j]]
+            continue
+        for j in range(s + 1, e):
+            x = order[j]
+            k = j - 1
+            while k >= s and high[order[k]] > high[x]:
+                order[k + 1] = order[k]
+                k -= 1
+            order[k + 1] = x
+    across = np.full(n, -1, np.int64)
+    for i in range(n - 1):
         c, d = order[i], order[i + 1]
-        if key[c] == key[d]:
+        if low[c] == low[d] and high[c] == high[d]:
             across[c] = faces[d // 3, d % 3]
-    for i in range(3 * t - 1):
+    for i in range(n - 1):
         c, d = order[i], order[i + 1]
-        if key[c] == key[d]:
+        if low[c] == low[d] and high[c] == high[d]:
             across[d] = faces[c // 3, c % 3]
     return across
 

@@ -191,3 +191,15 @@ def test_a_v5_archive_whose_patch_count_does_not_match_its_mesh_is_rejected():
     contents.header = dict(contents.header, chunk_vertices=contents.header["chunk_vertices"] * 4)
     with pytest.raises(FormatError, match="cuts into"):
         decoder.coefficients(contents)
+
+
+@settings(deadline=None, max_examples=80)
+@given(st.lists(st.integers(0, 2 ** 20), max_size=300), st.integers(0, 2 ** 40))
+def test_a_patchs_local_ids_are_numpys_unique(ids, offset):
+    """The table that numbers a patch's ids gives np.unique's ids and inverse, for ids near 0 or
+    far from it (a patch of a large mesh's last vertices)."""
+    from coddyac_batch.patches.coding import _local_ids
+    values = np.asarray(ids, dtype=np.int64) + offset
+    got_ids, got_inverse = _local_ids(values)
+    want_ids, want_inverse = np.unique(values, return_inverse=True)
+    assert np.array_equal(got_ids, want_ids) and np.array_equal(got_inverse, want_inverse.ravel())

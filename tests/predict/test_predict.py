@@ -176,6 +176,21 @@ def test_the_multi_parallelogram_kernel_builds_numpys_plan(mesh, dummy_share):
         assert np.array_equal(getattr(got, name), getattr(want, name)), name
 
 
+@pytest.mark.parametrize("spokes", [5, 40, 90])
+def test_the_plan_of_a_high_valence_fan_is_numpys(spokes):
+    """A vertex with more edge corners than the kernel's short sort handles (an apex of many
+    triangles, a closed fan and a non-manifold fin on one of its edges)."""
+    ring = [[0, 1 + i, 1 + (i + 1) % spokes] for i in range(spokes)]
+    faces = np.array(ring + [[1, 2, spokes + 1], [2, 1, spokes + 2]], dtype=np.int64)
+    n = spokes + 3
+    decoded, d2o = traverse(faces, n)
+    slots, _ = coding_slots(d2o, n)
+    got = multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples, slots, n)
+    want = _reference.multi_parallelogram_plan(decoded.traversal_faces, decoded.prediction_triples, slots, n)
+    for name in ("ptr", "refs", "weights", "den"):
+        assert np.array_equal(getattr(got, name), getattr(want, name)), name
+
+
 def test_a_plan_refuses_faces_or_slots_out_of_range():
     faces = np.array([[0, 1, 2]])
     triples = np.full((3, 3), -1)
