@@ -38,11 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import metrics
+from . import connectivity, metrics
 from .archive import FORMAT_VERSION, ArchiveBuilder, ArchiveContents, read_archive
 from .archive.blob import patch_index
 from .io import Animation, AnimationSource
-from .patches import Partition, code_mesh, mesh_patches, partition
+from .patches import Partition, code_connectivity, mesh_patches, partition
 from .patches.cells import CellLevel, cell_levels, leaf_count
 from .pca import gram_combine
 from .pca.gram import centered_energy
@@ -228,11 +228,18 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
                         profile.cell_bases and samples_every_patch(n_vertices), settings.max_cells)
     # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
     # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
-    # faces on a thread while the mesh is coded, then the restored faces are assigned to them.
-    with ThreadPoolExecutor(1) as cutter:
-        levels = cutter.submit(cell_levels, n_vertices, faces, settings.patch_vertices, leaves)
-        mesh_streams, faces = code_mesh(faces, n_vertices)
+    # faces on a thread while the connectivity is coded, then the restored faces are assigned to
+    # them. The vertex order is coded on that thread next, while the passes read the input:
+    # nothing needs its stream before the choice of N and q.
+    side = ThreadPoolExecutor(1, thread_name_prefix="coddyac-mesh")
+    try:
+        levels = side.submit(cell_levels, n_vertices, faces, settings.patch_vertices, leaves)
+        connectivity_stream, faces, decoded_to_original = code_connectivity(faces, n_vertices)
+        order_stream = side.submit(connectivity.encode_vertex_order, decoded_to_original, n_vertices)
+        decoded_to_original = None
         levels = levels.result()
+    finally:
+        side.shutdown(wait=False)
     options = _options(levels, n_vertices, faces, profile.predictor, map_fn)
     n_leaves = levels[-1].cells
     leaf_of = levels[-1].bisection if n_leaves > 1 else None
@@ -276,6 +283,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         option.rates = _cell_rates(option, [next(decomposed) for _ in range(option.n_cells)], profile, settings,
                                    lowest, spans, kept, mask, samples, map_fn, n_vertices, rows)
     kept = leaf_grams = grams = decomposed = None
+    mesh_streams = {"connectivity": connectivity_stream, "order": order_stream.result()}
     option, choice, budget = _choose_option(options, settings, mesh_streams, budget, lowest, scale,
                                             n_vertices * frames, source.source)
     options = None

@@ -1,6 +1,6 @@
 """One patch of the chunked archive, encoder and decoder side by side (blob layout:
 archive/blob.py, FORMAT.md section 5): the archive codes the whole mesh's connectivity and vertex
-order once (:func:`code_mesh`), and both sides cut the decoded mesh into the same patches
+order once (:func:`code_connectivity`), and both sides cut the decoded mesh into the same patches
 (:mod:`coddyac_batch.patches.partition`). A patch blob then holds only its residuals: its coding
 order is the EdgeBreaker traversal of its own faces (:func:`patch_coding`, the same on both
 sides), so that it decodes without any other patch. The corners of its faces that another patch
@@ -41,16 +41,13 @@ class DecodedPatch:
     quantized: np.ndarray
 
 
-def code_mesh(faces: np.ndarray, n_vertices: int) -> tuple[dict, np.ndarray]:
-    """The whole mesh's 'connectivity' and 'order' streams, and its faces as the
-    decoder restores them: the partition must cut these, the same on both sides."""
+def code_connectivity(faces: np.ndarray, n_vertices: int) -> tuple[bytes, np.ndarray, np.ndarray]:
+    """The whole mesh's 'connectivity' stream, its faces as the decoder restores them (the
+    partition must cut these, the same on both sides), and the original id of every decoded
+    vertex, which the 'order' stream codes (:func:`connectivity.encode_vertex_order`)."""
     conn = connectivity.encode_connectivity(faces, n_vertices)
-    stream, decoded_to_original = conn.stream, conn.decoded_to_original
-    faces = connectivity.restore_faces(conn.decoded, decoded_to_original)
-    faces = compact_faces(faces, n_vertices)
-    del conn  # the decoded view is used up before the order is coded: a large mesh's peak
-    order = connectivity.encode_vertex_order(decoded_to_original, n_vertices)
-    return {"connectivity": stream, "order": order}, faces
+    faces = compact_faces(connectivity.restore_faces(conn.decoded, conn.decoded_to_original), n_vertices)
+    return conn.stream, faces, conn.decoded_to_original
 
 
 def compact_faces(faces: np.ndarray, n_vertices: int) -> np.ndarray:
