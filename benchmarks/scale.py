@@ -1,7 +1,9 @@
 """``make bench-scale``: compress and decompress Loop-subdivided sequences out of core, measuring
 peak resident memory and time with /usr/bin/time -v, beside the bare two-pass PCA of the same
 data (Gram + projection in numpy over the same chunks), and the speedup from 1 to 2 workers.
-Results are appended to BENCHMARKS.md (section "Scale").
+Each sequence is compressed from a trajectory store and from a PC2 point cache with a PLY faces
+mesh (the same vertices), each beside the bare PCA of the same input. Results are appended to
+BENCHMARKS.md (section "Scale").
 
     python -m benchmarks.scale [--cases NAME:LEVELS:FRAMES ...] [--scratch DIR]
 """
@@ -17,6 +19,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 from .common import DATA, REPO, machine, today
 
@@ -49,10 +53,10 @@ def _timed(cmd: list[str]) -> dict:
 
 BARE_PCA = r'''
 import sys, numpy as np
-from coddyac_batch.io import StoreSource
+from coddyac_batch.io import open_source
 from coddyac_batch.pca import trajectories
-store, n = sys.argv[1], int(sys.argv[2])
-with StoreSource(store) as s:
+path, n = sys.argv[1], int(sys.argv[2])
+with open_source(path, faces=sys.argv[3] if len(sys.argv) > 3 else None) as s:
     spans = [(a, min(s.n_vertices, a + 65536)) for a in range(0, s.n_vertices, 65536)]
     gram = 0
     for a, b in spans:
@@ -63,6 +67,21 @@ with StoreSource(store) as s:
         total += float(np.abs(basis.T @ trajectories(s.read(a, b))).sum())
 print(total)
 '''
+
+
+def point_cache_of(store: Path, pc2: Path, faces: Path) -> None:
+    """The store's vertices as a PC2 file and its faces as a binary PLY, chunk by chunk."""
+    import trimesh
+
+    from coddyac_batch.io import StoreSource, open_sink
+
+    with StoreSource(store) as source, open_sink(pc2, source.n_frames, source.n_vertices, None, overwrite=True,
+                                                  axis="vertices") as sink:
+        step = source.chunk_vertices
+        for a in range(0, source.n_vertices, step):
+            b = min(source.n_vertices, a + step)
+            sink.write(a, b, source.read(a, b))
+        trimesh.Trimesh(np.zeros((source.n_vertices, 3)), source.faces, process=False).export(faces)
 
 
 #: open_archive from a fresh process: the time to the first frame (opening, the coefficients
@@ -102,6 +121,15 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1", *patches])
     bare = _median([_timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
                     for _ in range(REPEATS)])
+    pc2, ply = scratch / f"{name}-L{levels}-F{frames}.pc2", scratch / f"{name}-L{levels}.faces.ply"
+    if not pc2.exists():
+        point_cache_of(store, pc2, ply)
+    from_pc2 = _median([_timed([coddyac, "compress", str(pc2), str(archive), "--faces", str(ply), "--overwrite",
+                                "--quiet", "--json", "--workers", "2", *patches]) for _ in range(REPEATS)])
+    if json.loads(from_pc2["stdout"])["total_bits"] != summary["total_bits"]:
+        raise RuntimeError(f"{name}: the archive from the PC2 input differs from the store's")
+    bare_pc2 = _median([_timed([sys.executable, "-c", BARE_PCA, str(pc2), str(summary["basis_size"]), str(ply)])
+                        for _ in range(REPEATS)])
     if row["vertices"] <= ONE_PATCH_LIMIT:
         single = scratch / f"{name}-L{levels}.one-patch.zarr"
         one_patch = _timed([coddyac, "compress", str(store), str(single), "--overwrite", "--quiet", "--json",
@@ -126,6 +154,8 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
         compress_s=two["seconds"], compress_rss_mb=two["peak_rss_mb"],
         compress_1_worker_s=one["seconds"], speedup_1_to_2=one["seconds"] / two["seconds"],
         bare_pca_s=bare["seconds"], ratio_to_bare_pca=two["seconds"] / bare["seconds"],
+        pc2_compress_s=from_pc2["seconds"], pc2_compress_rss_mb=from_pc2["peak_rss_mb"],
+        pc2_bare_pca_s=bare_pc2["seconds"], pc2_ratio_to_bare_pca=from_pc2["seconds"] / bare_pc2["seconds"],
         decompress_s=dec["seconds"], decompress_rss_mb=dec["peak_rss_mb"],
         decompress_vf_per_s=vf / dec["seconds"],
         decompress_pc2_s=dec_pc2["seconds"], decompress_pc2_rss_mb=dec_pc2["peak_rss_mb"],
@@ -154,33 +184,78 @@ def growth(rows: list[dict], key: str) -> str:
     return "; ".join(pairs) or "-"
 
 
+#: Issue 12's targets, checked against every run.
+TARGETS = {"compress / bare PCA": 1.5, "decompress M vertex-frames/s": 25.0, "peak memory growth (4x vertices)": 1.25}
+
+
+def _target_lines(rows: list[dict]) -> list[str]:
+    """Each target against the measured figures: met, or by how much it is missed."""
+    def verdict(value: float, target: float, most: bool) -> str:
+        if (value <= target) if most else (value >= target):
+            return f"{value:.2f} (met)"
+        return f"{value:.2f} (missed by {100 * abs(value / target - 1):.0f}%)"
+
+    ratio, rate, growth_limit = TARGETS.values()
+    lines = []
+    for r in rows:
+        lines.append(f"- {r['case']}: compress / bare PCA {verdict(r['ratio_to_bare_pca'], ratio, True)} from the "
+                     f"store, {verdict(r['pc2_ratio_to_bare_pca'], ratio, True)} from PC2 (target at most {ratio}); "
+                     f"decompress M vertex-frames/s {verdict(r['decompress_vf_per_s'] / 1e6, rate, False)} to a "
+                     f"store, {verdict(r['decompress_pc2_vf_per_s'] / 1e6, rate, False)} to .pc2 (target at "
+                     f"least {rate:.0f}).")
+    for a, b in zip(rows, rows[1:]):
+        if round(b["vertices"] / a["vertices"]) == 4:
+            parts = ", ".join(f"{label} {verdict(b[key] / a[key], growth_limit, True)}" for label, key in (
+                ("compress from a store", "compress_rss_mb"), ("compress from PC2", "pc2_compress_rss_mb"),
+                ("decompress to a store", "decompress_rss_mb"), ("to .pc2", "decompress_pc2_rss_mb")))
+            lines.append(f"- peak memory growth {a['vertices'] // 1000}k -> {b['vertices'] // 1000}k vertices: "
+                         f"{parts} (target at most {growth_limit}x).")
+    largest = max(rows, key=lambda r: r["vertices"])
+    peak = max(largest[k] for k in ("compress_rss_mb", "pc2_compress_rss_mb", "decompress_rss_mb",
+                                    "decompress_pc2_rss_mb"))
+    lines.append(f"- largest peak memory at {largest['vertices'] // 1000}k vertices: {peak:.0f} MB (target at most "
+                 "1.5 GB at 1M vertices).")
+    return lines
+
+
 def render(rows: list[dict]) -> str:
     lines = [SECTION, "",
              f"Measured on {today()} on {machine()}, with `make bench-scale` (`/usr/bin/time -v`; "
              "peak resident set of the whole process). Inputs are trajectory stores made by "
              "`coddyac_batch.tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
-             "its real frames); default profile, --target-kg 0.5, 32768-vertex patches, 2 workers "
-             f"unless noted. Compress (2 workers) and the bare PCA: medians of {REPEATS} runs (time and "
-             "peak memory); the other figures: one run. \"bare PCA\" is the Gram matrix and the "
-             "projection in numpy over the same chunks, the least any trajectory-PCA coder must do. "
-             "Targets set for this path: peak memory at most 1.5 GB at 1M vertices x 200 frames, growing "
-             "at most 1.25x from 250k to 1M; compress at most 2x the bare PCA; the rate with "
-             "32768-vertex patches within 3% of one patch.", "",
-             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | compress s | compress peak MB | bare PCA s | compress / bare | 1 worker s | speedup 1->2 | decompress to a store s | store peak MB | store M vf/s | to .pc2 s | .pc2 peak MB | .pc2 M vf/s | open_archive: first frame s | frames/s after |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "its real frames), and the same vertices as a PC2 point cache with a binary PLY faces mesh; "
+             "default profile, --target-kg 0.5, 32768-vertex patches, 2 workers unless noted. Compress "
+             f"(2 workers) and the bare PCA: medians of {REPEATS} runs (time and peak memory); the other "
+             "figures: one run. \"bare PCA\" is the Gram matrix and the projection in numpy over the same "
+             "input (BLAS on both cores), the least any trajectory-PCA coder must do; the PC2 input "
+             "gives the same archive as the store. Targets (issue 12): compress at most 1.5x the bare PCA; "
+             "decompress at least 25 M vertex-frames/s; peak memory at most 1.5 GB at 1M vertices x 200 "
+             "frames, growing at most 1.25x for 4x the vertices; the rate with 32768-vertex patches "
+             "within 3% of one patch.", "",
+             "| input | vertices x frames | store GB | N | patches | ghosts | bpvf | bpvf as one patch | KG | "
+             "from a store: compress s | peak MB | bare PCA s | compress / bare | from PC2: compress s | "
+             "peak MB | bare PCA s | compress / bare | 1 worker (store) s | speedup 1->2 |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         lines.append(f"| {r['case']} | {r['vertices']} x {r['frames']} | {r['store_gb']:.2f} | {r['basis_size']} | "
-                     f"{r['patches']} | {r['ghost_vertices']} | {r['bpvf']:.3f} | {one_patch(r)} | {r['kg']:.3f} | {r['compress_s']:.1f} | "
-                     f"{r['compress_rss_mb']:.0f} | {r['bare_pca_s']:.1f} | {r['ratio_to_bare_pca']:.2f} | "
-                     f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} | {r['decompress_s']:.1f} | "
-                     f"{r['decompress_rss_mb']:.0f} | {r['decompress_vf_per_s'] / 1e6:.1f} | "
-                     f"{r['decompress_pc2_s']:.1f} | {r['decompress_pc2_rss_mb']:.0f} | "
-                     f"{r['decompress_pc2_vf_per_s'] / 1e6:.1f} | {r['first_frame_s']:.2f} | {r['frames_per_s']:.0f} |")
-    lines += ["", f"Peak memory growth, compress: {growth(rows, 'compress_rss_mb')}; "
-              f"decompress: {growth(rows, 'decompress_rss_mb')}; to .pc2: {growth(rows, 'decompress_pc2_rss_mb')}.",
-              ""]
+                     f"{r['patches']} | {r['ghost_vertices']} | {r['bpvf']:.3f} | {one_patch(r)} | {r['kg']:.3f} | "
+                     f"{r['compress_s']:.1f} | {r['compress_rss_mb']:.0f} | {r['bare_pca_s']:.1f} | "
+                     f"{r['ratio_to_bare_pca']:.2f} | {r['pc2_compress_s']:.1f} | {r['pc2_compress_rss_mb']:.0f} | "
+                     f"{r['pc2_bare_pca_s']:.1f} | {r['pc2_ratio_to_bare_pca']:.2f} | "
+                     f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} |")
+    lines += ["", "| input | to a store s | peak MB | M vertex-frames/s | to .pc2 s | peak MB | M vertex-frames/s | "
+              "open_archive: first frame s | frames/s after |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['case']} | {r['decompress_s']:.1f} | {r['decompress_rss_mb']:.0f} | "
+                     f"{r['decompress_vf_per_s'] / 1e6:.1f} | {r['decompress_pc2_s']:.1f} | "
+                     f"{r['decompress_pc2_rss_mb']:.0f} | {r['decompress_pc2_vf_per_s'] / 1e6:.1f} | "
+                     f"{r['first_frame_s']:.2f} | {r['frames_per_s']:.0f} |")
+    lines += ["", f"Peak memory growth, compress from a store: {growth(rows, 'compress_rss_mb')}; from PC2: "
+              f"{growth(rows, 'pc2_compress_rss_mb')}; decompress to a store: {growth(rows, 'decompress_rss_mb')}; "
+              f"to .pc2: {growth(rows, 'decompress_pc2_rss_mb')}.", ""]
     lines += [f"What the patches cost, by part (percent of the one-patch archive): {r['case']}: {excess(r)}."
               for r in rows if "excess_by_part" in r]
+    lines += ["", "Against the targets:", *_target_lines(rows)]
     return "\n".join(lines) + "\n"
 
 

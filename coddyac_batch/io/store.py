@@ -89,7 +89,8 @@ def _is_store(path: Path) -> bool:
 class StoreWriter(Sink):
     """A trajectory store written chunk by chunk (a sink with ``axis == "vertices"``).
 
-    Only whole chunks ever reach zarr (chunk k is vertices ``k C .. min((k + 1) C, V) - 1``):
+    Only whole chunks are ever written (chunk k is vertices ``k C .. min((k + 1) C, V) - 1``;
+    each encoded here and written as its file, the bytes zarr would write for it):
     a chunk-aligned :meth:`write` (``start`` a multiple of ``C``, ``stop`` a multiple of it or
     ``V``; one write may span several chunks) goes straight to the store, the cheapest way to
     write. The pieces of an unaligned write that cover a chunk partly are gathered in memory,
@@ -178,10 +179,23 @@ class StoreWriter(Sink):
         return k * c, min(self.n_vertices, (k + 1) * c)
 
     def _store_chunks(self, start: int, stop: int, block: np.ndarray) -> None:
-        # The only write into zarr: [start, stop) is always a run of whole chunks.
-        self._vertices[:, start:stop, :] = block
+        # The only write of vertices: [start, stop) is always a run of whole chunks. Each chunk is
+        # encoded as zarr would (section 1 of docs/format/store.md: little-endian bytes, then
+        # zstd) and written as its file: zarr 3.1's write takes more than twice the time of the
+        # encoding itself (measured: 300 against 730 MB/s).
+        from numcodecs import Zstd
+
         c = self.chunk_vertices
-        self._stored.update(range(start // c, (stop - 1) // c + 1))
+        zstd = Zstd(level=_ZSTD_LEVEL, checksum=False)
+        for k in range(start // c, (stop - 1) // c + 1):
+            a, b = self._chunk_bounds(k)
+            part = block[:, a - start:b - start]
+            if b - a < c:  # the last chunk: stored padded to C with the fill value
+                part = np.concatenate([part, np.zeros((self.n_frames, c - (b - a), 3), np.float32)], axis=1)
+            path = Path(self._staging.target, "vertices", "c", "0", str(k), "0")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_bytes(zstd.encode(np.ascontiguousarray(part, dtype="<f4")))
+            self._stored.add(k)
 
     def _write(self, start: int, stop: int, block: np.ndarray) -> None:
         c = self.chunk_vertices

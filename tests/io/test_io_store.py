@@ -350,3 +350,31 @@ def test_store_source_pickles_and_reads_ranges(store):
     full = zarr.open_array(str(store), path="vertices", mode="r")[...]
     for a, b in [(0, 100), (31, 33), (32, 64), (99, 100), (5, 5)]:
         _bits_equal(full[:, a:b], src.read(a, b))
+
+
+@pytest.mark.parametrize("frames, vertices, chunk", [(7, 1000, 128), (3, 50, 64), (3, 50, 16), (2, 1, 1)])
+def test_store_writer_chunk_files_are_the_ones_zarr_writes(tmp_path, frames, vertices, chunk):
+    """The writer encodes each chunk itself (little-endian bytes, then zstd level 3, the last
+    chunk padded): every file is byte for byte what zarr writes for the same array."""
+    import zarr
+
+    from coddyac_batch.io import StoreWriter
+    from coddyac_batch.io.store import _codecs
+
+    rng = np.random.default_rng(frames)
+    v = (rng.standard_normal((frames, vertices, 3)) * 10).astype(np.float32)
+    v[:, ::7] = 0
+    faces = np.zeros((1, 3), np.int64)
+    with StoreWriter(tmp_path / "ours.zarr", frames, vertices, faces, chunk_vertices=chunk) as sink:
+        sink.write(0, vertices, v)
+    theirs = zarr.open_group(tmp_path / "theirs.zarr", mode="w", zarr_format=3).create_array(
+        "vertices", shape=v.shape, dtype="float32", chunks=(frames, sink.chunk_vertices, 3), compressors=_codecs(),
+        filters=None,
+        fill_value=0.0, config={"write_empty_chunks": True})
+    theirs[...] = v
+    ours_dir, theirs_dir = tmp_path / "ours.zarr" / "vertices" / "c", tmp_path / "theirs.zarr" / "vertices" / "c"
+    names = sorted(p.relative_to(theirs_dir) for p in theirs_dir.rglob("*") if p.is_file())
+    assert names == sorted(p.relative_to(ours_dir) for p in ours_dir.rglob("*") if p.is_file())
+    assert len(names) == -(-vertices // sink.chunk_vertices)
+    for name in names:
+        assert (ours_dir / name).read_bytes() == (theirs_dir / name).read_bytes(), name
