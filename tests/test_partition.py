@@ -195,6 +195,19 @@ def test_assignment_matches_the_reference(mesh, chunk):
     assert np.array_equal(got.owner, owner)
 
 
+@settings(deadline=None)
+@given(meshes(), st.integers(1, 40), st.sampled_from([None, 12, 20]))
+def test_bisection_on_two_threads_gives_the_serial_cells(mesh, chunk, max_tag):
+    """The halves of the first cut bisected at once, on scratch of their own (large meshes), give
+    the serial kernel's cells, also when the stamps run out and are cleared."""
+    faces, n = mesh
+    n_patches = max(1, -(-n // chunk))
+    tags = {} if max_tag is None else {"max_tag": max_tag}
+    serial = _bisect(faces, n, n_patches, parallel_from=n + 1, **tags)
+    assert np.array_equal(_bisect(faces, n, n_patches, parallel_from=0, **tags), serial)
+    assert np.array_equal(serial, bisect_reference(faces, n, n_patches))
+
+
 def test_stamps_cleared_when_tags_run_out():
     faces, n = shuffle_vertices(*grid(12, 9), np.random.default_rng(3))
     assert np.array_equal(_bisect(faces, n, 13, max_tag=12), _bisect(faces, n, 13))

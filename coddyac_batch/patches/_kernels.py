@@ -220,22 +220,50 @@ def bisect(indptr, indices, n_patches, cell, perm, stamp, dist_a, dist_b, queue,
     ``dist_b``, ``queue`` (n int32), ``comp`` (n int32), ``keys`` (n int64). Stamps are cleared
     when the tag would pass ``max_tag`` (``MAX_TAG`` for int32 stamps; smaller in tests).
     """
-    n = cell.size
-    for v in range(n):
+    start_bisection(perm, stamp)
+    return bisect_range(indptr, indices, 0, cell.size, n_patches, 0, 0, cell, perm, stamp, dist_a, dist_b, queue,
+                        comp, keys, max_tag)
+
+
+@njit(cache=True, nogil=True)
+def start_bisection(perm, stamp):
+    """Every vertex in ``perm``, in id order; no stamp set."""
+    for v in range(perm.size):
         perm[v] = v
         stamp[v] = 0
+
+
+@njit(cache=True, nogil=True)
+def first_split(indptr, indices, n_patches, perm, stamp, dist_a, dist_b, queue, comp, keys):
+    """The first cut of :func:`bisect` (after :func:`start_bisection`, with tag 4): its left part
+    is ``perm[:n_left]``, returned. The two parts then bisect independently
+    (:func:`bisect_range`, the left one from tag 4 on these stamps, the right one from tag 0 on
+    stamps of its own), which gives :func:`bisect`'s cells."""
+    n = perm.size
+    k_left = n_patches // 2
+    n_left = (2 * n * k_left + n_patches) // (2 * n_patches)
+    _split(indptr, indices, perm, 0, n, n_left, stamp, 4, dist_a, dist_b, queue, comp, keys)
+    return n_left
+
+
+@njit(cache=True, nogil=True)
+def bisect_range(indptr, indices, lo, hi, n_patches, first_cell, tag, cell, perm, stamp, dist_a, dist_b, queue,
+                 comp, keys, max_tag):
+    """:func:`bisect` of the vertices ``perm[lo:hi]`` into cells ``first_cell ..
+    first_cell + n_patches - 1``, the stamps' last tag being ``tag``; returns the next cell.
+    ``_split`` reads only what it wrote for the set it cuts, so disjoint ranges may run at once
+    on scratch of their own (``cell`` and ``perm`` shared)."""
     depth = 1
     k = n_patches
     while k > 1:
         depth += 1
         k = k - k // 2
     stack = np.empty((2 * depth + 2, 3), dtype=np.int64)
-    stack[0, 0] = 0
-    stack[0, 1] = n
+    stack[0, 0] = lo
+    stack[0, 1] = hi
     stack[0, 2] = n_patches
     top = 1
-    tag = 0
-    next_cell = 0
+    next_cell = first_cell
     while top > 0:
         top -= 1
         lo = stack[top, 0]

@@ -24,7 +24,9 @@ The positions are not used: the partition depends on the faces and the vertex co
 their order), and it is fully deterministic. The decoder of format version 5 cuts the decoded mesh
 with it, so it is part of that format (FORMAT.md section 5): changing it is a new format version.
 It runs in numba kernels (``_kernels``) over an int32 CSR graph, in time and memory
-linear in the mesh (about 2 s and 100 MiB for 1.8M vertices).
+linear in the mesh (about 2 s and 100 MiB for 1.8M vertices); from PARALLEL_BISECTION_VERTICES
+vertices the two halves of the first cut are bisected on two threads, each with scratch of its
+own (28 bytes a vertex more), which gives the same cells.
 
 The bisection puts each vertex in a *cell*. Each triangle is coded in the patch of the lowest
 cell among its corners: the triangles straddling the border of two cells all go to one side, so a
@@ -47,6 +49,7 @@ vertices of other cells whose triangles are all in it.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,13 +142,37 @@ def _adjacency(faces: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     return indptr, indices
 
 
-def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG) -> np.ndarray:
+#: Vertices from which the two halves of the first cut are bisected on two threads: below it the
+#: thread costs more than it saves.
+PARALLEL_BISECTION_VERTICES = 65_536
+
+
+def _scratch(n: int) -> tuple:
+    """One bisection's scratch: stamp, dist_a, dist_b, queue, comp (int32) and keys (int64)."""
+    return (*(np.empty(n, dtype=np.int32) for _ in range(5)), np.empty(n, dtype=np.int64))
+
+
+def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG,
+            parallel_from: int = PARALLEL_BISECTION_VERTICES) -> np.ndarray:
     """The bisection cell (n,) int32 of every vertex, cells 0 .. n_patches - 1 (``max_tag``:
-    see ``_kernels.bisect``)."""
+    see ``_kernels.bisect``). From ``parallel_from`` vertices the halves of the first cut are
+    bisected on two threads, each with scratch of its own: the same cells."""
     indptr, indices = _adjacency(faces, n)
-    cell, perm, stamp, dist_a, dist_b, queue, comp = (np.empty(n, dtype=np.int32) for _ in range(7))
-    keys = np.empty(n, dtype=np.int64)
-    _k.bisect(indptr, indices, n_patches, cell, perm, stamp, dist_a, dist_b, queue, comp, keys, max_tag)
+    cell, perm = np.empty(n, dtype=np.int32), np.empty(n, dtype=np.int32)
+    left = _scratch(n)
+    if n_patches < 4 or n < parallel_from:
+        _k.bisect(indptr, indices, n_patches, cell, perm, *left, max_tag)
+        return cell
+    _k.start_bisection(perm, left[0])
+    n_left = _k.first_split(indptr, indices, n_patches, perm, *left)
+    k_left = n_patches // 2
+    right = _scratch(n)
+    right[0][:] = 0
+    with ThreadPoolExecutor(1, thread_name_prefix="coddyac-bisect") as pool:
+        done = pool.submit(_k.bisect_range, indptr, indices, n_left, n, n_patches - k_left, k_left, 0, cell, perm,
+                           *right, max_tag)
+        _k.bisect_range(indptr, indices, 0, n_left, k_left, 0, 4, cell, perm, *left, max_tag)
+        done.result()
     return cell
 
 
