@@ -264,7 +264,7 @@ class FrameMajorWriter(Sink):
                        self._data_offset + f * frame_bytes + start * POINT_BYTES)
         # Each block goes to disk while the next is computed (the writes run on a thread: see
         # WriteBehind), instead of all of them in close's fsync: 0.8 -> 0.3 s at 1.6 GB.
-        os.fdatasync(fh.fileno())
+        getattr(os, "fdatasync", os.fsync)(fh.fileno())  # macOS has no fdatasync
 
     def _finish(self) -> None:
         self._staging.commit()
