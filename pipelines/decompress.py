@@ -65,7 +65,8 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         n_faces = len(faces)
         del faces
         try:
-            largest = 3 * (h["vertices"] * max(1, BLOCK_VALUES // (3 * h["vertices"])) if sink.axis == "frames"
+            per_block = max(1, BLOCK_VALUES // (3 * h["vertices"]))
+            largest = 3 * (h["vertices"] * min(per_block, stop - start) if sink.axis == "frames"
                            else min(block, h["vertices"]) * (stop - start))
             with WriteBehind(sink, largest) as writer:
                 for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
