@@ -61,4 +61,8 @@ def test_quantization_error_kernel_matches_numpy(rows, cols, step, seed, fortran
     if fortran:
         c = np.asfortranarray(c)
     got, want = quantization_error(c, step), quantization_error_reference(c, step)
-    assert got == pytest.approx(want, rel=1e-12, abs=1e-300)
+    # Each residual c - q k may be rounded once (a fused multiply-add, where numba's target has
+    # one) or twice (numpy): they differ by up to an ulp of c, so a residual much smaller than
+    # c differs relatively more (seen: 1.4e-12 at c = 1.73, q = 0.001).
+    cancellation = 2 * np.finfo(np.float64).eps * step * float(np.abs(c).sum())
+    assert got == pytest.approx(want, rel=1e-12, abs=max(cancellation, 1e-300))
