@@ -65,11 +65,10 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         n_faces = len(faces)
         del faces
         try:
-            per_block = max(1, BLOCK_VALUES // (3 * h["vertices"]))
-            largest = 3 * (h["vertices"] * min(per_block, stop - start) if sink.axis == "frames"
-                           else min(block, h["vertices"]) * (stop - start))
+            blocks = list(_output_blocks(sink.axis, h["vertices"], start, stop, block))
+            largest = max(3 * (b - a) * (g - f) for (a, b), (f, g) in blocks)
             with WriteBehind(sink, largest) as writer:
-                for (a, b), (f, g) in _output_blocks(sink.axis, h["vertices"], start, stop, block):
+                for (a, b), (f, g) in blocks:
                     out = writer.buffer((g - f, b - a, 3))
                     values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps,
                                                        threads, out)

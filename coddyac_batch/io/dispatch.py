@@ -330,10 +330,10 @@ def open_sink(
         Bad shape, faces, ``fmt`` or ``chunk_vertices``.
     """
     kind = sink_kind(path, fmt)
-    own_axis = "vertices" if kind == "zarr" else "frames"
+    own_axis = {"npz": NpzSink, "zarr": StoreWriter}.get(kind, FramesSink).axis
     if axis not in (None, own_axis) and kind not in EITHER_AXIS:
         raise ValueError(f"{os.fspath(path)}: a {kind} output takes {own_axis} blocks, not {axis} blocks")
-    if kind in ("pc2", "mdd"):
+    if kind in EITHER_AXIS:
         writer = PC2Writer if kind == "pc2" else MDDWriter
         return writer(path, n_frames, n_vertices, overwrite=overwrite, axis=axis or "frames")
     if kind == "npz":

@@ -148,8 +148,10 @@ PARALLEL_BISECTION_VERTICES = 65_536
 
 
 def _scratch(n: int) -> tuple:
-    """One bisection's scratch: stamp, dist_a, dist_b, queue, comp (int32) and keys (int64)."""
-    return (*(np.empty(n, dtype=np.int32) for _ in range(5)), np.empty(n, dtype=np.int64))
+    """One bisection's scratch: stamp (no stamp set), dist_a, dist_b, queue, comp (int32) and
+    keys (int64)."""
+    return (np.zeros(n, dtype=np.int32), *(np.empty(n, dtype=np.int32) for _ in range(4)),
+            np.empty(n, dtype=np.int64))
 
 
 def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG,
@@ -167,7 +169,6 @@ def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG
     n_left = _k.first_split(indptr, indices, n_patches, perm, *left)
     k_left = n_patches // 2
     right = _scratch(n)
-    right[0][:] = 0
     with ThreadPoolExecutor(1, thread_name_prefix="coddyac-bisect") as pool:
         done = pool.submit(_k.bisect_range, indptr, indices, n_left, n, n_patches - k_left, k_left, 0, cell, perm,
                            *right, max_tag)
