@@ -7,8 +7,10 @@ complete-looking output.
 
 The out-of-core path streams inputs too large for memory: :func:`open_source` opens any input
 (also ``.pc2`` / ``.mdd`` point caches with ``faces=MESH``, and the trajectory store of
-:mod:`.store`) as a :class:`VertexSource` read by vertex ranges; :func:`write_store` ingests one
-into a store chunk by chunk; :func:`open_sink` opens an output written block by block.
+:mod:`.store`) as a :class:`VertexSource` read by vertex ranges (and frame ranges of them:
+:class:`FrameWindow` is one temporal segment as a source); :func:`write_store` ingests one
+into a store chunk by chunk (chunked by frames too for long sequences:
+:func:`store_chunk_frames`); :func:`open_sink` opens an output written block by block.
 
 The modules, in the order they import each other (no module imports one after it):
 
@@ -30,6 +32,7 @@ from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
     AnimationSource,
+    FrameWindow,
     Sink,
     VertexSource,
     iter_chunks,
@@ -45,13 +48,21 @@ from coddyac_batch.io.frames import (
 from coddyac_batch.io.mdd import MDDInfo, MDDSource, MDDWriter, read_mdd_header, write_mdd
 from coddyac_batch.io.npz import NpzSink, read_npz, write_npz
 from coddyac_batch.io.pc2 import PC2Info, PC2Source, PC2Writer, read_pc2_header, write_pc2
-from coddyac_batch.io.store import StoreSource, StoreWriter, write_store
+from coddyac_batch.io.store import (
+    DEFAULT_CHUNK_FRAMES,
+    StoreSource,
+    StoreWriter,
+    store_chunk_frames,
+    write_store,
+)
 
 __all__ = [
     "Animation",
     "AnimationSource",
+    "DEFAULT_CHUNK_FRAMES",
     "DEFAULT_CHUNK_VERTICES",
     "FRAME_FORMATS",
+    "FrameWindow",
     "FramesSink",
     "MDDInfo",
     "MDDSource",
@@ -73,6 +84,7 @@ __all__ = [
     "read_mdd_header",
     "read_npz",
     "read_pc2_header",
+    "store_chunk_frames",
     "write_animation",
     "write_frames",
     "write_mdd",

@@ -5,9 +5,12 @@ every frame of ``n`` consecutive vertices (the trajectories of those vertices), 
 depends on the block size and the frame count, never on the vertex count. Every block a source
 returns is validated (NaN / infinite coordinates are an :class:`~coddyac_batch.errors.InputError`
 naming the frame and the *global* vertex index), and the faces are validated once, when the source
-is opened. Sources hold no open file or memory map between reads (a memory map of a whole multi-GB
-file would count its touched pages as resident memory), so they are cheap to keep and can be
-pickled to worker processes.
+is opened. A source also reads a frame range of a vertex range (:meth:`VertexSource.read_frames`),
+so that an encoder working on temporal segments of a long sequence holds (and, for the point
+caches, reads) only that segment's frames; :class:`FrameWindow` presents such a segment as a
+source of its own. Sources hold no open file or memory map between reads (a memory map of a
+whole multi-GB file would count its touched pages as resident memory), so they are cheap to keep
+and can be pickled to worker processes.
 
 **Sinks.** A sink is opened with the shape of the animation (and its faces), receives blocks, and
 is then either closed (the output is renamed into place, complete) or aborted (the temporary is
@@ -42,6 +45,7 @@ __all__ = [
     "AXES",
     "DEFAULT_CHUNK_VERTICES",
     "AnimationSource",
+    "FrameWindow",
     "Sink",
     "Staging",
     "VertexSource",
@@ -82,11 +86,12 @@ def open_input(path: str, what: str, buffering: int = -1):
         raise InputError(f"{path}: cannot open: {_one_line(exc.strerror or exc)}") from None
 
 
-def validate_block(block, source: str, start: int) -> np.ndarray:
+def validate_block(block, source: str, start: int, first_frame: int = 0) -> np.ndarray:
     """Validate a vertex block read from ``source`` and return it as float32.
 
     The checks are those of :func:`coddyac_batch.validate.validate_vertices`; a message about a
-    coordinate names the global vertex index ``start + i`` rather than the index in the block.
+    coordinate names the global vertex index ``start + i`` and the global frame index
+    ``first_frame + f`` rather than the indices in the block, so that it points into the file.
 
     Parameters
     ----------
@@ -96,6 +101,8 @@ def validate_block(block, source: str, start: int) -> np.ndarray:
         Name of the input, used in messages.
     start : int
         Global index of the block's first vertex.
+    first_frame : int
+        Global index of the block's first frame (0 for a block of every frame).
 
     Returns
     -------
@@ -118,9 +125,9 @@ def validate_block(block, source: str, start: int) -> np.ndarray:
         message = str(exc)
         rest = message[len(source) :] if message.startswith(source) else ""
         match = _FRAME_VERTEX.match(rest)
-        if start == 0 or match is None:
+        if (start == 0 and first_frame == 0) or match is None:
             raise
-        frame, vertex = int(match.group(1)), int(match.group(2)) + int(start)
+        frame, vertex = int(match.group(1)) + int(first_frame), int(match.group(2)) + int(start)
         raise InputError(f"{source}: frame {frame}, vertex {vertex}:{rest[match.end():]}") from None
 
 
@@ -132,6 +139,19 @@ def _check_range(start, stop, n_vertices: int) -> tuple[int, int]:
     if not 0 <= a <= b <= n_vertices:
         raise ValueError(
             f"vertex range [{a}, {b}) is not within [0, {n_vertices}] with start <= stop"
+        )
+    return a, b
+
+
+def _check_frames(first, last, n_frames: int) -> tuple[int, int]:
+    # Unlike a vertex range, a frame range may not be empty: a block needs at least one frame.
+    try:
+        a, b = int(first), int(last)
+    except (TypeError, ValueError):
+        raise ValueError(f"frame range must be two integers, got {first!r}, {last!r}") from None
+    if not 0 <= a < b <= n_frames:
+        raise ValueError(
+            f"frame range [{a}, {b}) is not within [0, {n_frames}] with first < last"
         )
     return a, b
 
@@ -157,6 +177,8 @@ class VertexSource:
     -----
     Subclasses set the attributes and implement ``_read(start, stop)``, returning the raw
     ``(F, stop - start, 3)`` block; :meth:`read` checks the range and validates the block.
+    Those that can read part of the frames without reading all of them also override
+    ``_read_frames(start, stop, first, last)`` (raw ``(last - first, stop - start, 3)``).
     """
 
     n_frames: int
@@ -196,8 +218,44 @@ class VertexSource:
         start, stop = _check_range(start, stop, self.n_vertices)
         return validate_block(self._read(start, stop), self.source, start)
 
+    def read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
+        """Read the frames ``first .. last - 1`` of the vertices ``start .. stop - 1``.
+
+        What an encoder of one temporal segment needs: memory is that segment's frames only,
+        and the kinds that can (the point caches) read only their bytes.
+
+        Parameters
+        ----------
+        start, stop : int
+            ``0 <= start <= stop <= n_vertices``.
+        first, last : int
+            ``0 <= first < last <= n_frames``.
+
+        Returns
+        -------
+        block : (last - first, stop - start, 3) float32, C-contiguous
+            A new array the caller owns.
+
+        Raises
+        ------
+        ValueError
+            A range is out of bounds (the message names it).
+        InputError
+            The data is unreadable, or has a NaN / infinite coordinate (the message names the
+            global frame and the global vertex index).
+        """
+        start, stop = _check_range(start, stop, self.n_vertices)
+        first, last = _check_frames(first, last, self.n_frames)
+        return validate_block(self._read_frames(start, stop, first, last), self.source, start,
+                              first)
+
     def _read(self, start: int, stop: int) -> np.ndarray:
         raise NotImplementedError
+
+    def _read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
+        # Correct for any kind, at the cost of reading every frame; copied, so that the frames
+        # outside the range are not kept alive by the returned block.
+        return np.array(self._read(start, stop)[first:last], order="C")
 
     def close(self) -> None:
         """Release what the source holds (nothing for most kinds; reads reopen the input)."""
@@ -238,6 +296,65 @@ class AnimationSource(VertexSource):
     def _read(self, start: int, stop: int) -> np.ndarray:
         # A copy, so that a caller modifying the block cannot modify the animation.
         return np.array(self.animation.vertices[:, start:stop, :], dtype=np.float32, order="C")
+
+    def _read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
+        # Only the frames asked for are copied (the default would copy every frame first).
+        return np.array(self.animation.vertices[first:last, start:stop, :], dtype=np.float32,
+                        order="C")
+
+
+class FrameWindow(VertexSource):
+    """The frames ``first .. last - 1`` of another source, as a source of its own.
+
+    Hands one temporal segment of a long sequence to code written for whole sources (an encoder,
+    a dask task): every read is ``source.read_frames(start, stop, first, last)``, so only the
+    window's frames are read, and a message about a coordinate names the frame of the real
+    input, not of the window. The window holds no resource and does not own ``source``:
+    :meth:`close` leaves it open.
+
+    Parameters
+    ----------
+    source : VertexSource
+    first, last : int
+        ``0 <= first < last <= source.n_frames``.
+
+    Attributes
+    ----------
+    parent : VertexSource
+        ``source``.
+    first, last : int
+        The window, in frames of ``parent``.
+
+    Notes
+    -----
+    ``faces`` is ``parent.faces`` itself and ``source`` is ``parent.source``; the window pickles
+    whenever ``parent`` does.
+    """
+
+    def __init__(self, source: VertexSource, first: int, last: int) -> None:
+        if not isinstance(source, VertexSource):
+            raise TypeError(f"FrameWindow needs a VertexSource, got {type(source).__name__}")
+        self.parent = source
+        self.first, self.last = _check_frames(first, last, source.n_frames)
+        self.n_frames = self.last - self.first
+        self.n_vertices = source.n_vertices
+        self.faces = source.faces
+        self.source = source.source
+        self.chunk_vertices = source.chunk_vertices
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        """Every frame of the window of the vertices ``start .. stop - 1`` (see
+        :meth:`VertexSource.read`; messages name the frames of ``parent``)."""
+        return self.parent.read_frames(start, stop, self.first, self.last)
+
+    def read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
+        """The window's frames ``first .. last - 1`` (see :meth:`VertexSource.read_frames`),
+        read as frames ``self.first + first ..`` of ``parent``, so that windows nest."""
+        first, last = _check_frames(first, last, self.n_frames)
+        return self.parent.read_frames(start, stop, self.first + first, self.first + last)
+
+    def __repr__(self) -> str:
+        return f"FrameWindow({self.parent!r}, first={self.first}, last={self.last})"
 
 
 def iter_chunks(
@@ -532,6 +649,12 @@ class WriteBehind:
         """Write ``block`` (as :meth:`Sink.write`) once the write before it has finished."""
         self._wait()
         self._pending = self._pool.submit(self._sink.write, start, stop, block)
+
+    def write_tile(self, start: int, stop: int, first: int, last: int, block: np.ndarray) -> None:
+        """Write ``block`` (as ``write_tile`` of a store sink: frames ``first .. last - 1`` of
+        vertices ``start .. stop - 1``) once the write before it has finished."""
+        self._wait()
+        self._pending = self._pool.submit(self._sink.write_tile, start, stop, first, last, block)
 
     def _wait(self) -> None:
         pending, self._pending = self._pending, None

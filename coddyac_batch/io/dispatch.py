@@ -289,6 +289,7 @@ def open_sink(
     overwrite: bool = False,
     *,
     chunk_vertices: int | None = None,
+    chunk_frames: int | None = None,
     source: str = "<memory>",
     axis: str | None = None,
 ) -> Sink:
@@ -310,6 +311,10 @@ def open_sink(
         Replace an existing output (only once the new one is complete).
     chunk_vertices : int, optional
         Store outputs only: vertices per chunk (default 8192).
+    chunk_frames : int, optional
+        Store outputs only: frames per chunk; None: the rule of
+        :func:`~coddyac_batch.io.store.store_chunk_frames` (256 above 1024 frames, else every
+        frame in one chunk, a store version 1).
     source : str
         Store outputs only: the ``source`` recorded in the store's attributes.
     axis : {None, "frames", "vertices"}
@@ -327,7 +332,7 @@ def open_sink(
     OutputExistsError
         ``path`` exists and ``overwrite`` is false (raised here, before anything is written).
     ValueError
-        Bad shape, faces, ``fmt`` or ``chunk_vertices``.
+        Bad shape, faces, ``fmt``, ``chunk_vertices`` or ``chunk_frames``.
     """
     kind = sink_kind(path, fmt)
     own_axis = {"npz": NpzSink, "zarr": StoreWriter}.get(kind, FramesSink).axis
@@ -342,6 +347,6 @@ def open_sink(
         return StoreWriter(
             path, n_frames, n_vertices, faces,
             chunk_vertices=DEFAULT_CHUNK_VERTICES if chunk_vertices is None else chunk_vertices,
-            source=source, overwrite=overwrite,
+            chunk_frames=chunk_frames, source=source, overwrite=overwrite,
         )
     return FramesSink(path, n_frames, n_vertices, faces, kind, overwrite=overwrite)

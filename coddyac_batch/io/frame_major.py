@@ -1,10 +1,10 @@
 """What the PC2 and MDD point caches share: a header, then ``F x P x 3`` float32 in one byte order.
 
-Reading a vertex range takes one seek and one read per frame into the output block (no memory
-map, no whole-file buffer); writing a frame block is one seek and one write, into a temporary
-sibling renamed into place when complete. A point cache holds no faces: the connectivity comes
-from a mesh file (:func:`load_faces_mesh`). The formats themselves, their headers and their
-byte orders, are in :mod:`.pc2` and :mod:`.mdd`.
+Reading a vertex range takes one seek and one read per frame asked for, into the output block
+(no memory map, no whole-file buffer); writing a frame block is one seek and one write, into a
+temporary sibling renamed into place when complete. A point cache holds no faces: the
+connectivity comes from a mesh file (:func:`load_faces_mesh`). The formats themselves, their
+headers and their byte orders, are in :mod:`.pc2` and :mod:`.mdd`.
 """
 
 from __future__ import annotations
@@ -78,11 +78,14 @@ def read_frame_major(
     dtype: str,
     start: int,
     stop: int,
+    first: int = 0,
+    last: int | None = None,
 ) -> np.ndarray:
-    """Every frame of points ``start .. stop - 1`` of a frame-major float32 point cache.
+    """The frames ``first .. last - 1`` of points ``start .. stop - 1`` of a frame-major float32
+    point cache.
 
     One seek and one read per frame, straight into the output array: memory is the block
-    itself, whatever the file size.
+    itself, whatever the file size, and the frames outside the range are never read.
 
     Parameters
     ----------
@@ -95,25 +98,29 @@ def read_frame_major(
         Byte order of the coordinates.
     start, stop : int
         Point range, ``0 <= start <= stop <= P``.
+    first, last : int, optional
+        Frame range, ``0 <= first <= last <= F``; every frame by default.
 
     Returns
     -------
-    block : (F, stop - start, 3) float32 (native byte order), C-contiguous, not validated
+    block : (last - first, stop - start, 3) float32 (native byte order), C-contiguous, not
+        validated
 
     Raises
     ------
     InputError
         The file cannot be opened or ends early (it shrank since its header was checked).
     """
+    last = n_frames if last is None else last
     row = (stop - start) * POINT_BYTES
-    raw = np.empty(n_frames * row, dtype=np.uint8)
+    raw = np.empty((last - first) * row, dtype=np.uint8)
     if row:
         frame_bytes = n_points * POINT_BYTES
         view = memoryview(raw)
         with open_input(path, "a point cache file", buffering=0) as fh:
-            for f in range(n_frames):
+            for f in range(first, last):
                 fh.seek(data_offset + f * frame_bytes + start * POINT_BYTES)
-                got, end = f * row, (f + 1) * row
+                got, end = (f - first) * row, (f - first + 1) * row
                 while got < end:
                     n = fh.readinto(view[got:end])
                     if not n:
@@ -122,7 +129,7 @@ def read_frame_major(
                             f"points {start}..{stop - 1} (it changed after it was opened)"
                         )
                     got += n
-    out = raw.view(np.dtype(dtype)).reshape(n_frames, stop - start, 3)
+    out = raw.view(np.dtype(dtype)).reshape(last - first, stop - start, 3)
     if not out.dtype.isnative:
         out.byteswap(inplace=True)
         out = out.view(out.dtype.newbyteorder("="))
@@ -210,6 +217,12 @@ class FrameMajorSource(VertexSource):
     def _read(self, start: int, stop: int) -> np.ndarray:
         return read_frame_major(self.source, self._data_offset, self.n_frames, self.n_vertices,
                                 self._dtype, start, stop)
+
+    def _read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
+        # The file is frame-major: each frame's part of the range is one read, the other frames
+        # are skipped.
+        return read_frame_major(self.source, self._data_offset, self.n_frames, self.n_vertices,
+                                self._dtype, start, stop, first, last)
 
 
 class FrameMajorWriter(Sink):

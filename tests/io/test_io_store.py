@@ -83,15 +83,15 @@ def test_round_trip_and_chunk_size(tmp_path):
 
 
 def _spy_zarr_writes(monkeypatch) -> list:
-    """Record every vertex range StoreWriter hands to zarr."""
+    """Record every vertex range StoreWriter writes as chunk files (write and write_tile)."""
     seen = []
-    original = StoreWriter._store_chunks
+    original = StoreWriter._store_tile
 
-    def spy(self, start, stop, block):
+    def spy(self, start, stop, first, last, block):
         seen.append((start, stop))
-        return original(self, start, stop, block)
+        return original(self, start, stop, first, last, block)
 
-    monkeypatch.setattr(StoreWriter, "_store_chunks", spy)
+    monkeypatch.setattr(StoreWriter, "_store_tile", spy)
     return seen
 
 
@@ -204,11 +204,11 @@ def test_killed_write_leaves_only_an_incomplete_hidden_store(tmp_path, monkeypat
 def test_complete_is_the_last_write(tmp_path, monkeypatch):
     # Every chunk is on disk when the header first says complete: true.
     events = []
-    original_write, original_finish = StoreWriter._write, StoreWriter._finish
+    original_write, original_finish = StoreWriter._store_tile, StoreWriter._finish
 
-    def write(self, start, stop, block):
+    def write(self, *args):
         events.append("chunk")
-        return original_write(self, start, stop, block)
+        return original_write(self, *args)
 
     def finish(self):
         head = zarr.open_group(str(self._staging.target), mode="r").attrs["coddyac_store"]
@@ -216,7 +216,7 @@ def test_complete_is_the_last_write(tmp_path, monkeypatch):
                        self._vertices.nchunks_initialized == self._vertices.nchunks))
         original_finish(self)
 
-    monkeypatch.setattr(StoreWriter, "_write", write)
+    monkeypatch.setattr(StoreWriter, "_store_tile", write)
     monkeypatch.setattr(StoreWriter, "_finish", finish)
     write_store(tmp_path / "a.zarr", AnimationSource(_animation(vertices=100)),
                 chunk_vertices=32)
@@ -296,7 +296,8 @@ def _edit_header(path, **changes):
         ({"complete": False}, ("store is incomplete",)),
         ({"complete": None}, ("store is incomplete",)),
         ({"complete": 1}, ("store is incomplete",)),
-        ({"version": 2}, ("'coddyac_store.version' is 2",)),
+        ({"version": 3}, ("'coddyac_store.version' is 3", "knows versions 1, 2")),
+        ({"version": 1.0}, ("'coddyac_store.version' is 1.0",)),
         ({"frames": 0}, ("'coddyac_store.frames' is 0",)),
         ({"vertices": "100"}, ("'coddyac_store.vertices'",)),
         ({"chunk_vertices": 16}, ("array 'vertices' has chunks (5, 32, 3)",)),
