@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from .archive import read_archive, stored_bits
-from .archive.format import header_cells, version_field
+from .archive.format import header_cells, segment_header, version_field
 from .errors import OutputExistsError
 
 
@@ -22,7 +22,10 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
     contents = read_archive(archive, storage_options)
     h = contents.header
     bits = stored_bits(archive, storage_options, contents)
-    cells = header_cells(h)
+    segments = _segments(h)
+    # The one segment's, or (format version 8) the first's: every segment's are in "segments".
+    first = segment_header(h, 0) if "segments" in h else h
+    cells = header_cells(first)
     vertex_frames = max(h["vertices"] * h["frames"], 1)
     return {
         "path": str(archive),
@@ -36,10 +39,11 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "step": cells[0].step if len(cells) == 1 else None,
         "cells": [{"patches": c.patches, "basis_size": c.basis_size, "step": c.step} for c in cells],
         "basis_codec": h["basis_codec"],
-        "predictor": h["predictor"],
+        "predictor": first["predictor"],
         # Version 1 has neither field: one patch of every vertex.
         "patches": version_field(h, "patches", 1),
-        "chunk_vertices": version_field(h, "chunk_vertices", h["vertices"]),
+        "chunk_vertices": version_field(first, "chunk_vertices", h["vertices"]),
+        "segments": segments,
         "ghost_vertices": bits["ghost_vertices"],
         "bits": {k: bits[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")},
         "total_bits": bits["total"],
@@ -52,6 +56,16 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
     }
 
 
+def _segments(h: dict) -> list[dict]:
+    """Each temporal segment's frames and coding (one of every frame before format version 8)."""
+    views = [segment_header(h, k) for k in range(len(h["segments"]))] if "segments" in h else [h]
+    firsts = [e["first"] for e in h["segments"]] if "segments" in h else [0]
+    return [{"first": first, "frames": v["frames"], "patches": version_field(v, "patches", 1),
+             "predictor": v["predictor"],
+             "cells": [{"patches": c.patches, "basis_size": c.basis_size, "step": c.step} for c in header_cells(v)]}
+            for first, v in zip(firsts, views)]
+
+
 def inspect_store(path) -> dict:
     """What a trajectory store (made by ``coddyac ingest``) holds."""
     from .io import StoreSource
@@ -59,7 +73,8 @@ def inspect_store(path) -> dict:
         on_disk = sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
         return {"path": str(path), "kind": "trajectory store", "frames": store.n_frames,
                 "vertices": store.n_vertices, "triangles": store.n_faces,
-                "chunk_vertices": store.chunk_vertices, "bytes": on_disk,
+                "chunk_vertices": store.chunk_vertices, "chunk_frames": store.chunk_frames,
+                "store_version": store.version, "bytes": on_disk,
                 "bits_per_vertex_frame": 8 * on_disk / max(store.n_vertices * store.n_frames, 1)}
 
 

@@ -4,6 +4,9 @@ trajectories = basis x coefficients (+ mean)."""
 
 from __future__ import annotations
 
+import threading
+from dataclasses import dataclass
+
 import numpy as np
 
 from . import entropy
@@ -13,7 +16,8 @@ from .errors import CorruptArchiveError, FormatError
 from .patches import compact_faces
 from .pca import reconstruct
 from .pca.storage import decode_bases
-from .readers import reader_for, stored_bytes
+from .readers import reader_for, segment_views, segments, stored_bytes
+from .segments import blend, later_weights, pieces
 from .tasks import patch_task, patch_to_scratch_task, serial_map
 
 
@@ -64,6 +68,8 @@ def patch_jobs(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
     for it: every vertex is owned by a piece, whose residual stream codes N values a vertex, at
     most entropy.INTS_PER_BYTE a byte."""
     h, where = contents.header, _where(contents)
+    if "segments" in h:
+        raise ValueError(f"{where}: an archive of temporal segments decodes by its segments (segment_views)")
     reader = reader_for(h["format_version"])
     blobs = reader.sources(contents, where)
     stored = sum(map(stored_bytes, blobs))
@@ -190,8 +196,108 @@ def frame_range(frames: int, selection: tuple[int, int] | None) -> tuple[int, in
     return start, stop
 
 
+@dataclass
+class SegmentState:
+    """What rebuilding one segment's frames takes: its (V, N) coefficients (quantized, or
+    already scaled when ``steps`` is None), every vertex's cell, and its cells' bases and steps."""
+
+    coefficients: np.ndarray
+    cells: np.ndarray
+    bases: list
+    steps: list | None
+
+    def rebuild(self, rows: slice, out: np.ndarray, threads: int = 1) -> np.ndarray:
+        """Rows ``rows`` of its trajectories (its own frames' rows) into ``out``."""
+        return reconstruct_cells(self.coefficients, self.cells, self.bases, rows, self.steps, threads, out)
+
+    def rebuild_vertices(self, rows: slice, out: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """The same for vertices ``start .. stop - 1`` only."""
+        return reconstruct_cells(self.coefficients[start:stop], self.cells[start:stop], self.bases, rows,
+                                 self.steps, 1, out)
+
+
+class BlockedSegment:
+    """A segment's coefficients decoded into a scratch (a CoefficientScratch) by vertex block of
+    ``block``, with its bases and steps: its frames rebuilt one vertex block at a time
+    (:meth:`state`), so that no process holds its (V, N) coefficients. ``view``: the segment as
+    an archive (:func:`coddyac_batch.readers.segment_views`, or a whole archive)."""
+
+    def __init__(self, view: ArchiveContents, map_fn, scratch, block: int):
+        self.view, self.scratch, self.block = view, scratch, block
+        self.counts, self.itemsizes, self.faces = decode_to_scratch(view, map_fn, scratch, block)
+        self.bases, self.steps = stored_bases(view), cell_steps(view)
+
+    def state(self, c: int) -> SegmentState:
+        """Vertex block c's coefficients (vertices ``c * block`` onward)."""
+        values, cells = block_coefficients(self.view, self.scratch, self.counts, self.itemsizes, c, self.block)
+        return SegmentState(values, cells, self.bases, self.steps)
+
+
+class SegmentCoefficients:
+    """An archive's segments decoded on demand (format version 8; one segment before it),
+    keeping the ``keep`` last asked for: a run of frames needs at most two at once, so a long
+    sequence never holds more than two segments' coefficients. ``prepare(state)`` may change
+    each state once decoded (e.g. scale its coefficients). Thread-safe."""
+
+    def __init__(self, contents: ArchiveContents, map_fn=serial_map, keep: int = 2, prepare=None):
+        self.views, self.segments = segment_views(contents), segments(contents.header)
+        self.map_fn, self.keep, self.prepare = map_fn, keep, prepare
+        self.faces = None
+        self._states: dict[int, SegmentState] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, k: int) -> SegmentState:
+        with self._lock:
+            if k not in self._states:
+                view = self.views[k]
+                quantized, self.faces, cells = coefficients(view, self.map_fn)
+                state = SegmentState(quantized, cells, stored_bases(view), cell_steps(view))
+                self._states[k] = self.prepare(state) if self.prepare else state
+                while len(self._states) > self.keep:
+                    del self._states[next(iter(self._states))]
+            return self._states[k]
+
+    def decode_faces(self, k: int) -> np.ndarray:
+        """The mesh's faces: from its streams where the archive codes the mesh whole (versions 5
+        on; no coefficient is decoded), else by decoding segment k (the first one needed)."""
+        if self.faces is None:
+            _, mesh_faces = patch_jobs(self.views[k])
+            if mesh_faces is None:
+                self.__getitem__(k)
+            else:
+                self.faces = mesh_faces
+        return self.faces
+
+    def rebuild(self, start: int, stop: int, out: np.ndarray, threads: int = 1) -> np.ndarray:
+        """Frames ``start .. stop - 1`` into ``out`` ((stop - start, V, 3) float32)."""
+        return rebuild_frames(self.segments, start, stop,
+                              lambda k, rows, target: self[k].rebuild(rows, target, threads), out)
+
+
+def rebuild_frames(segment_list: list, start: int, stop: int, rebuild, out: np.ndarray) -> np.ndarray:
+    """Frames ``start .. stop - 1`` of a sequence of segments into ``out`` ((stop - start, v, 3)
+    float32, C-contiguous): ``rebuild(k, rows, target)`` fills ``target`` with rows ``rows`` of
+    segment k's own trajectories; frames two segments share are cross-faded
+    (:func:`coddyac_batch.segments.blend`)."""
+    for a, b, k, later in pieces(segment_list, start, stop):
+        target = out[a - start:b - start]
+        rebuild(k, _local_rows(segment_list[k], a, b), target)
+        if later is not None:
+            other = np.empty_like(target)
+            rebuild(later, _local_rows(segment_list[later], a, b), other)
+            weights = later_weights(segment_list[k], segment_list[later])
+            offset = a - segment_list[later].first
+            blend(target, other, weights[offset:offset + (b - a)])
+    return out
+
+
+def _local_rows(segment, a: int, b: int) -> slice:
+    """The trajectory rows of frames ``a .. b - 1`` (the sequence's) in a segment's basis."""
+    return slice(3 * (a - segment.first), 3 * (b - segment.first))
+
+
 def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Decompress archive contents.
+    """Decompress archive contents (only the segments holding the frames asked for).
 
     Parameters
     ----------
@@ -204,6 +310,7 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     faces : (T, 3) int64, the input's faces (orientation kept, canonical order)
     """
     start, stop = frame_range(contents.header["frames"], frames)
-    quantized, faces, vertex_cells = coefficients(contents)
-    rows = slice(3 * start, 3 * stop)
-    return reconstruct_cells(quantized, vertex_cells, stored_bases(contents), rows, cell_steps(contents)), faces
+    decoded = SegmentCoefficients(contents)
+    out = np.empty((stop - start, contents.header["vertices"], 3), dtype=np.float32)
+    decoded.rebuild(start, stop, out)
+    return out, decoded.faces

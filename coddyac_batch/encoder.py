@@ -32,8 +32,9 @@ import functools
 import itertools
 import math
 import tempfile
+import uuid
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,17 +42,22 @@ import numpy as np
 from . import connectivity, metrics
 from .archive import FORMAT_VERSION, ArchiveBuilder, ArchiveContents, read_archive
 from .archive.blob import patch_index
-from .io import Animation, AnimationSource
+from .archive.format import SEGMENTED_VERSION, segment_stream
+from .archive.store import ArchivePatches
+from .readers import segment_views
+from . import decoder
+from .io import Animation, AnimationSource, FrameWindow
 from .patches import Partition, code_connectivity, mesh_patches, partition
 from .patches.cells import CellLevel, cell_levels, leaf_count
 from .pca import gram_combine
-from .pca.gram import centered_energy
+from .pca.gram import centered_energy, weighted_energy
 from .pca.storage import join_bases
 from .ratecontrol import grid_index, grid_step
 from .ratecontrol.cells import CellRates
 from .ratecontrol.sample import RateControl, RateSample, samples_every_patch
 from .storage.remote import remove_location
 from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
+from .segments import frame_weights, plan_segments
 from .settings import PROFILES, Settings
 from .tasks import blob_task, eigen_task, final_pass_to_scratch, gram_pass, projection_pass, serial_map
 from .errors import InputError
@@ -73,6 +79,9 @@ MAX_ERROR_ATTEMPTS = 12
 METADATA_BITS = 11_000
 PATCH_FRAMING_BITS = 600
 ZSTD_FRAMING = 0.002
+#: Estimated bits of each temporal segment's entry in the header, its streams' offsets and its
+#: basis and mean streams' framing: 6.5 kbit more "other" for 4 segments than for one, measured.
+SEGMENT_METADATA_BITS = 2200
 #: Consecutive read chunks one Gram task sums at most (bounds the partial results held at once).
 GRAM_RUN = 16
 #: Gram tasks made at least (when there are that many chunks), so that workers share them evenly.
@@ -202,28 +211,30 @@ def _cell_rates(option: _Option, decomposed: list, profile, settings: Settings, 
     return CellRates(rates, [int(c) for c in counts])
 
 
-def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -> EncodeResult:
-    """Compress an animation read by vertex ranges into the archive ``builder`` makes.
+@dataclass
+class _Mesh:
+    """What every temporal segment of a sequence shares: the whole mesh's connectivity stream,
+    its faces as the decoder restores them, the vertex order's stream (a future: it is coded on
+    a thread while the passes read the input), the levels of cells weighed (their partitions and
+    rate samples, without rate controls), and the leaf cells pass 1 sums a Gram matrix for."""
 
-    Parameters
-    ----------
-    source : object with ``n_frames``, ``n_vertices``, ``faces`` ((T, 3) int64, validated) and
-        ``read(start, stop) -> (F, stop - start, 3) float32`` (validated)
-    settings : Settings
-    map_fn : callable (function, items, stage=name, vertices=count) -> list of results in
-        order; runs the per-chunk and per-patch steps (:func:`tasks.serial_map`, or a dask map in
-        ``pipelines/``), told each stage's name and the vertices its items cover for the log
-    builder : ArchiveBuilder; the patch tasks write their blobs into it, and what passes between
-        tasks goes through scratches beside it; ``builder.finish(result.contents)`` completes it
+    connectivity: bytes
+    faces: np.ndarray
+    order: object
+    options: list
+    n_leaves: int
+    leaf_of: np.ndarray | None
+    mask: np.ndarray
 
-    Returns
-    -------
-    EncodeResult, its contents without the blobs
-    """
+    def streams(self) -> dict:
+        return {"connectivity": self.connectivity, "order": self.order.result()}
+
+
+def _code_mesh(source, settings: Settings, frames: int, map_fn) -> _Mesh:
+    """Code the mesh and cut it (``frames``: the longest segment's, which bounds the leaves'
+    Gram matrices)."""
     profile = PROFILES[settings.profile]
-    frames, n_vertices, faces = source.n_frames, source.n_vertices, np.asarray(source.faces, np.int64)
-    rows = 3 * frames
-    spans = [(a, min(n_vertices, a + settings.read_vertices)) for a in range(0, n_vertices, settings.read_vertices)]
+    n_vertices, faces = source.n_vertices, np.asarray(source.faces, np.int64)
     leaves = leaf_count(n_vertices, frames, -(-n_vertices // settings.patch_vertices),
                         profile.cell_bases and samples_every_patch(n_vertices), settings.max_cells)
     # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
@@ -242,9 +253,194 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         side.shutdown(wait=False)
     options = _options(levels, n_vertices, faces, profile.predictor, map_fn)
     n_leaves = levels[-1].cells
-    leaf_of = levels[-1].bisection if n_leaves > 1 else None
     mask = np.logical_or.reduce([option.sample.mask for option in options])
-    samples = TrajectoryScratch(f"{builder.root}/scratch/sample", builder.storage_options)
+    return _Mesh(connectivity_stream, faces, order_stream, options, n_leaves,
+                 levels[-1].bisection if n_leaves > 1 else None, mask)
+
+
+@dataclass
+class _CodedSegment:
+    """One segment coded (every frame of a sequence of one segment): the level of cells chosen,
+    every cell's (N, q), the predictor, stored bases, its error (weighed by its share of frames
+    it shares) and the partials of pass 3 by frame group, and its patches' lengths."""
+
+    option: _Option
+    choice: list
+    predictor: str
+    stored: list
+    error: dict
+    partials: list | None
+    lengths: list
+
+
+def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -> EncodeResult:
+    """Compress an animation read by vertex ranges into the archive ``builder`` makes.
+
+    Parameters
+    ----------
+    source : object with ``n_frames``, ``n_vertices``, ``faces`` ((T, 3) int64, validated) and
+        ``read(start, stop) -> (F, stop - start, 3) float32`` (validated); a sequence of several
+        temporal segments (:mod:`coddyac_batch.segments`) is read by ``read_frames`` too
+    settings : Settings
+    map_fn : callable (function, items, stage=name, vertices=count) -> list of results in
+        order; runs the per-chunk and per-patch steps (:func:`tasks.serial_map`, or a dask map in
+        ``pipelines/``), told each stage's name and the vertices its items cover for the log
+    builder : ArchiveBuilder; the patch tasks write their blobs into it, and what passes between
+        tasks goes through scratches beside it; ``builder.finish(result.contents)`` completes it
+
+    Returns
+    -------
+    EncodeResult, its contents without the blobs
+    """
+    profile = PROFILES[settings.profile]
+    plan = plan_segments(source.n_frames, settings.segment_frames)
+    if len(plan) > 1 and profile.basis_codec != "quantized":
+        raise InputError(f"{source.source}: {source.n_frames} frames are more than one segment of "
+                         f"{settings.segment_frames}, and the {profile.name} profile keeps the paper's one basis: "
+                         f"give --segment-frames {source.n_frames} or use the default profile")
+    mesh = _code_mesh(source, settings, max(s.frames for s in plan), map_fn)
+    if len(plan) > 1:
+        return _encode_segments(source, settings, map_fn, builder, mesh, plan)
+    coded = _encode_segment(source, settings, map_fn, builder, mesh, f"{builder.root}/scratch", builder.start)
+    fields = _segment_fields(coded)
+    header = {
+        "format_version": FORMAT_VERSION,
+        "profile": profile.name,
+        "frames": int(source.n_frames),
+        "vertices": int(source.n_vertices),
+        "triangles": int(len(mesh.faces)),
+        "basis_size": fields["basis_size"],
+        "cells": fields["cells"],
+        "basis_codec": profile.basis_codec,
+        "predictor": fields["predictor"],
+        "mean": profile.subtract_mean,
+        "chunk_vertices": fields["chunk_vertices"],
+        "patches": fields["patches"],
+        "error": {k: float(v) for k, v in coded.error.items()},
+        "target": settings.target(),
+    }
+    basis_streams, basis_arrays = join_bases(coded.stored)
+    streams = {**mesh.streams(), "patch_index": patch_index(coded.lengths), **basis_streams}
+    contents = ArchiveContents(header=header, streams=streams, basis=basis_arrays.get("basis"),
+                               mean=basis_arrays.get("mean"))
+    return EncodeResult(contents, coded.error)
+
+
+def _segment_fields(coded: _CodedSegment) -> dict:
+    """The header fields that say how one segment is coded."""
+    option = coded.option
+    return {
+        "basis_size": int(max(n for n, _ in coded.choice)),
+        "cells": [[int(count), int(n), float(q)] for count, (n, q) in zip(option.cell_patches, coded.choice)],
+        "predictor": coded.predictor,
+        "chunk_vertices": int(option.level.chunk_vertices),
+        "patches": int(option.parts.n_patches),
+    }
+
+
+def _encode_segments(source, settings: Settings, map_fn, builder: ArchiveBuilder, mesh: _Mesh,
+                     plan: list) -> EncodeResult:
+    """A sequence of several temporal segments (format version 8): each coded like a sequence
+    of its frames alone, over the mesh coded once, its patches a run of the archive's rows.
+    Each keeps its error, weighed by its share of the frames it shares with a neighbour, within
+    the budget of the KG target (or its share of a bit target), so that the cross-faded whole
+    meets the target (FORMAT.md section 9); the error the header reports is the whole's,
+    measured on what the decoder rebuilds."""
+    profile = PROFILES[settings.profile]
+    total = sum(s.frames for s in plan)
+    most = max(option.parts.n_patches for option in mesh.options)
+    writer = builder.start(most * len(plan))
+    coded, first_row, entries, streams = [], 0, [], {}
+    for k, segment in enumerate(plan):
+        window = FrameWindow(source, segment.first, segment.stop)
+        segment_settings = settings if settings.target_bpvf is None else \
+            replace(settings, target_bpvf=settings.target_bpvf * source.n_frames / total)
+        try:
+            done = _encode_segment(window, segment_settings, map_fn, builder, mesh, f"{builder.root}/scratch/{k}",
+                                   lambda _, first=first_row: writer.at(first), frame_weights(plan, k),
+                                   segment.frames / total, last=k == len(plan) - 1)
+        except _TooFewBits as exc:
+            least = exc.least * total / source.n_frames
+            raise InputError(f"{source.source}: {settings.target_bpvf:g} bpvf is too few for frames "
+                             f"{segment.first}..{segment.stop - 1} (segment {k} of {len(plan)}): its share of the "
+                             f"mesh and vertex order, and its smallest coefficients, take {least:.4g} bpvf (longer "
+                             f"--segment-frames share a basis over more frames)") from None
+        coded.append(done)
+        entries.append({"first": segment.first, "frames": segment.frames, **_segment_fields(done)})
+        first_row += done.option.parts.n_patches
+        for name, data in join_bases(done.stored)[0].items():
+            streams[segment_stream(name, k)] = data
+    header = {
+        "format_version": SEGMENTED_VERSION,
+        "profile": profile.name,
+        "frames": int(source.n_frames),
+        "vertices": int(source.n_vertices),
+        "triangles": int(len(mesh.faces)),
+        "basis_size": int(max(e["basis_size"] for e in entries)),
+        "basis_codec": profile.basis_codec,
+        "mean": profile.subtract_mean,
+        "patches": int(first_row),
+        "segments": [{key: value for key, value in e.items() if key != "basis_size"} for e in entries],
+        "target": settings.target(),
+    }
+    lengths = [n for done in coded for n in done.lengths]
+    contents = ArchiveContents(header=header, streams={**mesh.streams(), "patch_index": patch_index(lengths),
+                                                       **streams})
+    contents.patches = ArchivePatches(builder.root, builder.storage_options, lengths)
+    error = _measured_error(source, plan, coded, contents, settings, map_fn, f"{builder.root}/scratch/seams",
+                            builder.storage_options)
+    remove_location(f"{builder.root}/scratch", builder.storage_options)
+    contents.header["error"] = {key: float(v) for key, v in error.items()}
+    contents.patches = None
+    return EncodeResult(contents, error)
+
+
+def _measured_error(source, plan: list, coded: list, contents: ArchiveContents, settings: Settings, map_fn,
+                    scratch_root: str, storage_options) -> dict:
+    """The error of the decoded sequence: each segment's frames that no other has, as its pass 3
+    measured them, and every frame two segments share cross-faded from their coefficients as
+    the archive holds them (decoded by vertex block, as a decompress does: exactly what a
+    decoder rebuilds, and never a segment's (V, N) coefficients in memory)."""
+    # The header has no error yet: the views copy what it has.
+    views, block = segment_views(replace(contents, header=dict(contents.header, error={}))), settings.read_vertices
+    partials = [done.partials[0] for done in coded]
+    # A scratch of this run's own: a resumed job's map would otherwise load the decoding tasks'
+    # results while the scratch they wrote is gone.
+    scratch_root = f"{scratch_root}/{uuid.uuid4().hex}"
+    later = None
+    for k in range(len(plan) - 1):
+        earlier = later or decoder.BlockedSegment(views[k], map_fn, CoefficientScratch(
+            f"{scratch_root}/{k}", storage_options), block)
+        later = decoder.BlockedSegment(views[k + 1], map_fn, CoefficientScratch(
+            f"{scratch_root}/{k + 1}", storage_options), block)
+        a, b = plan[k + 1].first, plan[k].stop
+        chunks = []
+        for c, start in enumerate(range(0, source.n_vertices, block)):
+            states = {k: earlier.state(c), k + 1: later.state(c)}
+            original = source.read_frames(start, min(source.n_vertices, start + block), a, b)
+            rebuilt = decoder.rebuild_frames(plan, a, b, lambda s, rows, out: states[s].rebuild(rows, out),
+                                             np.empty_like(original))
+            chunks.append(metrics.error_chunk(original, rebuilt))
+        partials.append(metrics.error_combine(chunks))
+    remove_location(scratch_root, storage_options)
+    return metrics.error_over_frames(partials)
+
+
+def _encode_segment(source, settings: Settings, map_fn, builder: ArchiveBuilder, mesh: _Mesh, scratch_root: str,
+                    open_writer, weights: np.ndarray | None = None, mesh_share: float = 1.0,
+                    last: bool = True) -> _CodedSegment:
+    """Every pass over the frames of ``source`` (a whole sequence of one segment, or a segment's
+    window of frames): the Gram matrices, the choice of level, N and q, pass 3, and its patches
+    coded through ``open_writer(patch count)``. ``weights``: the segment's share of each of its frames (None: all
+    of them its own); ``mesh_share``: the share of the mesh's bits a bit target charges it;
+    ``last``: no segment follows (the mesh's levels are let go once this one's is chosen)."""
+    profile = PROFILES[settings.profile]
+    frames, n_vertices = source.n_frames, source.n_vertices
+    rows = 3 * frames
+    spans = [(a, min(n_vertices, a + settings.read_vertices)) for a in range(0, n_vertices, settings.read_vertices)]
+    options = [replace(option, rates=None) for option in mesh.options]
+    n_leaves, leaf_of, mask = mesh.n_leaves, mesh.leaf_of, mesh.mask
+    samples = TrajectoryScratch(f"{scratch_root}/sample", builder.storage_options)
 
     # Pass 1: the Gram matrix of every leaf cell, and the sampled trajectories.
     items = [(c, span, r, None if leaf_of is None else leaf_of[span[0]:span[1]])
@@ -260,8 +456,9 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         _max_error_bound(settings.max_error, peak[0])
     results = None
     part = gram_combine(leaf_grams)
-    # The squared error of KG 100 (a bit target's and a max error's budgets are scaled from it).
-    scale = max(centered_energy(part), 0.0)
+    # The squared error of KG 100 (a bit target's and a max error's budgets are scaled from it);
+    # a segment's frames weigh by its share of them.
+    scale = max(centered_energy(part) if weights is None else weighted_energy(part, weights), 0.0)
     budget = (settings.target_kg / 100.0) ** 2 * scale
     if scale <= 0:
         # A sequence that never leaves its centroids: any error is infinite KG; aim for tiny.
@@ -283,10 +480,12 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         option.rates = _cell_rates(option, [next(decomposed) for _ in range(option.n_cells)], profile, settings,
                                    lowest, spans, kept, mask, samples, map_fn, n_vertices, rows)
     kept = leaf_grams = grams = decomposed = None
-    mesh_streams = {"connectivity": connectivity_stream, "order": order_stream.result()}
-    option, choice, budget = _choose_option(options, settings, mesh_streams, budget, lowest, scale,
-                                            n_vertices * frames, source.source)
+    option, choice, budget = _choose_option(options, settings, mesh.streams(), budget, lowest, scale,
+                                            n_vertices * frames, source.source, mesh_share)
     options = None
+    if last:
+        # The levels not chosen (their partitions, patches and samples) are not needed again.
+        mesh.options = None
     rates, parts, patch_items = option.rates, option.parts, option.patch_items
 
     predictor = profile.predictor
@@ -299,43 +498,31 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
     kg_target = settings.target_kg if settings.target_bpvf is None else None
     if settings.max_error is None:
         rates.release(choice)
-    stored, choice, error, rows_of = _quantize_all(source, spans, option, settings, choice, budget, map_fn,
-                                                   builder, attempts, kg_target)
+    passes = _Pass3(source, spans, option, settings, map_fn, builder, scratch_root, attempts, weights)
+    result = passes.run(choice, budget, kg_target)
     if settings.max_error is not None:
-        choice, (stored, error, rows_of) = _meet_max_error(source, spans, option, settings, choice, budget, scale,
-                                                           map_fn, builder, attempts, (stored, error, rows_of),
-                                                           peak[0])
+        result = _meet_max_error(passes, choice, budget, scale, result, peak[0])
     option.rates = rates = None
-    writer = builder.start(parts.n_patches)
-    cell_of_patch = np.repeat(np.arange(len(choice)), option.cell_patches)
-    blobs = [(p, *item, rows_of(p), choice[cell_of_patch[p]][0], writer) for p, item in enumerate(patch_items)]
+    writer = open_writer(parts.n_patches)
+    cell_of_patch = np.repeat(np.arange(len(result.choice)), option.cell_patches)
+    blobs = [(p, *item, result.rows_of(p), result.choice[cell_of_patch[p]][0], writer)
+             for p, item in enumerate(patch_items)]
     lengths = map_fn(blob_task, blobs, stage="patch coding", vertices=n_vertices)
-    remove_location(f"{builder.root}/scratch", builder.storage_options)
-    header = {
-        "format_version": FORMAT_VERSION,
-        "profile": profile.name,
-        "frames": int(frames),
-        "vertices": int(n_vertices),
-        "triangles": int(len(faces)),
-        "basis_size": int(max(n for n, _ in choice)),
-        "cells": [[int(count), int(n), float(q)] for count, (n, q) in zip(option.cell_patches, choice)],
-        "basis_codec": profile.basis_codec,
-        "predictor": predictor,
-        "mean": profile.subtract_mean,
-        "chunk_vertices": int(option.level.chunk_vertices),
-        "patches": int(parts.n_patches),
-        "error": {k: float(v) for k, v in error.items()},
-        "target": settings.target(),
-    }
-    basis_streams, basis_arrays = join_bases(stored)
-    streams = {**mesh_streams, "patch_index": patch_index(lengths), **basis_streams}
-    contents = ArchiveContents(header=header, streams=streams, basis=basis_arrays.get("basis"),
-                               mean=basis_arrays.get("mean"))
-    return EncodeResult(contents, error)
+    remove_location(scratch_root, builder.storage_options)
+    return _CodedSegment(option, result.choice, predictor, result.stored, result.error, result.partials, lengths)
+
+
+class _TooFewBits(InputError):
+    """A bit target below what the mesh and the smallest coefficients take (``least`` bpvf)."""
+
+    def __init__(self, message: str, least: float):
+        super().__init__(message)
+        self.least = least
 
 
 def _choose_option(options: list[_Option], settings: Settings, mesh_streams: dict, budget: float, lowest: float,
-                   scale: float, vertex_frames: int, where: str) -> tuple[_Option, list, float]:
+                   scale: float, vertex_frames: int, where: str,
+                   mesh_share: float = 1.0) -> tuple[_Option, list, float]:
     """The level of cells, its choice of (N, q) a cell and the error budget: for a bit target,
     the level reaching the smallest error in the bits; else the fewest bits at ``budget``
     (ties: fewer cells)."""
@@ -343,7 +530,7 @@ def _choose_option(options: list[_Option], settings: Settings, mesh_streams: dic
     if settings.target_bpvf is not None:
         least = math.inf
         for option in options:
-            fixed = _fixed_bits(mesh_streams, option.parts.n_patches)
+            fixed = _fixed_bits(mesh_streams, option.parts.n_patches, mesh_share)
             room = (settings.target_bpvf * vertex_frames - fixed) / (1 + ZSTD_FRAMING)
             fewest = option.rates.search(scale, settings)[1]
             least = min(least, (fewest * (1 + ZSTD_FRAMING) + fixed) / vertex_frames)
@@ -353,8 +540,8 @@ def _choose_option(options: list[_Option], settings: Settings, mesh_streams: dic
             if best is None or found < best[2]:
                 best = (option, choice, found)
         if best is None:
-            raise InputError(f"{where}: {settings.target_bpvf:g} bpvf is too few: the mesh, its vertex order and "
-                             f"the smallest coefficients take {least:.4g} bpvf")
+            raise _TooFewBits(f"{where}: {settings.target_bpvf:g} bpvf is too few: the mesh, its vertex order and "
+                              f"the smallest coefficients take {least:.4g} bpvf", least)
         return best
     for option in options:
         choice, bits = option.rates.search(budget, settings)
@@ -364,69 +551,104 @@ def _choose_option(options: list[_Option], settings: Settings, mesh_streams: dic
     return best[0], best[1], budget
 
 
-def _quantize_all(source, spans, option: _Option, settings: Settings, choice: list, budget: float, map_fn,
-                  builder: ArchiveBuilder, attempts, target_kg: float | None):
-    """Pass 3: refit to the stored bases, quantize, measure the error; tighten every cell's
-    step if it missed ``target_kg`` (None: a bit target, which the error does not steer).
-    Returns (every cell's stored basis, the choice, error, rows_of(p) giving patch p's
-    coefficients for its task). The coefficients go to a scratch beside the archive, one per
-    attempt (numbered by ``attempts``, a counter the whole encoding shares), so a resumed job
-    never mixes two steps' values."""
-    rates, parts = option.rates, option.parts
-    auto_step = settings.step is None and target_kg is not None
-    one_cell = option.n_cells == 1
-    for _ in range(8):
-        stored = rates.stored_for(choice)
-        scratch = CoefficientScratch(f"{builder.root}/scratch/{next(attempts)}", builder.storage_options)
-        items = [(c, (a, b), parts.owner[a:b], None if one_cell else option.cell_of[a:b])
-                 for c, (a, b) in enumerate(spans)]
-        task = functools.partial(final_pass_to_scratch, source, scratch=scratch, n_patches=parts.n_patches,
-                                 bases=[(s.basis, s.mean) for s in stored], steps=[q for _, q in choice])
-        results = map_fn(task, items, stage="quantization and error (pass 3)", vertices=source.n_vertices)
-        counts = np.stack([r[0] for r in results])
-        itemsizes = np.array([r[1] for r in results], dtype=np.int64)
-        width = max(n for n, _ in choice)
+@dataclass
+class _Pass3Result:
+    """One pass 3: every cell's stored basis, the choice it ran with, its error (weighed as the
+    segment's frames weigh), the partials by frame group (None for a whole sequence), and
+    ``rows_of(p)``, patch p's coefficients for its coding task."""
 
-        def rows_of(p, scratch=scratch, counts=counts, itemsizes=itemsizes, width=width):
-            return ScratchRows(scratch, p, counts, itemsizes, width)
-        error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))
-        results = None
-        # Rounding the basis makes the error model only nearly exact: tighten the steps until
-        # the target holds (unless the user fixed them, or a fixed N alone misses the target).
-        if not auto_step:
-            break
-        excess = _excess(error, target_kg, budget, rates.rows * rates.n_vertices)
-        if excess <= 1.0 or rates.truncation_error(choice) >= budget:
-            break
-        choice = [(n, grid_step(grid_index(q * 0.97 / excess))) for n, q in choice]
-    return stored, choice, error, rows_of
+    stored: list
+    choice: list
+    error: dict
+    partials: list | None
+    rows_of: object
 
 
-def _meet_max_error(source, spans, option: _Option, settings: Settings, choice: list, budget: float, scale: float,
-                    map_fn, builder: ArchiveBuilder, attempts, result: tuple, peak: float):
+class _Pass3:
+    """Pass 3 of one segment: refit to the stored bases, quantize, measure the error. Its
+    coefficients go to a scratch, one per attempt (numbered by ``attempts``, a counter the whole
+    segment shares), so a resumed job never mixes two steps' values. ``weights``: the segment's
+    share of each of its frames (None: a whole sequence, its error over every frame)."""
+
+    def __init__(self, source, spans, option: _Option, settings: Settings, map_fn, builder: ArchiveBuilder,
+                 scratch_root: str, attempts, weights: np.ndarray | None):
+        self.source, self.spans, self.option, self.settings = source, spans, option, settings
+        self.map_fn, self.builder, self.scratch_root, self.attempts = map_fn, builder, scratch_root, attempts
+        self.groups, self.group_weights = _frame_groups(weights)
+
+    def run(self, choice: list, budget: float, target_kg: float | None) -> _Pass3Result:
+        """Pass 3, tightening every cell's step while it misses ``target_kg`` (None: a bit
+        target, which the error does not steer)."""
+        rates, parts, settings = self.option.rates, self.option.parts, self.settings
+        auto_step = settings.step is None and target_kg is not None
+        one_cell = self.option.n_cells == 1
+        for _ in range(8):
+            stored = rates.stored_for(choice)
+            scratch = CoefficientScratch(f"{self.scratch_root}/{next(self.attempts)}", self.builder.storage_options)
+            items = [(c, (a, b), parts.owner[a:b], None if one_cell else self.option.cell_of[a:b])
+                     for c, (a, b) in enumerate(self.spans)]
+            task = functools.partial(final_pass_to_scratch, self.source, scratch=scratch, n_patches=parts.n_patches,
+                                     bases=[(s.basis, s.mean) for s in stored], steps=[q for _, q in choice],
+                                     frame_groups=self.groups)
+            results = self.map_fn(task, items, stage="quantization and error (pass 3)",
+                                  vertices=self.source.n_vertices)
+            counts = np.stack([r[0] for r in results])
+            itemsizes = np.array([r[1] for r in results], dtype=np.int64)
+            width = max(n for n, _ in choice)
+
+            def rows_of(p, scratch=scratch, counts=counts, itemsizes=itemsizes, width=width):
+                return ScratchRows(scratch, p, counts, itemsizes, width)
+            if self.groups is None:
+                partials = None
+                error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))
+            else:
+                partials = [metrics.error_combine(group) for group in zip(*(r[-1] for r in results))]
+                error = metrics.error_over_frames(partials, self.group_weights)
+            results = None
+            # Rounding the basis makes the error model only nearly exact: tighten the steps until
+            # the target holds (unless the user fixed them, or a fixed N alone misses the target).
+            if not auto_step:
+                break
+            excess = _excess(error, target_kg, budget, rates.rows * rates.n_vertices)
+            if excess <= 1.0 or rates.truncation_error(choice) >= budget:
+                break
+            choice = [(n, grid_step(grid_index(q * 0.97 / excess))) for n, q in choice]
+        return _Pass3Result(stored, choice, error, partials, rows_of)
+
+
+def _frame_groups(weights: np.ndarray | None) -> tuple[list | None, list | None]:
+    """Pass 3's frame groups of a segment and their weights: the run of frames it alone holds
+    (weight 1), then each frame it shares, alone (None, None: a whole sequence)."""
+    if weights is None:
+        return None, None
+    own = np.flatnonzero(weights == 1.0)
+    groups = [(int(own[0]), int(own[-1]) + 1)]
+    shared = [int(f) for f in np.flatnonzero(weights != 1.0)]
+    return groups + [(f, f + 1) for f in shared], [1.0] + [float(weights[f]) for f in shared]
+
+
+def _meet_max_error(passes: _Pass3, choice: list, budget: float, scale: float, result: _Pass3Result,
+                    peak: float) -> _Pass3Result:
     """Lower the error budget until no vertex is farther than ``settings.max_error`` from its
     original, as pass 3 measures it (what the decoder rebuilds, to within float32 rounding: the
     measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q of every
-    cell for the lower budget and runs pass 3 again. ``result`` is the first attempt's
-    (stored, error, rows_of); returns (the choice, the result that meets the bound)."""
+    cell for the lower budget and runs pass 3 again. ``result`` is the first attempt's; returns
+    the one that meets the bound."""
+    settings, rates = passes.settings, passes.option.rates
     bound = _max_error_bound(settings.max_error, peak)
-    rates = option.rates
     for _ in range(MAX_ERROR_ATTEMPTS):
-        error = result[1]
-        if error["max_error"] <= bound:
-            rates.release(choice)
-            return choice, result
+        if result.error["max_error"] <= bound:
+            rates.release(result.choice)
+            return result
         # The largest distance shrinks more slowly than the total error: aim below the ratio.
-        budget *= min(0.5, (bound / error["max_error"]) ** 2)
+        budget *= min(0.5, (bound / result.error["max_error"]) ** 2)
         choice = rates.search(budget, settings)[0]
-        stored, choice, error, rows_of = _quantize_all(source, spans, option, settings, choice, budget, map_fn,
-                                                       builder, attempts, 100.0 * math.sqrt(budget / scale))
-        result = (stored, error, rows_of)
-    error = result[1]
+        result = passes.run(choice, budget, 100.0 * math.sqrt(budget / scale))
+    error = result.error
     if error["max_error"] <= bound:
-        rates.release(choice)
-        return choice, result
-    sizes = "/".join(str(n) for n, _ in choice)
+        rates.release(result.choice)
+        return result
+    sizes = "/".join(str(n) for n, _ in result.choice)
     raise InputError(f"max error {settings.max_error:g} not reached in {MAX_ERROR_ATTEMPTS} attempts (the "
                      f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={sizes}; a vertex whose motion "
                      f"needs more than {MAX_BASIS} basis vectors cannot be bounded closer)")
@@ -442,10 +664,14 @@ def _max_error_bound(max_error: float, peak: float) -> float:
     return max_error - margin
 
 
-def _fixed_bits(mesh_streams: dict, n_patches: int) -> int:
+def _fixed_bits(mesh_streams: dict, n_patches: int, mesh_share: float = 1.0) -> float:
     """Bits of an archive that no choice of N and q changes: the mesh's streams, and an estimate
-    of the metadata and of the patches' framing."""
-    return 8 * sum(len(s) for s in mesh_streams.values()) + METADATA_BITS + PATCH_FRAMING_BITS * n_patches
+    of the metadata and of the patches' framing (a segment is charged ``mesh_share`` of what
+    the archive holds once)."""
+    once = 8 * sum(len(s) for s in mesh_streams.values()) + METADATA_BITS
+    if mesh_share == 1.0:
+        return once + PATCH_FRAMING_BITS * n_patches
+    return mesh_share * once + SEGMENT_METADATA_BITS + PATCH_FRAMING_BITS * n_patches
 
 
 def _excess(error: dict, target_kg: float, budget: float, values: int) -> float:

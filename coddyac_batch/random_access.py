@@ -4,7 +4,9 @@ sequence as a dask array, without writing a decompressed copy.
 Opening decodes every vertex's coefficients once (V x N, the largest cell's N; kept as float64
 multiples of their steps up to SCALED_BYTES); a frame is then one product of its three basis rows
 with them, the same values ``coddyac decompress --frames`` writes for it and the encoder measured
-its error on."""
+its error on. An archive of temporal segments (format version 8) decodes a segment's
+coefficients when one of its frames is first asked for, keeping the two last used: a seek into a
+long sequence decodes only the segments holding the frames asked for."""
 
 from __future__ import annotations
 
@@ -33,17 +35,11 @@ class OpenArchive:
     def __init__(self, contents):
         self.header = contents.header
         self.path = contents.path
-        quantized, self.faces, self._cells = decoder.coefficients(contents)
-        self._bases, steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
         self.n_frames, self.n_vertices = self.header["frames"], self.header["vertices"]
-        self._coefficients, self._steps = quantized, steps
-        if quantized.size * 8 <= SCALED_BYTES:
-            # Each frame's product would scale every coefficient again: scale them once (the
-            # same float64 values the reconstruction computes block by block).
-            self._coefficients, self._steps = np.empty(quantized.shape), None
-            for k, step in enumerate(steps):
-                ids = self._cells == k
-                self._coefficients[ids] = quantized[ids] * step
+        # A segment's coefficients are decoded when a frame of it is first asked for, and the
+        # two last used kept (format version 8; one segment before it, decoded here).
+        self._segments = decoder.SegmentCoefficients(contents, prepare=_scaled)
+        self.faces = self._segments.decode_faces(0)
 
     @property
     def shape(self) -> tuple[int, int, int]:
@@ -62,10 +58,10 @@ class OpenArchive:
     def frames(self, start: int, stop: int) -> np.ndarray:
         """Frames ``start .. stop - 1`` (stop - start, V, 3) float32, each one product."""
         start, stop = decoder.frame_range(self.n_frames, (start, stop))
-        rows = slice(3 * start, 3 * stop)
         # A run of frames is rebuilt on every core; one frame is too short to share.
         threads = (os.cpu_count() or 1) if (stop - start) * self.n_vertices >= PARALLEL_VALUES else 1
-        return decoder.reconstruct_cells(self._coefficients, self._cells, self._bases, rows, self._steps, threads)
+        out = np.empty((stop - start, self.n_vertices, 3), dtype=np.float32)
+        return self._segments.rebuild(start, stop, out, threads)
 
     def frame(self, i: int) -> np.ndarray:
         """Frame ``i`` (V, 3) float32 (negative counts from the end)."""
@@ -112,6 +108,19 @@ class OpenArchive:
         name = "coddyac-" + tokenize(self.path, self.header)
         return da.from_array(self, chunks=(frames_per_chunk, self.n_vertices, 3), name=name, lock=False,
                              asarray=False, fancy=False)
+
+
+def _scaled(state: decoder.SegmentState) -> decoder.SegmentState:
+    """Each frame's product would scale every coefficient again: scale them once (the same
+    float64 values the reconstruction computes block by block), up to SCALED_BYTES."""
+    quantized = state.coefficients
+    if quantized.size * 8 > SCALED_BYTES:
+        return state
+    scaled = np.empty(quantized.shape)
+    for k, step in enumerate(state.steps):
+        ids = state.cells == k
+        scaled[ids] = quantized[ids] * step
+    return decoder.SegmentState(scaled, state.cells, state.bases, None)
 
 
 def open_archive(archive, storage_options: dict | None = None) -> OpenArchive:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .segments import DEFAULT_SEGMENT_FRAMES, SHORTEST_SEGMENT
+
 #: Block size (vertices) of the sources without a natural chunking of their own, and the default
 #: ``chunk_vertices`` of the trajectory store ``coddyac ingest`` writes: 8192 vertices x 200
 #: frames x 12 bytes = 19 MiB, so a task holding a chunk and its float64 work stays near 100 MB.
@@ -66,6 +68,8 @@ class Settings:
         (``--patch-vertices``; the header's ``chunk_vertices``)
     max_cells : int -- most regions of the mesh with a basis of their own that the encoder
         weighs (``--max-cells``; 1: one basis, as before format version 7)
+    segment_frames : int -- most frames of a temporal segment (``--segment-frames``): a longer
+        sequence is cut into segments, each with a basis of its own (format version 8)
     """
 
     profile: str = "default"
@@ -77,6 +81,7 @@ class Settings:
     read_vertices: int = 8192
     patch_vertices: int = 65536
     max_cells: int = 16
+    segment_frames: int = DEFAULT_SEGMENT_FRAMES
 
     def __post_init__(self):
         if self.profile not in PROFILES:
@@ -98,6 +103,8 @@ class Settings:
             raise ValueError(f"step must be positive, got {self.step}")
         if self.read_vertices < 1 or self.patch_vertices < 1 or self.max_cells < 1:
             raise ValueError("read_vertices, patch_vertices and max_cells must be at least 1")
+        if self.segment_frames < SHORTEST_SEGMENT:
+            raise ValueError(f"segment frames must be at least {SHORTEST_SEGMENT}, got {self.segment_frames}")
 
     def target(self) -> dict:
         """What was asked, as the archive's header records it: {"kg": K} or {"bpvf": R}, with

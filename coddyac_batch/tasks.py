@@ -103,10 +103,12 @@ def _cell_rows(cells, count: int, n_cells: int):
             yield k, ids
 
 
-def final_pass(source, span, cells, bases, steps):
+def final_pass(source, span, cells, bases, steps, frame_groups=None):
     """Pass 3 of a chunk: refitted, quantized coefficients (zeros past a vertex's cell's N) and
     the error they leave. ``cells``: each vertex's cell (None: one cell); ``bases``: every
-    cell's (basis, mean); ``steps``: every cell's q."""
+    cell's (basis, mean); ``steps``: every cell's q. ``frame_groups``: None for the error over
+    every frame, or (a, b) frame ranges for a list of errors, one a range (a temporal segment's
+    own frames and each it shares, which weigh differently)."""
     block = source.read(*span)
     width = max(basis.shape[1] for basis, _ in bases)
     quantized = np.zeros((block.shape[1], width), np.int64)
@@ -118,16 +120,20 @@ def final_pass(source, span, cells, bases, steps):
             q = quantize(projection(sub), steps[k])
             quantized[ids[start:start + sub.shape[1]], :basis.shape[1]] = q
             # The error a sub-block at a time: no rebuilt copy of the chunk is held.
-            errors.append(metrics.error_chunk(sub, reconstruct(q, basis, mean, step=steps[k])))
-    return _compact(quantized), metrics.error_combine(errors)
+            rebuilt = reconstruct(q, basis, mean, step=steps[k])
+            errors.append(metrics.error_chunk(sub, rebuilt) if frame_groups is None else
+                          [metrics.error_chunk(sub[a:b], rebuilt[a:b]) for a, b in frame_groups])
+    if frame_groups is None:
+        return _compact(quantized), metrics.error_combine(errors)
+    return _compact(quantized), [metrics.error_combine(group) for group in zip(*errors)]
 
 
-def final_pass_to_scratch(source, item, bases, steps, scratch, n_patches):
+def final_pass_to_scratch(source, item, bases, steps, scratch, n_patches, frame_groups=None):
     """Pass 3 of a chunk, its coefficients written to the scratch: ``item`` is (chunk number,
     span, owning patch of each of its vertices, cell of each or None); returns (rows per patch,
-    bytes per value, error)."""
+    bytes per value, error or errors by ``frame_groups``)."""
     chunk, span, owner, cells = item
-    quantized, error = final_pass(source, span, cells, bases, steps)
+    quantized, error = final_pass(source, span, cells, bases, steps, frame_groups)
     return (*scratch.write(chunk, owner, quantized, n_patches), error)
 
 

@@ -14,6 +14,7 @@ import sys
 # commands import what they run).
 from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
 from coddyac_batch.storage.remote import storage_failure
+from coddyac_batch.segments import SEGMENT_OVERLAP
 from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES, Settings
 
 EXIT_USAGE = 2
@@ -118,6 +119,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--max-cells", type=_positive_int, default=defaults.max_cells, metavar="K",
                    help=f"most regions of the mesh given a basis of their own, where they code smaller "
                         f"(default {defaults.max_cells}; 1: one basis)")
+    c.add_argument("--segment-frames", type=_positive_int, default=defaults.segment_frames, metavar="S",
+                   help=f"most frames of a temporal segment: a longer sequence is cut into segments with bases "
+                        f"of their own, sharing {SEGMENT_OVERLAP} frames where they cross-fade "
+                        f"(default {defaults.segment_frames})")
     c.add_argument("--read-vertices", type=_positive_int, default=defaults.read_vertices, metavar="R",
                    help=f"vertices each task reads at a time (default {defaults.read_vertices}; memory "
                         "grows with it)")
@@ -144,8 +149,11 @@ def _parser() -> argparse.ArgumentParser:
     g.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
     g.add_argument("--chunk-vertices", type=_positive_int, default=DEFAULT_CHUNK_VERTICES, metavar="N",
-                   help="vertices per chunk (every frame of a vertex in one chunk; default "
-                        f"{DEFAULT_CHUNK_VERTICES})")
+                   help=f"vertices per chunk (default {DEFAULT_CHUNK_VERTICES})")
+    g.add_argument("--chunk-frames", type=_positive_int, default=None, metavar="N",
+                   help="frames per chunk, so that reading a run of frames decodes only its chunks "
+                        "(default: 256 when the input has more than 1024 frames, else every frame "
+                        "in one chunk, a store version 1)")
     g.add_argument("--overwrite", action="store_true", help="replace an existing store")
     _storage_option(g)
 
@@ -170,7 +178,7 @@ def _table(info: dict) -> str:
         ("patches", f"{info['patches']} of at most {info['chunk_vertices']} vertices, "
                     f"{info['ghost_vertices']} ghost vertices"),
         ("triangles", info["triangles"]),
-        *_basis_rows(info["cells"]),
+        *(_basis_rows(info["cells"]) if len(info["segments"]) == 1 else _segment_rows(info["segments"])),
         ("basis / predictor", f"{info['basis_codec']} / {info['predictor']}"),
         ("target", _target_text(info["target"])),
     ]
@@ -205,6 +213,18 @@ def _basis_rows(cells: list[dict]) -> list[tuple[str, str]]:
     return rows
 
 
+def _segment_rows(segments: list[dict]) -> list[tuple[str, str]]:
+    """Each temporal segment's frames, N and q (format version 8)."""
+    rows = [("segments", f"{len(segments)}, each with its own bases")]
+    for k, seg in enumerate(segments):
+        sizes = [c["basis_size"] for c in seg["cells"]]
+        steps = [c["step"] for c in seg["cells"]]
+        coding = f"N {sizes[0]}, q {steps[0]:.6g}" if len(sizes) == 1 else \
+            f"{len(sizes)} cells, N {min(sizes)} to {max(sizes)}"
+        rows.append((f"  segment {k}", f"frames {seg['first']}-{seg['first'] + seg['frames'] - 1}: {coding}"))
+    return rows
+
+
 def _basis_text(cells: list[dict]) -> str:
     """N and q in a line: the archive's, or the cells' count and range of N."""
     if len(cells) == 1:
@@ -228,7 +248,7 @@ def _run(args) -> int:
             settings = Settings(profile=args.profile, target_kg=args.target_kg, target_bpvf=args.target_bpvf,
                                 max_error=args.max_error, basis_size=args.basis, step=args.step,
                                 patch_vertices=args.patch_vertices, read_vertices=args.read_vertices,
-                                max_cells=args.max_cells)
+                                max_cells=args.max_cells, segment_frames=args.segment_frames)
         except ValueError as exc:  # options that contradict each other
             return _fail(exc, EXIT_USAGE)
         from .compress import compress
@@ -238,8 +258,9 @@ def _run(args) -> int:
         if args.json:
             print(json.dumps(info))
         else:
-            print(f"wrote {info['path']}: {info['total_bits'] / 8:.0f} bytes, {info['bpvf']:.4f} bpvf, "
-                  f"{_basis_text(info['cells'])}, KG {info['kg']:.4f}, "
+            coding = _basis_text(info["cells"]) if len(info["segments"]) == 1 else f"{len(info['segments'])} segments"
+            print(f"wrote {info['path']}: {info['total_bits'] / 8:.0f} bytes, {info['bpvf']:.4f} bpvf, {coding}"
+                  f", KG {info['kg']:.4f}, "
                   f"MSE {info['mse']:.4g}, max error {info['max_error']:.4g}")
     elif args.command == "decompress":
         from .decompress import decompress
@@ -251,9 +272,10 @@ def _run(args) -> int:
     elif args.command == "ingest":
         from .ingest import ingest
         out = ingest(args.input, args.store, faces=args.faces, chunk_vertices=args.chunk_vertices,
-                     overwrite=args.overwrite, storage_options=dict(args.storage_option) or None)
+                     overwrite=args.overwrite, storage_options=dict(args.storage_option) or None,
+                     chunk_frames=args.chunk_frames)
         print(f"wrote {out['path']}: {out['frames']} frames x {out['vertices']} vertices in chunks of "
-              f"{out['chunk_vertices']}, {out['triangles']} triangles")
+              f"{out['chunk_vertices']} vertices x {out['chunk_frames']} frames, {out['triangles']} triangles")
     elif args.command == "inspect":
         from coddyac_batch import api
         info = api.inspect_path(args.archive, dict(args.storage_option) or None)

@@ -8,16 +8,20 @@ of frames, each needing every vertex: the (V, N) quantized coefficients are held
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 from pathlib import Path
 
 from coddyac_batch import decoder
 from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
+from coddyac_batch.readers import segment_views, segments
+from coddyac_batch.segments import covering
 from coddyac_batch.storage.atomic import scratch_directory
 from coddyac_batch.io import open_sink
 from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, WriteBehind
 from coddyac_batch.io.dispatch import EITHER_AXIS, sink_kind
+from coddyac_batch.io.store import store_chunk_frames
 from coddyac_batch.storage.scratch import CoefficientScratch
 
 from .scheduler import dask_map
@@ -36,12 +40,18 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     contents = read_archive(archive, storage_options)
     h = contents.header
     start, stop = decoder.frame_range(h["frames"], frames)
-    bases, steps = decoder.stored_bases(contents), decoder.cell_steps(contents)
+    segment_list = segments(h)
+    # Only the segments holding the frames asked for are decoded.
+    wanted = covering(segment_list, start, stop)
+    views = segment_views(contents)
     # The products run here, in this process, whatever the scheduler: on its cores.
     threads = workers or os.cpu_count() or 1
     kind = sink_kind(output, fmt)
     by_vertex = kind == "zarr" or kind in EITHER_AXIS
-    block = max(1, BLOCK_VALUES // (3 * (stop - start)))
+    # A store of a long sequence is chunked by frames too (store version 2): its blocks are tiles
+    # of one frame chunk, so a block's memory does not grow with the frame count.
+    tile_frames = store_chunk_frames(stop - start) if kind == "zarr" else stop - start
+    block = max(1, BLOCK_VALUES // (3 * tile_frames))
     if kind == "zarr":
         # Whole chunks of the store a block: a chunk split between blocks is copied to be joined.
         block = max(DEFAULT_CHUNK_VERTICES, block - block % DEFAULT_CHUNK_VERTICES)
@@ -49,30 +59,41 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     with dask_map(address, workers, quiet) as map_fn, scratch_place as tmp:
         if by_vertex:
             # Patch tasks leave their coefficients in a scratch by output block: no process holds
-            # the (V, N) coefficients.
-            scratch = CoefficientScratch(tmp)
-            counts, itemsizes, faces = decoder.decode_to_scratch(contents, map_fn, scratch, block)
+            # the (V, N) coefficients (of any segment).
+            coded = {k: decoder.BlockedSegment(views[k], map_fn, CoefficientScratch(f"{tmp}/{k}"), block)
+                     for k in wanted}
+            faces = coded[wanted[0]].faces
 
-            def coefficients_of(a, b):
-                return decoder.block_coefficients(contents, scratch, counts, itemsizes, a // block, block)
+            @functools.lru_cache(maxsize=1)  # the tiles of one vertex block share its coefficients
+            def states_of(a, b):
+                return {k: coded[k].state(a // block) for k in wanted}
         else:
-            coefficients, faces, cells = decoder.coefficients(contents, map_fn)
+            decoded = decoder.SegmentCoefficients(contents, map_fn)
+            faces = decoded.decode_faces(wanted[0])
 
-            def coefficients_of(a, b):
-                return coefficients[a:b], cells[a:b]
+            def states_of(a, b):
+                return None
         sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite,
-                         axis="vertices" if kind in EITHER_AXIS else None)
+                         axis="vertices" if kind in EITHER_AXIS else None,
+                         chunk_frames=tile_frames if kind == "zarr" else None)
         n_faces = len(faces)
         del faces
         try:
-            blocks = list(_output_blocks(sink.axis, h["vertices"], start, stop, block))
+            blocks = list(_output_blocks(sink.axis, h["vertices"], start, stop, block, tile_frames))
             largest = max(3 * (b - a) * (g - f) for (a, b), (f, g) in blocks)
             with WriteBehind(sink, largest) as writer:
                 for (a, b), (f, g) in blocks:
                     out = writer.buffer((g - f, b - a, 3))
-                    values = decoder.reconstruct_cells(*coefficients_of(a, b), bases, slice(3 * f, 3 * g), steps,
-                                                       threads, out)
-                    writer.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
+                    states = states_of(a, b)
+                    if states is None:
+                        values = decoded.rebuild(f, g, out, threads)
+                    else:
+                        values = decoder.rebuild_frames(
+                            segment_list, f, g, lambda k, rows, target: states[k].rebuild(rows, target, threads), out)
+                    if g - f < stop - start and sink.axis == "vertices":
+                        writer.write_tile(a, b, f - start, g - start, values)
+                    else:
+                        writer.write(*((f - start, g - start) if sink.axis == "frames" else (a, b)), values)
             sink.close()
         except BaseException:
             sink.abort()
@@ -80,14 +101,16 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
     return {"path": str(output), "frames": stop - start, "vertices": h["vertices"], "triangles": n_faces}
 
 
-def _output_blocks(axis: str, n_vertices: int, start: int, stop: int, block: int):
+def _output_blocks(axis: str, n_vertices: int, start: int, stop: int, block: int, tile_frames: int):
     """The output's blocks, as ((first vertex, end), (first frame, end)) in the archive's frames:
-    ``block`` vertices of every frame for a sink written by vertices, or every vertex of as many
-    frames as BLOCK_VALUES floats hold for one written by frames."""
+    ``block`` vertices of ``tile_frames`` frames at a time (of every frame but for a store of
+    a long sequence) for a sink written by vertices, or every vertex of as many frames as
+    BLOCK_VALUES floats hold for one written by frames."""
     if axis == "frames":
         step = max(1, BLOCK_VALUES // (3 * n_vertices))
         for f in range(start, stop, step):
             yield (0, n_vertices), (f, min(stop, f + step))
     else:
         for a in range(0, n_vertices, block):
-            yield (a, min(n_vertices, a + block)), (start, stop)
+            for f in range(start, stop, tile_frames):
+                yield (a, min(n_vertices, a + block)), (f, min(stop, f + tile_frames))

@@ -32,7 +32,7 @@ def test_the_fixtures_this_test_names_exist():
 def test_every_frame_is_what_decompress_writes(golden):
     path, written = golden
     anim = coddyac_batch.open_archive(path)
-    assert anim._steps is None  # small: the coefficients held scaled, as float64
+    assert anim._segments[0].steps is None  # small: the coefficients held scaled, as float64
     assert anim.shape == written.shape == (len(anim), anim.n_vertices, 3) and anim.dtype == np.float32
     assert np.array_equal(anim[:], written)
     assert np.array_equal(decoder.decode(read_archive(path))[0], written)
@@ -92,5 +92,5 @@ def test_frames_from_the_integers_when_a_float_copy_would_be_too_large(golden, m
     path, written = golden
     monkeypatch.setattr(random_access, "SCALED_BYTES", 0)
     anim = coddyac_batch.open_archive(path)
-    assert anim._steps is not None
+    assert anim._segments[0].steps is not None
     assert np.array_equal(anim[:], written) and np.array_equal(anim.frame(1), written[1])

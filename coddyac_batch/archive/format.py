@@ -4,6 +4,9 @@ a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
 from dataclasses import dataclass
 
 FORMAT_VERSION = 7
+#: What writers write when the sequence has several temporal segments (one segment: version 7,
+#: whose bytes are the same as before segments existed).
+SEGMENTED_VERSION = 8
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
@@ -56,6 +59,16 @@ HEADER_FIELDS_V2 = {
 HEADER_FIELDS_V7 = {k: v for k, v in dict(HEADER_FIELDS, **HEADER_FIELDS_V2).items() if k != "step"}
 HEADER_FIELDS_V7["cells"] = list
 
+#: Version 8: temporal segments, each with its own patches (their partition), predictor and cells
+#: (so their bases, means and steps): the header lists them in ``segments`` (FORMAT.md section 9);
+#: ``frames`` is the sequence's, ``patches`` every segment's together and ``basis_size`` the
+#: largest cell's of any segment.
+HEADER_FIELDS_V8 = {k: v for k, v in HEADER_FIELDS_V7.items() if k not in ("cells", "predictor", "chunk_vertices")}
+HEADER_FIELDS_V8["segments"] = list
+#: The fields of each entry of a version-8 header's ``segments``, with their JSON types.
+SEGMENT_FIELDS = {"first": int, "frames": int, "chunk_vertices": int, "patches": int, "predictor": str,
+                  "cells": list}
+
 
 @dataclass(frozen=True)
 class Layout:
@@ -96,6 +109,8 @@ LAYOUTS = {
     6: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
     # as version 6, and every run of patches (a cell) may have a basis, a mean and a step of its own
     7: Layout(HEADER_FIELDS_V7, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
+    # as version 7 in runs of frames (segments), each cut and coded on its own over one mesh
+    8: Layout(HEADER_FIELDS_V8, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)
 
@@ -130,3 +145,19 @@ def header_cells(header: dict) -> list[BasisCell]:
         cells.append(BasisCell(first, patches, basis_size, float(step)))
         first += patches
     return cells
+
+
+def segment_stream(name: str, k: int) -> str:
+    """The name of segment k's stream ``name`` ("basis" or "mean") in a version-8 archive."""
+    return f"{name}.{k}"
+
+
+def segment_header(header: dict, k: int) -> dict:
+    """Segment k of a version-8 header as the version-7 header of an archive of its frames
+    alone (what its patches decode with; the reader has checked the fields)."""
+    entry = header["segments"][k]
+    view = {name: header[name] for name in ("profile", "vertices", "triangles", "basis_codec", "mean", "error")}
+    view.update(format_version=7, frames=entry["frames"], chunk_vertices=entry["chunk_vertices"],
+                patches=entry["patches"], predictor=entry["predictor"], cells=entry["cells"],
+                basis_size=max(cell[1] for cell in entry["cells"]))
+    return view

@@ -30,8 +30,10 @@ from ..storage.remote import exists, filesystem, is_url, sizes, storage_call, ur
 from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
                       StorageError, UnsupportedVersionError)
 from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
+from ..segments import Segment, check_layout
 from .format import (BASIS_CODECS, FORMAT_VERSION, HEADER_KEY, LAYOUTS, PATCH_CHUNK_BYTES, PATCH_ROW_BYTES,
-                     PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES, READABLE_VERSIONS, STREAM_NAMES, header_cells)
+                     PATCH_ZSTD_LEVEL, PREDICTORS, PROFILES, READABLE_VERSIONS, SEGMENT_FIELDS, SEGMENTED_VERSION,
+                     STREAM_NAMES, header_cells, segment_header, segment_stream)
 
 
 @dataclass
@@ -57,6 +59,9 @@ class ArchiveContents:
     mean: np.ndarray | None = None
     path: str | None = field(default=None, compare=False)
     patches: object = field(default=None, compare=False)
+    #: What decoding derives from the streams that several views share (version 8: the mesh and
+    #: its partitions, the same for every segment), filled by the readers.
+    derived: dict = field(default_factory=dict, compare=False, repr=False)
 
 
 def _canonical(obj) -> bytes:
@@ -93,12 +98,18 @@ class PatchWriter:
     """Writes patch blobs into the 'patches' array of an archive being built. Picklable (a
     location and options), so the task that coded a patch writes it wherever it runs."""
 
-    def __init__(self, root, storage_options: dict | None = None):
+    def __init__(self, root, storage_options: dict | None = None, first: int = 0):
         self.root = str(root)
         self.storage_options = storage_options
+        self.first = first
+
+    def at(self, first: int) -> "PatchWriter":
+        """A writer whose patch p is row ``first + p`` (version 8: a segment's run of rows)."""
+        return PatchWriter(self.root, self.storage_options, first)
 
     def __call__(self, p: int, blob: bytes) -> int:
         """Write ``blob`` as patch ``p``; returns its length (what the patch index lists)."""
+        p = self.first + p
         if len(blob) > PATCH_ROW_BYTES:
             raise FormatError(f"patch {p}: {len(blob)} bytes is more than an archive holds per patch "
                               f"({PATCH_ROW_BYTES}); use smaller patches (--chunk-vertices)")
@@ -136,7 +147,10 @@ class ArchiveBuilder:
             raise
         except Exception:  # absent (the usual case) or unreadable: made afresh below
             arr = None
-        if arr is not None and arr.shape == (n_patches, PATCH_ROW_BYTES) and arr.chunks == (1, PATCH_CHUNK_BYTES):
+        # At least as many rows: a segmented archive makes room for what its segments could
+        # need, and the header it finishes with cuts the array to the rows they used.
+        if arr is not None and arr.shape[0] >= n_patches and arr.shape[1:] == (PATCH_ROW_BYTES,) \
+                and arr.chunks == (1, PATCH_CHUNK_BYTES):
             return PatchWriter(self.root, self.storage_options)
         with zarr.config.set(_COMPACT):
             create = functools.partial(
@@ -157,7 +171,9 @@ class ArchiveBuilder:
         path, options = _store_location(self.root, self.storage_options)
         with zarr.config.set(_COMPACT):
             group = zarr.open_group(path, mode="a", storage_options=options)
-            names = [name for name in STREAM_NAMES if name in contents.streams]
+            # The fixed names in their order, then version 8's segments' in theirs.
+            names = [name for name in STREAM_NAMES if name in contents.streams] + \
+                [name for name in contents.streams if name not in STREAM_NAMES]
             blob = b"".join(contents.streams[name] for name in names)
             offsets, start = {}, 0
             for name in names:
@@ -168,7 +184,13 @@ class ArchiveBuilder:
                 _array(group, "basis", np.ascontiguousarray(contents.basis))
             if contents.mean is not None:
                 _array(group, "mean", np.ascontiguousarray(contents.mean, dtype=np.float32))
-            header = dict(contents.header, format_version=FORMAT_VERSION, streams=offsets)
+            if "segments" in contents.header:
+                # Cut to the rows the segments used (it was made with room for their most).
+                patches = group["patches"]
+                if patches.shape[0] != contents.header["patches"]:
+                    patches.resize((contents.header["patches"], PATCH_ROW_BYTES))
+            version = SEGMENTED_VERSION if "segments" in contents.header else FORMAT_VERSION
+            header = dict(contents.header, format_version=version, streams=offsets)
             group.attrs[HEADER_KEY] = dict(header, checksum=_header_checksum(header))
 
 
@@ -215,12 +237,17 @@ class ArchivePatches:
     """The patch blobs of an archive's 'patches' array (versions 3 to 5), read one at a time on demand. Picklable (a
     location, options and the lengths), so a decoding task reads its own patch."""
 
-    def __init__(self, root, storage_options, lengths: list[int]):
+    def __init__(self, root, storage_options, lengths: list[int], first: int = 0):
         self.root = str(root)
         self.storage_options = storage_options
         self.lengths = lengths
+        self.first = first  # the row of blob 0 (version 8: a segment's patches are a run of rows)
         self._array = None  # opened on the first read, in the process that reads
         self._direct = None
+
+    def rows(self, first: int, count: int) -> "ArchivePatches":
+        """The blobs ``first .. first + count - 1`` of these, as blobs 0 .. count - 1."""
+        return ArchivePatches(self.root, self.storage_options, self.lengths[first:first + count], self.first + first)
 
     def __getstate__(self) -> dict:
         return dict(self.__dict__, _array=None, _direct=None)
@@ -242,13 +269,15 @@ class ArchivePatches:
         length = self.lengths[p] if limit is None else min(limit, self.lengths[p])
         if length == 0:
             return b""
+        row = self.first + p
+
         def read():
             array = self._patches()
             if self._direct is not None:
-                return self._direct.read(p, length, f"{self.root}: patch {p}")
-            return array[p, :length].tobytes()
+                return self._direct.read(row, length, f"{self.root}: patch {row}")
+            return array[row, :length].tobytes()
 
-        return storage_call(read, self.root, f"patch {p}", _corrupt(f"{self.root}: patch {p} is corrupt"))
+        return storage_call(read, self.root, f"patch {row}", _corrupt(f"{self.root}: patch {row} is corrupt"))
 
     def __getitem__(self, p: int) -> bytes:
         return self.read(p)
@@ -357,20 +386,60 @@ def _read_header(path: Path, group) -> dict:
     if target is not None and not (isinstance(target, dict) and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in target.values())):
         raise FormatError(f"{path}: header field 'target' is not an object of numbers")
-    if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS \
-            or header["predictor"] not in PREDICTORS:
-        raise FormatError(f"{path}: header has an unknown profile, basis_codec or predictor")
+    if header["profile"] not in PROFILES or header["basis_codec"] not in BASIS_CODECS:
+        raise FormatError(f"{path}: header has an unknown profile or basis_codec")
+    if "segments" in fields:
+        _check_segments(path, header)
+    else:
+        _check_coding(path, header, version)
+    return header
+
+
+def _check_coding(path, header: dict, version: int, where: str = "header") -> None:
+    """The predictor, cells, counts and steps of a header (version 8: of one segment's)."""
+    if header["predictor"] not in PREDICTORS:
+        raise FormatError(f"{path}: {where} has an unknown predictor")
     if header["predictor"] not in LAYOUTS[version].predictors:
         raise CorruptArchiveError(f"{path}: predictor {header['predictor']!r} appears from format version 6 on, "
                                   f"this archive is version {version}")
-    if "cells" in fields:
+    if "cells" in LAYOUTS[version].header:
         _check_cells(path, header)
     counts = [header[k] for k in ("frames", "vertices", "basis_size")] + \
-        [header[k] for k in ("patches", "chunk_vertices") if k in fields]
+        [header[k] for k in ("patches", "chunk_vertices") if k in LAYOUTS[version].header]
     if min(counts) < 1 or header["basis_size"] > 3 * header["frames"] or header["triangles"] < 0 \
             or not all(0 < cell.step < float("inf") for cell in header_cells(header)):
-        raise FormatError(f"{path}: header counts or step out of range")
-    return header
+        raise FormatError(f"{path}: {where} counts or step out of range")
+
+
+def _check_segments(path, header: dict) -> None:
+    """A version-8 header's 'segments': each entry's fields, each segment's coding as a
+    version-7 header's, the frames they cover and the totals the header states."""
+    entries = header["segments"]
+    if not entries or not all(isinstance(e, dict) for e in entries):
+        raise FormatError(f"{path}: header field 'segments' is not a list of objects")
+    for k, entry in enumerate(entries):
+        for key, kind in SEGMENT_FIELDS.items():
+            value = entry.get(key)
+            if not isinstance(value, kind) or isinstance(value, bool):
+                raise FormatError(f"{path}: header field 'segments[{k}].{key}' is missing or not a {kind.__name__}")
+        if not entry["cells"] or not all(isinstance(c, list) and len(c) == 3 for c in entry["cells"]) \
+                or not all(isinstance(c[1], int) and not isinstance(c[1], bool) for c in entry["cells"]):
+            raise FormatError(f"{path}: header field 'segments[{k}].cells' is not a list of "
+                              f"[patches, basis_size, step]")
+        view = segment_header(header, k)
+        _check_coding(path, view, 7, f"segment {k}")
+        entry["cells"] = view["cells"]
+    if header["basis_codec"] != "quantized":
+        raise FormatError(f"{path}: a segmented archive codes its bases ('quantized'), not {header['basis_codec']}")
+    problem = check_layout([Segment(e["first"], e["frames"]) for e in entries], header["frames"])
+    if problem:
+        raise FormatError(f"{path}: header field 'segments': {problem}")
+    if sum(e["patches"] for e in entries) != header["patches"] or \
+            max(c[1] for e in entries for c in e["cells"]) != header["basis_size"]:
+        raise FormatError(f"{path}: header field 'segments' covers {sum(e['patches'] for e in entries)} patches, "
+                          f"the header says {header['patches']} (or its basis_size is not the largest)")
+    if min(header[k] for k in ("frames", "vertices", "patches")) < 1 or header["triangles"] < 0:
+        raise FormatError(f"{path}: header counts out of range")
 
 
 def _check_cells(path, header: dict) -> None:
@@ -452,9 +521,8 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
         raise FormatError(f"{root}: array 'streams' must be 1-D uint8")
     blob = blob.tobytes()
     quantized = header["basis_codec"] == "quantized"
-    coded_basis = (["basis"] + (["mean"] if header["mean"] else [])) if quantized else []
     layout = LAYOUTS[header["format_version"]]
-    expected = list(layout.streams) + coded_basis
+    expected = list(layout.streams) + (basis_streams(header) if quantized else [])
     if sorted(header["streams"]) != sorted(expected):
         raise FormatError(f"{root}: header field 'streams' lists {sorted(header['streams'])}, "
                           f"expected {sorted(expected)}")
@@ -481,6 +549,15 @@ def read_archive(path, storage_options: dict | None = None) -> ArchiveContents:
     header = {k: v for k, v in header.items() if k != "streams"}
     return ArchiveContents(header=header, streams=streams, basis=basis, mean=mean, path=str(root),
                            patches=patches)
+
+
+def basis_streams(header: dict) -> list[str]:
+    """The names of the streams holding a quantized basis and mean: 'basis' and 'mean', or in
+    version 8 each segment's ('basis.0', 'mean.0', 'basis.1', ...)."""
+    names = ["basis"] + (["mean"] if header["mean"] else [])
+    if "segments" not in header:
+        return names
+    return [segment_stream(name, k) for k in range(len(header["segments"])) for name in names]
 
 
 def _patches(root, group, header: dict, streams: dict, storage_options) -> ArchivePatches:
@@ -536,6 +613,9 @@ def stored_bits(path, storage_options: dict | None = None, contents: ArchiveCont
             return 0
 
     stream_bytes = {name: header["streams"].get(name, [0, 0])[1] for name in STREAM_NAMES}
+    for name, (_, length) in header["streams"].items():  # version 8: 'basis.k', 'mean.k'
+        if name not in STREAM_NAMES:
+            stream_bytes[name.split(".")[0]] += length
     parts = {name: 8 * stream_bytes[name] for name in ("connectivity", "order", "residuals", "basis", "mean")}
     parts["basis"] += 8 * chunk_payload("basis")
     parts["mean"] += 8 * chunk_payload("mean")

@@ -177,6 +177,24 @@ def error_combine(partials: Iterable[dict]) -> dict:
     return partials[0]
 
 
+def error_over_frames(partials: Iterable[dict], weights: Iterable[float] | None = None) -> dict[str, float]:
+    """The report ``{"kg", "mse", "max_error"}`` of partials over disjoint sets of frames (each
+    over the same vertices), their squared errors and energies weighed by ``weights`` (None: all
+    1). A temporal segment weighs each frame it shares with the next by its share of the frame
+    (:func:`coddyac_batch.segments.frame_weights`)."""
+    partials = list(partials)
+    weights = [1.0] * len(partials) if weights is None else list(weights)
+    sse = sum(w * float(p["sse"]) for w, p in zip(weights, partials))
+    energy = sum(w * float(p["m2"].sum()) for w, p in zip(weights, partials))
+    values = sum(w * 3 * p["n"] * p["mean"].shape[0] for w, p in zip(weights, partials))
+    max_sq = float(np.max([p["max_sq"] for p in partials]))  # a NaN from a broken decode propagates
+    if energy > 0.0:
+        kg = 100.0 * math.sqrt(sse) / math.sqrt(energy)
+    else:
+        kg = 0.0 if sse == 0.0 else (math.nan if math.isnan(sse) else math.inf)
+    return {"kg": kg, "mse": sse / values, "max_error": math.sqrt(max(max_sq, 0.0))}
+
+
 def error_aggregate(partial: dict) -> dict[str, float]:
     """Turn a (combined) partial into the report ``{"kg", "mse", "max_error"}``.
 

@@ -104,3 +104,12 @@ def centered_energy(part: GramPartial) -> float:
     """
     mean = part.total / part.n
     return float(np.trace(part.gram) - part.n * float(mean @ mean))
+
+
+@single_threaded_blas()
+def weighted_energy(part: GramPartial, weights: np.ndarray) -> float:
+    """:func:`centered_energy` with frame f's part weighed by ``weights[f]`` (F,): a temporal
+    segment's share of the KG error's denominator (:func:`coddyac_batch.segments.frame_weights`)."""
+    mean = part.total / part.n
+    per_row = np.diagonal(part.gram) - part.n * mean * mean
+    return float(np.repeat(np.asarray(weights, dtype=np.float64), 3) @ per_row)

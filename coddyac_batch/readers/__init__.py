@@ -6,12 +6,14 @@ new module and one entry here (and one in :data:`coddyac_batch.archive.format.LA
 from __future__ import annotations
 
 from . import v1, v2, v3, v5, v7
+from .v8 import segment_views, segments
 from .job import PatchJob, VersionReader, read_source, stored_bytes
 
 #: Format version -> its reader (3 and 4 differ only inside the vertex-order stream, 5 and 6 only
 #: in the predictors a header may name, which the archive layer checks).
 READERS = {1: v1.READER, 2: v2.READER, 3: v3.READER, 4: v3.READER, 5: v5.READER, 6: v5.READER,
            7: v7.READER}
+# Version 8 is read through its segments' views (:func:`segment_views`), each a version-7 archive.
 
 
 def reader_for(version: int) -> VersionReader:
@@ -20,4 +22,5 @@ def reader_for(version: int) -> VersionReader:
     return READERS[version]
 
 
-__all__ = ["READERS", "PatchJob", "VersionReader", "read_source", "reader_for", "stored_bytes"]
+__all__ = ["READERS", "PatchJob", "VersionReader", "read_source", "reader_for", "segment_views", "segments",
+           "stored_bytes"]

@@ -5,6 +5,8 @@ and each patch blob holds only its residuals (:func:`coddyac_batch.patches.decod
 
 from __future__ import annotations
 
+import numpy as np
+
 from .. import connectivity
 from ..errors import CorruptArchiveError
 from ..patches import compact_faces, decode_patch, mesh_patches, partition
@@ -12,23 +14,35 @@ from .job import PatchJob, VersionReader
 from .v3 import array_sources
 
 
+def _restored_faces(contents, where: str):
+    """The whole mesh's faces, decoded from its streams (once for every view sharing them)."""
+    if "faces" not in contents.derived:
+        h = contents.header
+        version = h["format_version"]
+        decoded = connectivity.decode_connectivity(contents.streams["connectivity"], version)
+        order = connectivity.decode_vertex_order(contents.streams["order"], decoded, h["vertices"],
+                                                 format_version=version)
+        faces = connectivity.restore_faces(decoded, order)
+        if len(faces) != h["triangles"]:
+            raise CorruptArchiveError(f"{where}: the connectivity gives {len(faces)} triangles, "
+                                      f"header says {h['triangles']}")
+        contents.derived["faces"] = compact_faces(faces, h["vertices"])
+    return contents.derived["faces"]
+
+
 def mesh(contents, where: str):
-    """The mesh's faces (compact ids), and every patch's (faces, owned ids) from their partition."""
+    """The mesh's faces (compact ids), and every patch's (faces, owned ids) from their partition
+    (kept for the views that share the mesh: the segments of version 8 cut it alike)."""
     h = contents.header
-    version = h["format_version"]
-    decoded = connectivity.decode_connectivity(contents.streams["connectivity"], version)
-    order = connectivity.decode_vertex_order(contents.streams["order"], decoded, h["vertices"],
-                                             format_version=version)
-    faces = connectivity.restore_faces(decoded, order)
-    if len(faces) != h["triangles"]:
-        raise CorruptArchiveError(f"{where}: the connectivity gives {len(faces)} triangles, "
-                                  f"header says {h['triangles']}")
-    parts = partition(h["vertices"], faces, h["chunk_vertices"])
-    if parts.n_patches != h["patches"]:
-        raise CorruptArchiveError(f"{where}: the mesh cuts into {parts.n_patches} patches of at most "
-                                  f"{h['chunk_vertices']} vertices, the header says {h['patches']}")
-    faces = compact_faces(faces, h["vertices"])
-    return faces, mesh_patches(parts, faces)
+    key = ("patches", h["chunk_vertices"])
+    if key not in contents.derived:
+        faces = _restored_faces(contents, where)
+        parts = partition(h["vertices"], faces.astype(np.int64), h["chunk_vertices"])
+        if parts.n_patches != h["patches"]:
+            raise CorruptArchiveError(f"{where}: the mesh cuts into {parts.n_patches} patches of at most "
+                                      f"{h['chunk_vertices']} vertices, the header says {h['patches']}")
+        contents.derived[key] = faces, mesh_patches(parts, faces)
+    return contents.derived[key]
 
 
 def jobs(contents, blobs: list, where: str):

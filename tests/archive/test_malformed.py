@@ -15,12 +15,12 @@ from coddyac_batch.settings import Settings
 from coddyac_batch.testing import strategies as s
 
 
-def _small_animation():
+def _small_animation(frames: int = 4):
     rng = np.random.default_rng(7)
     faces, n = s.concat(s.grid_torus(5, 4), s.grid(3, 2))
     faces = s.flip_faces(np.asarray(faces), rng, 0.1)
     faces = s.add_degenerate(faces, n, rng, 1)
-    t = np.linspace(0, 1, 4)[:, None, None]
+    t = np.linspace(0, frames / 4, frames)[:, None, None]
     rest = rng.normal(size=(1, n, 3))
     return (rest + 0.3 * np.sin(2 * t + rest)).astype(np.float32), np.asarray(faces, np.int64)
 
@@ -30,14 +30,17 @@ SETTINGS = {
     "paper": Settings(profile="paper", target_kg=2.0),
     # Several patches: the decoder cuts the decoded mesh the way the encoder did.
     "patches": Settings(target_kg=2.0, patch_vertices=12),
+    # Temporal segments (format version 8): 40 frames in two, with their own bases.
+    "segments": Settings(target_kg=2.0, segment_frames=24),
 }
 
 
 @pytest.fixture(scope="module", params=sorted(SETTINGS))
 def archive(request, tmp_path_factory):
-    vertices, faces = _small_animation()
+    vertices, faces = _small_animation(40 if request.param == "segments" else 4)
     result = encoder.encode(vertices, faces, SETTINGS[request.param])
-    assert result.contents.header["patches"] == (3 if request.param == "patches" else 1)
+    assert result.contents.header["patches"] == {"patches": 3, "segments": 2}.get(request.param, 1)
+    assert len(result.contents.header.get("segments", [None])) == (2 if request.param == "segments" else 1)
     path = write_archive(tmp_path_factory.mktemp(request.param) / "a.zarr", result.contents)
     expected = decoder.decode(read_archive(path))
     return path, expected

@@ -4,7 +4,7 @@ outside the readers asks which version it reads."""
 import ast
 from pathlib import Path
 
-from coddyac_batch.archive.format import FORMAT_VERSION, LAYOUTS, READABLE_VERSIONS
+from coddyac_batch.archive.format import FORMAT_VERSION, LAYOUTS, READABLE_VERSIONS, SEGMENTED_VERSION
 from coddyac_batch.readers import READERS
 
 PACKAGE = Path(__file__).resolve().parents[2] / "coddyac_batch"
@@ -17,8 +17,9 @@ ALLOWED = {"readers", "archive/store.py", "connectivity/codec.py", "connectivity
 
 
 def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
-    assert tuple(LAYOUTS) == READABLE_VERSIONS == tuple(READERS)
-    assert FORMAT_VERSION == max(READABLE_VERSIONS)
+    # Version 8 is read segment by segment, each a version-7 archive (readers.segment_views).
+    assert tuple(LAYOUTS) == READABLE_VERSIONS == tuple(READERS) + (SEGMENTED_VERSION,)
+    assert FORMAT_VERSION == max(READERS) and SEGMENTED_VERSION == max(READABLE_VERSIONS)
     assert {int(p.name[1:]) for p in FIXTURES.glob("v*") if p.is_dir()} == set(READABLE_VERSIONS)
 
 

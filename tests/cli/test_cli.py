@@ -242,3 +242,25 @@ def test_cells_are_listed_by_inspect_and_max_cells_1_keeps_one_basis(tmp_path):
         assert len(json.loads(proc.stdout)["cells"]) == expected
     refused = run("compress", src, tmp_path / "bad.zarr", "--max-cells", "0")
     assert refused.returncode == 2 and "--max-cells: must be at least 1" in refused.stderr.splitlines()[-1]
+
+
+def test_a_long_sequence_compresses_in_segments_through_the_command(tmp_path):
+    """--segment-frames: two segments with bases of their own, shown by inspect; frames across
+    their border decompress; the paper profile refuses segments in one line, exit 2."""
+    v, f = sample_animation(40)
+    source = tmp_path / "long.npz"
+    np.savez(source, vertices=v, faces=f)
+    archive = tmp_path / "long.zarr"
+    proc = run("compress", source, archive, "--segment-frames", "24", "--json")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(proc.stdout)
+    assert info["format_version"] == 8 and [s["first"] for s in info["segments"]] == [0, 16]
+    shown = run("inspect", archive)
+    assert "segment 1" in shown.stdout and "frames 16-39" in shown.stdout, shown.stdout
+    out = tmp_path / "part.npz"
+    assert run("decompress", archive, out, "--frames", "10:30").returncode == 0
+    with np.load(out) as part:
+        assert part["vertices"].shape == (20, v.shape[1], 3)
+    assert_clean_error(run("compress", source, tmp_path / "p.zarr", "--profile", "paper", "--segment-frames", "24"),
+                       "long.npz", "--segment-frames 40")
+    assert_clean_error(run("compress", source, tmp_path / "q.zarr", "--segment-frames", "5"), "segment frames")

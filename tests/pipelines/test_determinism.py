@@ -133,3 +133,22 @@ def test_an_archive_of_cells_is_the_same_whatever_blas_threads_or_workers(tmp_pa
     reference = _compress(source, tmp_path / "two-blas-threads.zarr", 2, "--workers", "1", "--target-kg", "0.3")
     assert len(json.loads(reference["zarr.json"])["attributes"]["coddyac"]["cells"]) > 1
     assert _compress(source, tmp_path / "one-blas-thread.zarr", 1, "--workers", "2", "--target-kg", "0.3") == reference
+
+
+def test_an_archive_of_segments_is_the_same_whatever_blas_threads_workers_or_scheduler(tmp_path):
+    """Temporal segments (format version 8) with cells: the same bytes with 2 BLAS threads and
+    1 worker, 1 BLAS thread and 2 workers, and a dask cluster; nothing but the archive is left."""
+    distributed = pytest.importorskip("distributed")
+    vertices, faces = _two_halves(frames=70)
+    source = tmp_path / "long.npz"
+    np.savez(source, vertices=vertices, faces=faces)
+    options = ("--target-kg", "0.3", "--segment-frames", "40")
+    reference = _compress(source, tmp_path / "two-blas-threads.zarr", 2, "--workers", "1", *options)
+    header = json.loads(reference["zarr.json"])["attributes"]["coddyac"]
+    assert header["format_version"] == 8 and len(header["segments"]) == 2
+    assert not any(name.startswith("scratch") for name in reference), sorted(reference)
+    assert _compress(source, tmp_path / "one-blas-thread.zarr", 1, "--workers", "2", *options) == reference
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        got = _compress(source, tmp_path / "cluster.zarr", 2, "--scheduler", cluster.scheduler_address, *options)
+    assert got == reference

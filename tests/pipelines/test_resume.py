@@ -2,6 +2,7 @@
 
 import shutil
 import signal
+from dataclasses import replace
 import subprocess
 import sys
 import time
@@ -93,18 +94,18 @@ KILL_SETTINGS = Settings(target_kg=1.0, read_vertices=100, patch_vertices=100)
 KILL_ARGS = ["--target-kg", "1.0", "--patch-vertices", "100", "--read-vertices", "100", "--workers", "2", "--quiet"]
 
 
-def _sample_npz(path, scale=1.0):
-    v, f = sample_animation(12)
+def _sample_npz(path, scale=1.0, frames=12):
+    v, f = sample_animation(frames)
     np.savez(path, vertices=(v * scale).astype(np.float32), faces=f)
     return path
 
 
-def _kill_mid_way(npz, out):
+def _kill_mid_way(npz, out, extra=()):
     """Run `coddyac compress npz out` and SIGKILL it once patch coding has begun (every pass
     before it is saved): as soon as the archive being built holds a first patch."""
     work = work_directory(out)
     for _ in range(3):  # a job that beat the kill (a starved test process) is run again
-        proc = subprocess.Popen([str(COMMAND), "compress", str(npz), str(out), *KILL_ARGS],
+        proc = subprocess.Popen([str(COMMAND), "compress", str(npz), str(out), *KILL_ARGS, *extra],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         deadline = time.monotonic() + 120
         while proc.poll() is None and time.monotonic() < deadline:
@@ -122,8 +123,8 @@ def _kill_mid_way(npz, out):
     return work
 
 
-def _rerun(npz, out):
-    proc = subprocess.run([str(COMMAND), "compress", str(npz), str(out), *KILL_ARGS], capture_output=True,
+def _rerun(npz, out, extra=()):
+    proc = subprocess.run([str(COMMAND), "compress", str(npz), str(out), *KILL_ARGS, *extra], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert not work_directory(out).exists()
@@ -148,4 +149,15 @@ def test_an_input_changed_after_a_kill_is_recomputed(tmp_path):
     _sample_npz(npz, scale=1.5)  # the same file, rewritten: same size, other values
     _rerun(npz, out)
     compress(npz, tmp_path / "clean.zarr", KILL_SETTINGS)
+    assert archive_bytes(out) == archive_bytes(tmp_path / "clean.zarr")
+
+
+def test_a_killed_job_of_temporal_segments_resumes_to_the_same_bytes(tmp_path):
+    """Killed while the first segment's patches are written: the rerun keeps the archive's rows
+    (made with room for every segment) and the finished tasks, and ends with the same bytes."""
+    npz = _sample_npz(tmp_path / "s.npz", frames=40)
+    out = tmp_path / "out.zarr"
+    _kill_mid_way(npz, out, ("--segment-frames", "24"))
+    _rerun(npz, out, ("--segment-frames", "24"))
+    compress(npz, tmp_path / "clean.zarr", replace(KILL_SETTINGS, segment_frames=24))
     assert archive_bytes(out) == archive_bytes(tmp_path / "clean.zarr")
