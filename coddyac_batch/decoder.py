@@ -17,7 +17,7 @@ from .patches import compact_faces
 from .pca import reconstruct
 from .pca.storage import decode_bases
 from .readers import reader_for, segment_views, segments, stored_bytes
-from .segments import blend, later_weights, pieces
+from .segments import blend, covering, later_weights, pieces
 from .tasks import patch_task, patch_to_scratch_task, serial_map
 
 
@@ -311,6 +311,9 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     """
     start, stop = frame_range(contents.header["frames"], frames)
     decoded = SegmentCoefficients(contents)
+    # The faces first: reading the pieces checks the header's sizes against the bytes, before
+    # the output those sizes declare is allocated.
+    faces = decoded.decode_faces(covering(decoded.segments, start, stop)[0])
     out = np.empty((stop - start, contents.header["vertices"], 3), dtype=np.float32)
     decoded.rebuild(start, stop, out)
-    return out, decoded.faces
+    return out, faces

@@ -23,9 +23,11 @@ SEGMENT_OVERLAP = 8
 #: 400 frames) and than a second of performance capture at 240 fps, while its Gram matrix stays
 #: at 75 MB (3072^2 float64).
 DEFAULT_SEGMENT_FRAMES = 1024
-#: The fewest frames a segment length may be: more than twice the overlap, so that no frame is
-#: shared by three segments.
-SHORTEST_SEGMENT = 2 * SEGMENT_OVERLAP + 1
+#: The fewest frames a segment length may be. With three or more segments the even cut puts
+#: consecutive starts at least about 2 (S - overlap) / 3 apart, which must exceed the overlap for
+#: every middle segment to keep a frame of its own (no frame then lies in three segments, and
+#: each segment's error has frames it alone answers for): 21 frames for an overlap of 8.
+SHORTEST_SEGMENT = (5 * SEGMENT_OVERLAP + 3) // 2
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from coddyac_batch.testing import strategies as ms
 from coddyac_batch.varint import get_varint
 
 from .targets import (TARGETS, archive_part_bytes, archive_parts, golden_archives, golden_contents,
-                      order_contexts, params, patch_contexts)
+                      golden_views, order_contexts, params, patch_contexts)
 
 
 def _generated_meshes():
@@ -157,8 +157,7 @@ def ints_seeds() -> list[bytes]:
     """Residual streams (whole mesh and patches), the basis and mean values, generated ints in
     every context layout."""
     seeds = []
-    for path in golden_archives():
-        contents = golden_contents(path)
+    for _, contents in golden_views():
         h = contents.header
         if "residuals" in contents.streams:
             seeds.append(params(1, h["vertices"], h["basis_size"]) + contents.streams["residuals"])
@@ -187,8 +186,7 @@ def ints_seeds() -> list[bytes]:
 def columns_seeds() -> list[bytes]:
     """The quantized basis and mean streams of the golden archives."""
     seeds = []
-    for path in golden_archives():
-        contents = golden_contents(path)
+    for _, contents in golden_views():
         h = contents.header
         sizes = [cell.basis_size for cell in header_cells(h)]
         if "basis" in contents.streams:

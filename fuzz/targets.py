@@ -38,6 +38,7 @@ from coddyac_batch.connectivity.codec import _header, _side_int_layout
 from coddyac_batch.errors import CoddyacError
 from coddyac_batch.archive.format import header_cells
 from coddyac_batch.pca.storage import COLUMN_HEADER, decode_columns
+from coddyac_batch.readers import segment_views
 from coddyac_batch.varint import MAX_VARINT, put_varint
 
 __all__ = ["TARGETS", "MemoryBoundExceeded", "memory_bound", "params", "golden_archives"]
@@ -143,6 +144,12 @@ def golden_contents(path: Path):
     return contents
 
 
+def golden_views():
+    """(path, contents) of every golden archive, a segmented one (version 8) as the version-7
+    archive of each of its segments (:func:`coddyac_batch.readers.segment_views`)."""
+    return [(path, view) for path in golden_archives() for view in segment_views(golden_contents(path))]
+
+
 @dataclass(frozen=True, eq=False)
 class OrderContext:
     """What :func:`decode_vertex_order` is told besides the bytes, and a stream it accepts."""
@@ -180,8 +187,7 @@ def patch_contexts() -> tuple[tuple, ...]:
     """(:func:`tasks.patch_task` job, V, N of its cell) of every patch of every golden archive of
     version 2 on (the job's blob is what the target replaces)."""
     items = []
-    for path in golden_archives():
-        contents = golden_contents(path)
+    for _, contents in golden_views():
         h = contents.header
         if h["format_version"] >= 2:
             sizes = [cell.basis_size for cell in header_cells(h) for _ in range(cell.patches)]

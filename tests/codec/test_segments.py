@@ -38,6 +38,7 @@ def _long_animation(frames: int = 90, seed: int = 3):
 def test_plans_cover_every_frame_in_segments_of_at_most_the_length(n_frames, length):
     plan = plan_segments(n_frames, length)
     assert check_layout(plan, n_frames) is None
+    assert all((frame_weights(plan, k) == 1.0).any() for k in range(len(plan)))
     assert all(seg.frames <= length for seg in plan)
     assert (len(plan) == 1) == (n_frames <= length)
     assert all(a.stop - b.first == SEGMENT_OVERLAP for a, b in zip(plan, plan[1:]))
@@ -55,6 +56,20 @@ def test_plans_cover_every_frame_in_segments_of_at_most_the_length(n_frames, len
             assert plan[k].first <= a and b <= plan[k].stop
             assert later is None or (plan[later].first <= a and b <= plan[later].stop)
             assert set(covering(plan, a, b)) == {k} | ({later} if later is not None else set())
+
+
+def test_every_segment_keeps_a_frame_of_its_own_from_the_shortest_length_on():
+    """From SHORTEST_SEGMENT on, no sequence of up to 1200 frames has a middle segment whose
+    every frame is shared (its neighbours' overlaps meeting); a shorter length is refused (at
+    20 frames, 33 frames would cut into such a segment)."""
+    def every_segment_has_its_own(n_frames, length):
+        plan = plan_segments(n_frames, length)
+        return all((frame_weights(plan, k) == 1.0).any() for k in range(len(plan)))
+
+    for length in range(SHORTEST_SEGMENT, SHORTEST_SEGMENT + 6):
+        assert all(every_segment_has_its_own(n, length) for n in range(length + 1, 1200)), length
+    with pytest.raises(ValueError, match=f"at least {SHORTEST_SEGMENT}"):
+        plan_segments(33, SHORTEST_SEGMENT - 1)
 
 
 @pytest.mark.parametrize("bad, problem", [
