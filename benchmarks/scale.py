@@ -263,13 +263,23 @@ def render(rows: list[dict]) -> str:
 FUZZ_SECTION = "## Fuzzing"
 
 
-def write_section(text: str) -> None:
-    path = REPO / "BENCHMARKS.md"
+def write_section(text: str, path: Path | None = None) -> None:
+    """Replace this section (up to the next "## " heading), keeping every section after it
+    ("Long sequences", written by benchmarks.long, and the hand-written "Fuzzing"); a missing
+    section goes before "## Fuzzing"."""
+    path = REPO / "BENCHMARKS.md" if path is None else path
     body = path.read_text() if path.exists() else "# Benchmarks\n"
-    fuzz = body[body.index(FUZZ_SECTION):].rstrip() + "\n" if FUZZ_SECTION in body else ""
     if SECTION in body:
-        body = body[:body.index(SECTION)].rstrip() + "\n"
-    path.write_text(body.rstrip() + "\n\n" + text.rstrip() + "\n" + ("\n" + fuzz if fuzz else ""))
+        start = body.index(SECTION)
+        nxt = body.find("\n## ", start + len(SECTION))
+        after = body[nxt + 1:].rstrip() + "\n" if nxt >= 0 else ""
+        body = body[:start]
+    elif FUZZ_SECTION in body:
+        after = body[body.index(FUZZ_SECTION):].rstrip() + "\n"
+        body = body[:body.index(FUZZ_SECTION)]
+    else:
+        after = ""
+    path.write_text(body.rstrip() + "\n\n" + text.rstrip() + "\n" + ("\n" + after if after else ""))
 
 
 def main(argv=None) -> int:
