@@ -120,8 +120,8 @@ fuzz: $(FUZZ_STAMP)
 	  done; \
 	done
 
-# Regenerates the golden archives of the current format version (never run by tests or CI);
-# ARGS="--out DIR" writes them elsewhere, ARGS="NAME ..." only those cases.
+# Regenerates the golden archives of the current format versions, 7 and (temporal segments) 8,
+# never run by tests or CI; ARGS="--out DIR" writes them elsewhere, ARGS="NAME ..." only those cases.
 golden: $(STAMP)
 	$(BIN)/python tests/fixtures/regenerate.py $(ARGS)
 
