@@ -66,3 +66,31 @@ def input_error(call, path, *fragments, separator: str = ": ") -> str:
     for fragment in fragments:
         assert fragment in msg, msg
     return msg
+
+
+def edit_store_header(path, **changes) -> None:
+    """Set (or, given None, remove) fields of a trajectory store's ``coddyac_store`` header."""
+    import zarr
+
+    group = zarr.open_group(str(path), mode="r+")
+    header = dict(group.attrs["coddyac_store"])
+    for key, value in changes.items():
+        if value is None:
+            header.pop(key)
+        else:
+            header[key] = value
+    group.attrs["coddyac_store"] = header
+
+
+def write_rest_mdd(path, vertices: np.ndarray) -> None:
+    """An MDD of ``vertices`` (F, V, 3) with a rest frame: the file holds F + 1 frames of points
+    (the first a rest pose of all 3.0) while its header says F frames and lists F times."""
+    from coddyac_batch.io import write_mdd
+
+    frames, n, _ = vertices.shape
+    rest = np.full((1, n, 3), 3.0, np.float32)
+    write_mdd(path, np.concatenate([rest, vertices]))
+    data = bytearray(Path(path).read_bytes())
+    data[0:4] = frames.to_bytes(4, "big")
+    del data[8 + 4 * frames: 8 + 4 * (frames + 1)]
+    Path(path).write_bytes(bytes(data))

@@ -9,7 +9,7 @@ import pickle
 import numpy as np
 import pytest
 import zarr
-from tests.io._io_helpers import bits_equal
+from tests.io._io_helpers import bits_equal, write_rest_mdd
 
 from coddyac_batch.errors import InputError
 from coddyac_batch.io import (
@@ -50,13 +50,7 @@ def _open_all(root, anim: Animation) -> dict:
     faces = anim.faces
     write_pc2(root / "a.pc2", anim.vertices)
     write_mdd(root / "a.mdd", anim.vertices)
-    rest = np.full((1, V, 3), 3.0, np.float32)
-    write_mdd(root / "rest.mdd", np.concatenate([rest, anim.vertices]))
-    # Turn the F+1-frame file into an F-frame file with a rest frame: header says F, times F.
-    data = bytearray((root / "rest.mdd").read_bytes())
-    data[0:4] = F.to_bytes(4, "big")
-    del data[8 + 4 * F : 8 + 4 * (F + 1)]
-    (root / "rest.mdd").write_bytes(bytes(data))
+    write_rest_mdd(root / "rest.mdd", anim.vertices)
     finite = anim.vertices.copy()
     finite[~np.isfinite(finite)] = 0.0
     write_store(root / "a.zarr", AnimationSource(Animation(finite, faces)), chunk_vertices=CHUNK)

@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import messy_animation
+from tests.io._io_helpers import messy_animation, write_rest_mdd
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -57,13 +57,7 @@ def inputs(tmp_path_factory):
     mesh = root / "mesh" / "frame_00000.ply"
     write_pc2(root / "a.pc2", anim.vertices)
     write_mdd(root / "a.mdd", anim.vertices)
-    rest = np.full((1, V, 3), 3.0, np.float32)
-    write_mdd(root / "rest.mdd", np.concatenate([rest, anim.vertices]))
-    # Turn the F+1-frame file into an F-frame file with a rest frame: header says F, times F.
-    data = bytearray((root / "rest.mdd").read_bytes())
-    data[0:4] = F.to_bytes(4, "big")
-    del data[8 + 4 * F : 8 + 4 * (F + 1)]
-    (root / "rest.mdd").write_bytes(bytes(data))
+    write_rest_mdd(root / "rest.mdd", anim.vertices)
     write_npz(root / "a.npz", anim)
     write_frames(root / "obj", anim, "obj")
     write_frames(root / "ply", anim, "ply")

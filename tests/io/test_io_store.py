@@ -10,7 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import bits_equal, input_error
+from tests.io._io_helpers import bits_equal, edit_store_header, input_error
 import zarr
 from tests.io._io_helpers import messy_animation
 from hypothesis import given, settings
@@ -279,17 +279,6 @@ def store(tmp_path):
     return path
 
 
-def _edit_header(path, **changes):
-    group = zarr.open_group(str(path), mode="r+")
-    header = dict(group.attrs["coddyac_store"])
-    for key, value in changes.items():
-        if value is None:
-            header.pop(key)
-        else:
-            header[key] = value
-    group.attrs["coddyac_store"] = header
-
-
 @pytest.mark.parametrize(
     "changes, fragments",
     [
@@ -307,7 +296,7 @@ def _edit_header(path, **changes):
     ],
 )
 def test_reader_refuses_bad_headers(store, changes, fragments):
-    _edit_header(store, **changes)
+    edit_store_header(store, **changes)
     _error(lambda: open_source(store), store, *fragments)
 
 

@@ -14,7 +14,7 @@ import pytest
 import zarr
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tests.io._io_helpers import bits_equal, input_error
+from tests.io._io_helpers import bits_equal, edit_store_header, input_error
 
 from coddyac_batch.errors import InputError
 from coddyac_batch.io import (
@@ -409,17 +409,6 @@ def test_write_store_memory_is_one_tile_not_every_frame(tmp_path):
 # reader refusals of version 2
 
 
-def _edit_header(path, **changes):
-    group = zarr.open_group(str(path), mode="r+")
-    header = dict(group.attrs["coddyac_store"])
-    for key, value in changes.items():
-        if value is None:
-            header.pop(key)
-        else:
-            header[key] = value
-    group.attrs["coddyac_store"] = header
-
-
 @pytest.mark.parametrize("changes, fragments", [
     ({"chunk_frames": 0}, ("attribute 'coddyac_store.chunk_frames' is 0, expected a positive "
                            "integer",)),
@@ -442,7 +431,7 @@ def _edit_header(path, **changes):
     ({"complete": False}, ("store is incomplete",)),
 ])
 def test_reader_refuses_bad_version_2_headers(store, changes, fragments):
-    _edit_header(store, **changes)
+    edit_store_header(store, **changes)
     input_error(lambda: open_source(store), store, *fragments, separator="")
 
 
@@ -459,7 +448,7 @@ def test_reader_knows_both_versions():
 def test_a_version_1_header_ignores_chunk_frames(tmp_path):
     anim = _animation(6, 20)
     path = write_store(tmp_path / "one.zarr", AnimationSource(anim), chunk_vertices=8)
-    _edit_header(path, chunk_frames=2)  # not a version-1 field
+    edit_store_header(path, chunk_frames=2)  # not a version-1 field
     src = open_source(path)
     assert (src.version, src.chunk_frames) == (1, 6)
     bits_equal(anim.vertices[2:5], src.read_frames(0, 20, 2, 5))
