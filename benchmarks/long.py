@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.segments import DEFAULT_SEGMENT_FRAMES, SEGMENT_OVERLAP, Segment, plan_segments
+from coddyac_batch.segments import DEFAULT_SEGMENT_FRAMES, SEGMENT_OVERLAP, SHORTEST_SEGMENT, Segment, plan_segments
 from coddyac_batch.tools.long_sequence import DEFAULT_DRIFT, write_long_sequence
 
 from .common import DATA, REPO, machine, today
@@ -69,11 +69,8 @@ LONG_PEAK_BYTES = 1.5e9  # at most, the 18 000-frame case
 #: Frames of a store chunk asked of `coddyac ingest --chunk-frames` where the CLI has it (a
 #: segment of about 1000 frames then reads about 5 chunks of each vertex range).
 CHUNK_FRAMES = 256
-#: The shortest segment length a smoke run (--frames-scale) passes: segments of at most S frames
-#: are spaced more than (S - SEGMENT_OVERLAP) / 2 apart, so from 3 overlaps + 1 every segment has
-#: frames of its own (the encoder fails on a segment whose frames are all shared, which
-#: plan_segments makes from lengths just above SHORTEST_SEGMENT, e.g. 40 frames at 17 or 18).
-SCALED_SHORTEST = 3 * SEGMENT_OVERLAP + 1
+#: The shortest segment length a smoke run (--frames-scale) passes: the codec's own.
+SCALED_SHORTEST = SHORTEST_SEGMENT
 #: Frames decoded at a time for the seam figures.
 SEAM_BLOCK = 64
 
