@@ -20,7 +20,10 @@ restores them into patches, for every level of cells weighed (one basis, or a ba
 (from the faces alone); pass 1 sums a Gram matrix per leaf cell and keeps the samples'
 trajectories; every cell's Gram matrix is decomposed and pass 2 projects the sample on it; the
 level and every cell's N and q are chosen; pass 3 refits, quantizes and measures the error; then
-every patch is coded.
+every patch is coded. A sequence longer than ``Settings.segment_frames`` runs passes 1 to 3 and
+the patch coding once per temporal segment (:mod:`coddyac_batch.segments`, format version 8),
+over the mesh coded once; the frames segments share are then measured as the decoder
+cross-fades them.
 What passes from task to task goes through scratches beside the archive
 (:mod:`coddyac_batch.storage.scratch`) and each patch task writes its own part of the archive, so
 no process holds anything the size of the mesh's trajectories or coefficients.
