@@ -36,7 +36,7 @@ import itertools
 import math
 import tempfile
 import uuid
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -276,7 +276,8 @@ class _CodedSegment:
     lengths: list
 
 
-def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -> EncodeResult:
+def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
+                  segments_at_once: int = 1) -> EncodeResult:
     """Compress an animation read by vertex ranges into the archive ``builder`` makes.
 
     Parameters
@@ -290,6 +291,10 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
         ``pipelines/``), told each stage's name and the vertices its items cover for the log
     builder : ArchiveBuilder; the patch tasks write their blobs into it, and what passes between
         tasks goes through scratches beside it; ``builder.finish(result.contents)`` completes it
+    segments_at_once : int, temporal segments coded side by side (each of their stages a call
+        of ``map_fn`` from a thread of its own: a cluster's workers take the tasks of several
+        segments while the driver chooses one's N and q); the bytes are the same for any value,
+        and the driver's memory grows with it
 
     Returns
     -------
@@ -303,7 +308,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder) -
                          f"give --segment-frames {source.n_frames} or use the default profile")
     mesh = _code_mesh(source, settings, max(s.frames for s in plan), map_fn)
     if len(plan) > 1:
-        return _encode_segments(source, settings, map_fn, builder, mesh, plan)
+        return _encode_segments(source, settings, map_fn, builder, mesh, plan, segments_at_once)
     coded = _encode_segment(source, settings, map_fn, builder, mesh, f"{builder.root}/scratch", builder.start)
     fields = _segment_fields(coded)
     header = {
@@ -342,7 +347,7 @@ def _segment_fields(coded: _CodedSegment) -> dict:
 
 
 def _encode_segments(source, settings: Settings, map_fn, builder: ArchiveBuilder, mesh: _Mesh,
-                     plan: list) -> EncodeResult:
+                     plan: list, at_once: int = 1) -> EncodeResult:
     """A sequence of several temporal segments (format version 8): each coded like a sequence
     of its frames alone, over the mesh coded once, its patches a run of the archive's rows.
     Each keeps its error, weighed by its share of the frames it shares with a neighbour, within
@@ -353,26 +358,53 @@ def _encode_segments(source, settings: Settings, map_fn, builder: ArchiveBuilder
     total = sum(s.frames for s in plan)
     most = max(option.parts.n_patches for option in mesh.options)
     writer = builder.start(most * len(plan))
-    coded, first_row, entries, streams = [], 0, [], {}
-    for k, segment in enumerate(plan):
-        window = FrameWindow(source, segment.first, segment.stop)
-        segment_settings = settings if settings.target_bpvf is None else \
-            replace(settings, target_bpvf=settings.target_bpvf * source.n_frames / total)
+    # Segment k's patches start where segment k - 1's end, known once k - 1 has chosen its level:
+    # each start is a future that the segment before sets (or fails, so that none waits forever).
+    starts = [Future() for _ in plan]
+    starts[0].set_result(0)
+    segment_settings = settings if settings.target_bpvf is None else \
+        replace(settings, target_bpvf=settings.target_bpvf * source.n_frames / total)
+
+    def code(k: int) -> _CodedSegment:
+        segment = plan[k]
+
+        def open_writer(n_patches: int):
+            first = starts[k].result()
+            if k + 1 < len(plan):
+                starts[k + 1].set_result(first + n_patches)
+            return writer.at(first)
+
         try:
-            done = _encode_segment(window, segment_settings, map_fn, builder, mesh, f"{builder.root}/scratch/{k}",
-                                   lambda _, first=first_row: writer.at(first), frame_weights(plan, k),
+            return _encode_segment(FrameWindow(source, segment.first, segment.stop), segment_settings, map_fn,
+                                   builder, mesh, f"{builder.root}/scratch/{k}", open_writer, frame_weights(plan, k),
                                    segment.frames / total, last=k == len(plan) - 1)
-        except _TooFewBits as exc:
-            least = exc.least * total / source.n_frames
-            raise InputError(f"{source.source}: {settings.target_bpvf:g} bpvf is too few for frames "
-                             f"{segment.first}..{segment.stop - 1} (segment {k} of {len(plan)}): its share of the "
-                             f"mesh and vertex order, and its smallest coefficients, take {least:.4g} bpvf (longer "
-                             f"--segment-frames share a basis over more frames)") from None
-        coded.append(done)
+        except BaseException as exc:
+            if k + 1 < len(plan) and not starts[k + 1].done():
+                starts[k + 1].set_exception(exc)
+            if isinstance(exc, _TooFewBits):
+                least = exc.least * total / source.n_frames
+                raise InputError(f"{source.source}: {settings.target_bpvf:g} bpvf is too few for frames "
+                                 f"{segment.first}..{segment.stop - 1} (segment {k} of {len(plan)}): its share of "
+                                 f"the mesh and vertex order, and its smallest coefficients, take {least:.4g} bpvf "
+                                 f"(longer --segment-frames share a basis over more frames)") from None
+            raise
+
+    # In order, at most ``at_once`` at a time: a segment waits only for the ones before it; after
+    # a failure, the segments not yet begun are not begun.
+    with ThreadPoolExecutor(max(1, at_once), thread_name_prefix="coddyac-segment") as pool:
+        futures = [pool.submit(code, k) for k in range(len(plan))]
+        try:
+            coded = [future.result() for future in futures]
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+    entries, streams = [], {}
+    for k, (segment, done) in enumerate(zip(plan, coded)):
         entries.append({"first": segment.first, "frames": segment.frames, **_segment_fields(done)})
-        first_row += done.option.parts.n_patches
         for name, data in join_bases(done.stored)[0].items():
             streams[segment_stream(name, k)] = data
+    first_row = sum(done.option.parts.n_patches for done in coded)
     header = {
         "format_version": SEGMENTED_VERSION,
         "profile": profile.name,

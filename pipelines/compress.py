@@ -16,7 +16,7 @@ from coddyac_batch.storage.remote import exists, is_url, local_form, remove_loca
 from coddyac_batch.settings import Settings
 
 from .resume import finish, input_fingerprint, job_lock, resumable, staging_directory, work_directory
-from .scheduler import dask_map
+from .scheduler import cluster_address, dask_map
 
 
 def compress(source_path, archive, settings: Settings = Settings(), faces=None, overwrite: bool = False,
@@ -40,7 +40,7 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
         builder = ArchiveBuilder(archive, storage_options)
         with open_source(source_path, faces=faces, storage_options=storage_options) as source, \
                 dask_map(address, workers, quiet) as map_fn:
-            result = encode_source(source, settings, map_fn, builder)
+            result = encode_source(source, settings, map_fn, builder, _segments_at_once(address))
         builder.finish(result.contents)
         return inspect_archive(archive, storage_options)
     archive = Path(archive)
@@ -53,8 +53,19 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
         builder = ArchiveBuilder(staging_directory(workdir, fingerprint, settings))
         with open_source(source_path, faces=faces, storage_options=storage_options) as source, \
                 dask_map(address, workers, quiet) as map_fn:
-            result = encode_source(source, settings, resumable(map_fn, fingerprint, workdir), builder)
+            result = encode_source(source, settings, resumable(map_fn, fingerprint, workdir), builder,
+                                   _segments_at_once(address))
         builder.finish(result.contents)
         publish_directory(builder.root, archive, overwrite=overwrite)
         finish(workdir)
     return inspect_archive(archive)
+
+
+#: Temporal segments coded side by side on a cluster, whose workers then take several segments'
+#: tasks while the driver chooses one's N and q (the driver holds that many segments' rate
+#: controls). A local pool codes one at a time: its cores are the driver's, already busy.
+SEGMENTS_ON_A_CLUSTER = 4
+
+
+def _segments_at_once(address: str | None) -> int:
+    return SEGMENTS_ON_A_CLUSTER if cluster_address(address) else 1

@@ -53,6 +53,12 @@ def _mapper(scheduler, reporter: Reporter, local: bool, **options):
     return map_fn
 
 
+def cluster_address(address: str | None = None) -> str | None:
+    """The dask.distributed scheduler a job runs on: ``address``, else DASK_SCHEDULER_ADDRESS,
+    else None (a local pool)."""
+    return address or os.environ.get(ADDRESS_VARIABLE) or None
+
+
 @contextlib.contextmanager
 def dask_map(address: str | None = None, workers: int | None = None, quiet: bool = True):
     """Yield a ``map_fn`` running on the cluster at ``address`` (or DASK_SCHEDULER_ADDRESS),
@@ -61,7 +67,7 @@ def dask_map(address: str | None = None, workers: int | None = None, quiet: bool
     # Freed chunk-sized arrays must leave the resident set (see coddyac_batch._memory); cluster
     # workers get the same with MALLOC_MMAP_THRESHOLD_=1048576 in their environment.
     pin_mmap_threshold()
-    address = address or os.environ.get(ADDRESS_VARIABLE) or None
+    address = cluster_address(address)
     if address:
         from distributed import Client
         with Client(address, set_as_default=False) as client:

@@ -257,3 +257,28 @@ def test_a_long_sequence_decompresses_to_a_store_chunked_by_frames(segmented, tm
         assert (store.version, store.chunk_frames) == (2, 16)
         assert np.array_equal(store.read(0, store.n_vertices), every[5:85])
     assert tiles == [16] * 5
+
+
+def _encode_at_once(vertices, faces, settings, at_once, root):
+    from coddyac_batch.archive import ArchiveBuilder
+    from coddyac_batch.io import Animation, AnimationSource
+    from coddyac_batch.tasks import serial_map
+    from coddyac_batch.testing.compare import archive_bytes
+    builder = ArchiveBuilder(root)
+    source = AnimationSource(Animation(vertices=vertices, faces=faces, source="input"))
+    result = encoder.encode_source(source, settings, serial_map, builder, segments_at_once=at_once)
+    builder.finish(result.contents)
+    return archive_bytes(root)
+
+
+def test_segments_coded_side_by_side_give_the_same_bytes(tmp_path):
+    vertices, faces = _long_animation()
+    settings = Settings(target_kg=0.5, segment_frames=32)
+    one = _encode_at_once(vertices, faces, settings, 1, tmp_path / "one.zarr")
+    assert _encode_at_once(vertices, faces, settings, 3, tmp_path / "three.zarr") == one
+
+
+def test_a_failing_segment_side_by_side_ends_the_job_with_its_message(tmp_path):
+    vertices, faces = _long_animation()
+    with pytest.raises(InputError, match=r"too few for frames 0\.\.27 \(segment 0 of 4\)"):
+        _encode_at_once(vertices, faces, Settings(target_bpvf=1.0, segment_frames=32), 3, tmp_path / "a.zarr")
