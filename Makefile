@@ -19,7 +19,7 @@ OUT     ?= $(DEFAULT_OUT)
 ARCHIVE ?= $(DEFAULT_OUT)
 DECODED ?= out/$(NAME)-decoded.npz
 
-.PHONY: install lint test compress decompress inspect bench bench-scale bench-long golden fuzz clean
+.PHONY: install lint test compress decompress inspect bench bench-scale bench-vertices bench-long golden fuzz clean
 
 install: $(STAMP)
 
@@ -71,16 +71,20 @@ $(BENCH_STAMP): $(STAMP)
 bench: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.run $(ARGS)
 
-# Large Loop-subdivided sequences out of core (several GB of scratch in /tmp; minutes).
-bench-scale: $(BENCH_STAMP)
+# Scale: large Loop-subdivided sequences out of core (about 25 minutes), then long sequences
+# (bench-long; several GB of scratch in /tmp). ARGS go to the first; run either alone by its own
+# target.
+bench-scale: bench-vertices bench-long
+
+bench-vertices: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.scale $(ARGS)
 
 # Long sequences (issue 13, temporal segments): 1000 to 8000 frames from PC2 and from a store, an
 # 18 000-frame sequence (2.5 GB of PC2 in /tmp), the seek and the seams; rewrites the section "Long
-# sequences (temporal segments)" of BENCHMARKS.md. A target of its own, not part of bench-scale:
-# it takes 30 to 60 minutes on 2 cores (ARGS=--quick: one run each, no 18 000-frame case).
+# sequences (temporal segments)" of BENCHMARKS.md. 14 minutes on 2 cores (measured 2026-12-21);
+# LONG_ARGS=--quick: one run each, no 18 000-frame case.
 bench-long: $(BENCH_STAMP)
-	$(BIN)/python -m benchmarks.long $(ARGS)
+	$(BIN)/python -m benchmarks.long $(LONG_ARGS)
 
 # Fuzzing of every decoder under atheris (fuzz/targets.py): each target for FUZZ_SECONDS, or only
 # TARGET=name (connectivity clers vertex_order ints symbols patch_blob columns archive). The seed
