@@ -29,7 +29,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test]'
+	$(BIN)/python -m pip install --quiet -e '.[test,peers]'
 	@echo "compiling the numba kernels (once)"
 	@tmp=$$(mktemp -d) && $(BIN)/coddyac sample $$tmp/s.npz --frames 24 > /dev/null && \
 	  $(BIN)/coddyac compress $$tmp/s.npz $$tmp/s.zarr --quiet > /dev/null && \

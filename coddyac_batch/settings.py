@@ -112,3 +112,9 @@ class Settings:
         asked = {"bpvf": self.target_bpvf} if self.target_bpvf is not None else {"kg": self.target_kg}
         extra = {"max_error": self.max_error, "basis_size": self.basis_size, "step": self.step}
         return {**asked, **{k: v for k, v in extra.items() if v is not None}}
+
+
+#: ``coddyac evaluate``: the KG targets swept by default, and the peers it can measure beside them
+#: (here, not in the evaluation stage, so that the command line names them without importing it).
+EVALUATE_KG = (2.0, 1.0, 0.5, 0.3, 0.15)
+EVALUATE_PEERS = ("draco", "zstd", "paper")

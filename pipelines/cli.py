@@ -15,7 +15,7 @@ import sys
 from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
 from coddyac_batch.storage.remote import storage_failure
 from coddyac_batch.segments import SEGMENT_OVERLAP
-from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES, Settings
+from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES, EVALUATE_KG, EVALUATE_PEERS, Settings
 
 EXIT_USAGE = 2
 #: The storage (file system, object store) failed after its retries: rerun later.
@@ -58,6 +58,21 @@ def _frame_range(text: str) -> tuple[int, int]:
         return int(start), int(stop)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected A:B (two frame numbers), got {text!r}") from None
+
+
+def _number_list(text: str) -> tuple[float, ...]:
+    """'2,1,0.5' -> (2.0, 1.0, 0.5): positive numbers."""
+    try:
+        values = tuple(float(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected numbers separated by commas, got {text!r}") from None
+    if not values or not all(0 < v < float("inf") for v in values):
+        raise argparse.ArgumentTypeError(f"expected positive numbers separated by commas, got {text!r}")
+    return values
+
+
+def _name_list(text: str) -> tuple[str, ...]:
+    return tuple(v.strip() for v in text.split(",") if v.strip())
 
 
 def _cluster_options(parser) -> None:
@@ -161,6 +176,23 @@ def _parser() -> argparse.ArgumentParser:
     i.add_argument("archive", help="an archive, or a store made by 'coddyac ingest'")
     i.add_argument("--json", action="store_true", help="print one JSON object")
     _storage_option(i)
+
+    e = sub.add_parser("evaluate", help="rate against distortion on your animation, beside the peers")
+    e.add_argument("input", help="any input 'coddyac compress' takes")
+    e.add_argument("--faces", default=None, metavar="MESH",
+                   help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
+    e.add_argument("--kg", type=_number_list, default=",".join(f"{k:g}" for k in EVALUATE_KG), metavar="K,K,..",
+                   help="the KG targets to compress at (default %(default)s)")
+    e.add_argument("--peers", type=_name_list, default=",".join(EVALUATE_PEERS), metavar="NAME,..",
+                   help="peers measured the same way: draco (on every frame), zstd (float32, lossless), paper "
+                        "(--profile paper); '' for none (default %(default)s)")
+    e.add_argument("--out", default="evaluation", metavar="DIR",
+                   help="where results.json, results.csv and the pictures go (default %(default)s)")
+    e.add_argument("--quiet", action="store_true", help="no progress")
+    e.add_argument("--patch-vertices", type=_positive_int, default=defaults.patch_vertices, metavar="P")
+    e.add_argument("--max-cells", type=_positive_int, default=defaults.max_cells, metavar="K")
+    e.add_argument("--segment-frames", type=_positive_int, default=defaults.segment_frames, metavar="S")
+    _storage_option(e)
 
     s = sub.add_parser("sample", help="write the built-in sample animation (.npz)")
     s.add_argument("output")
@@ -285,6 +317,8 @@ def _run(args) -> int:
             print("\n".join(f"{k:<22} {v}" for k, v in info.items()))
         else:
             print(_table(info))
+    elif args.command == "evaluate":
+        return _evaluate(args)
     elif args.command == "sample":
         from coddyac_batch.io import Animation, write_animation
         from coddyac_batch.sample import sample_animation
@@ -296,6 +330,39 @@ def _run(args) -> int:
         write_animation(out, Animation(vertices=vertices, faces=faces, source="sample"), overwrite=args.overwrite)
         print(f"wrote {out}: sample animation, {vertices.shape[0]} frames x {vertices.shape[1]} vertices")
     return 0
+
+
+def _evaluate(args) -> int:
+    unknown = sorted(set(args.peers) - set(EVALUATE_PEERS))
+    if unknown:
+        return _fail(f"--peers: unknown {', '.join(unknown)} (choose from {', '.join(EVALUATE_PEERS)})", EXIT_USAGE)
+    from coddyac_batch.evaluate import evaluate
+    try:
+        settings = Settings(patch_vertices=args.patch_vertices, max_cells=args.max_cells,
+                            segment_frames=args.segment_frames)
+    except ValueError as exc:
+        return _fail(exc, EXIT_USAGE)
+    progress = None if args.quiet else _progress_line
+    results = evaluate(args.input, faces=args.faces, kg=args.kg, peers=args.peers, out=args.out, settings=settings,
+                       progress=progress, storage_options=dict(args.storage_option) or None)
+    for peer, why in results["skipped"].items():
+        print(f"coddyac: evaluate: {peer} skipped: {why}", file=sys.stderr)
+    if not args.quiet:
+        print(f"wrote {args.out}: results.json, results.csv, {len(results['pictures'])} pictures "
+              f"({len(results['points'])} points)")
+    return 0
+
+
+def _progress_line(done: int, total: int, label: str) -> None:
+    """One line for the whole sweep, rewritten in place on a terminal (a line a point else)."""
+    width = 30
+    filled = width * done // max(total, 1)
+    text = f"coddyac: evaluate [{'#' * filled}{'.' * (width - filled)}] {done}/{total} {label}"
+    if sys.stderr.isatty():
+        end = "\n" if done == total else ""
+        print(f"\r{text:<80}", end=end, file=sys.stderr, flush=True)
+    else:
+        print(text, file=sys.stderr, flush=True)
 
 
 def _fail(message, status: int) -> int:

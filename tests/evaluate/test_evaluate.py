@@ -1,0 +1,150 @@
+"""`coddyac evaluate` and coddyac_batch.evaluate: every point measured against the input the same
+way, the results' schema, pictures that show something, and the command through the real
+console script."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coddyac_batch import decoder, metrics
+from coddyac_batch.evaluate import COLUMNS, evaluate, measure, peers
+from coddyac_batch.evaluate.pictures import COLOURS, DPI, SIZE
+from coddyac_batch.io import Animation, AnimationSource
+from coddyac_batch.sample import sample_animation
+
+COMMAND = Path(sys.executable).parent / "coddyac"
+
+
+@pytest.fixture(scope="module")
+def sample(tmp_path_factory):
+    path = tmp_path_factory.mktemp("evaluate") / "sample.npz"
+    v, f = sample_animation(16)
+    np.savez(path, vertices=v, faces=f)
+    return path, v
+
+
+@pytest.fixture(scope="module")
+def evaluated(sample, tmp_path_factory):
+    out = tmp_path_factory.mktemp("evaluation")
+    return evaluate(sample[0], kg=(1.0, 0.3), out=out), out
+
+
+def test_the_measure_of_frame_blocks_is_the_whole_arrays_error(monkeypatch):
+    """Against metrics.error_report over the whole arrays (the slow reference), with blocks of
+    a few frames so that several blocks and a short last one are combined."""
+    rng = np.random.default_rng(1)
+    original = rng.normal(size=(11, 40, 3)).astype(np.float32)
+    decoded = (original + rng.normal(scale=0.01, size=original.shape)).astype(np.float32)
+    monkeypatch.setattr(measure, "BLOCK_VALUES", 3 * 40 * 3)  # 3 frames a block
+    source = AnimationSource(Animation(vertices=original, faces=np.array([[0, 1, 2]]), source="x"))
+    error, _, rms, largest = measure.measured_error(source, lambda a, b: decoded[a:b])
+    reference = metrics.error_report(original, decoded)
+    for key in ("kg", "mse", "max_error"):
+        assert error[key] == pytest.approx(reference[key], rel=1e-9)
+    distance = np.sqrt(((decoded.astype(np.float64) - original) ** 2).sum(-1))
+    assert np.allclose(rms, np.sqrt((distance ** 2).mean(1))) and np.allclose(largest, distance.max(1))
+
+
+def test_every_point_has_every_column_and_the_codec_meets_its_targets(evaluated, sample):
+    results, _ = evaluated
+    assert results["input"] == {"path": str(sample[0]), "frames": 16, "vertices": sample[1].shape[1],
+                                "triangles": results["input"]["triangles"]}
+    assert all(set(COLUMNS) <= set(p) for p in results["points"])
+    ours = [p for p in results["points"] if p["method"] == "coddyac"]
+    assert [p["target_kg"] for p in ours] == [1.0, 0.3]
+    assert all(p["kg"] <= p["target_kg"] * (1 + 1e-9) and p["bpvf"] > 0 for p in ours)
+    # Paper and ours at the same targets; ours smaller at each (the default profile's point).
+    paper = {p["target_kg"]: p for p in results["points"] if p["method"] == "paper"}
+    assert all(p["bpvf"] < paper[p["target_kg"]]["bpvf"] for p in ours)
+    assert [r["target_kg"] for r in results["frames_error"]] == [1.0, 0.3]
+    assert all(len(r["rms"]) == 16 and max(r["rms"]) <= max(r["max"]) for r in results["frames_error"])
+    parts = results["parts"][0]
+    assert set(parts) == {"target_kg", "basis", "mean", "residuals", "connectivity", "order", "other"}
+
+
+@pytest.mark.skipif(not (peers.available("draco") and peers.available("zstd")), reason="peers not installed")
+def test_the_peers_are_measured_the_same_way(evaluated, sample):
+    results, _ = evaluated
+    draco = [p for p in results["points"] if p["method"] == "draco"]
+    assert [p["setting"] for p in draco] == [f"{b} bits" for b in peers.DRACO_BITS]
+    kgs = [p["kg"] for p in draco]
+    assert kgs == sorted(kgs, reverse=True) and kgs[-1] < 0.05  # more bits, less error, no floor
+    with np.load(sample[0]) as data:
+        unused = sample[1].shape[1] - len(np.unique(data["faces"]))
+    assert all(p["dropped_vertices"] == unused for p in draco)
+    (zstd,) = [p for p in results["points"] if p["method"] == "zstd"]
+    assert (zstd["kg"], zstd["max_error"]) == (0.0, 0.0) and 8 < zstd["bpvf"] < 96
+    assert results["skipped"] == {}
+
+
+def test_the_csv_holds_the_json_points(evaluated):
+    results, out = evaluated
+    on_disk = json.loads((out / "results.json").read_text())
+    assert on_disk["points"] == results["points"] and on_disk["versions"]["numpy"] == np.__version__
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert tuple(rows[0]) == COLUMNS and len(rows) == len(results["points"])
+    for row, point in zip(rows, results["points"]):
+        assert row["method"] == point["method"] and float(row["bpvf"]) == pytest.approx(point["bpvf"])
+
+
+def test_the_pictures_are_pngs_that_show_the_curves(evaluated):
+    from matplotlib.image import imread
+    results, out = evaluated
+    assert sorted(Path(p).name for p in results["pictures"]) == \
+        ["bit_parts.png", "error_over_time.png", "rate_distortion.png"]
+    for path in results["pictures"]:
+        assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        image = imread(path)[..., :3]
+        assert image.shape[:2] == (int(SIZE[1] * DPI), int(SIZE[0] * DPI))
+        assert image.std() > 0.05  # not blank
+    rd = imread(out / "rate_distortion.png")[..., :3]
+    ours = np.array([int(COLOURS["coddyac"][i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    assert (np.abs(rd - ours).max(axis=-1) < 0.02).sum() > 100  # the codec's curve is drawn
+
+
+def test_a_missing_peer_is_reported_and_skipped(sample, monkeypatch, tmp_path):
+    monkeypatch.setattr(peers, "available", lambda name: False)
+    results = evaluate(sample[0], kg=(1.0,), peers=("draco", "zstd"), out=tmp_path)
+    assert set(results["skipped"]) == {"draco", "zstd"} and "pip install" in results["skipped"]["draco"]
+    assert {p["method"] for p in results["points"]} == {"coddyac"}
+    with pytest.raises(ValueError, match="unknown peer"):
+        evaluate(sample[0], peers=("nope",))
+
+
+def test_the_measured_codec_error_is_what_the_decoder_gives(sample, tmp_path):
+    """The evaluation's KG for a point equals the error of decoder.decode of the same archive."""
+    from coddyac_batch import encoder
+    from coddyac_batch.settings import Settings
+    path, vertices = sample
+    with np.load(path) as data:
+        faces = data["faces"]
+    contents = encoder.encode(vertices, faces, Settings(target_kg=1.0)).contents
+    decoded, _ = decoder.decode(contents)
+    results = evaluate(path, kg=(1.0,), peers=())
+    assert results["points"][0]["kg"] == pytest.approx(metrics.error_report(vertices, decoded)["kg"], rel=1e-9)
+
+
+def test_the_command_writes_everything_and_refuses_bad_options_in_one_line(sample, tmp_path):
+    out = tmp_path / "ev"
+    done = subprocess.run([str(COMMAND), "evaluate", str(sample[0]), "--kg", "1", "--peers", "zstd",
+                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert {p.name for p in out.iterdir()} >= {"results.json", "results.csv", "rate_distortion.png"}
+    assert "evaluate [" in done.stderr and "wrote" in done.stdout
+    quiet = subprocess.run([str(COMMAND), "evaluate", str(sample[0]), "--kg", "1", "--peers", "", "--quiet",
+                            "--out", str(tmp_path / "q")], capture_output=True, text=True, timeout=600)
+    assert quiet.returncode == 0 and quiet.stderr == "" and quiet.stdout == ""
+    for args, fragment in ((["--peers", "draco,nope"], "unknown nope"), ([], "no such file")):
+        source = str(sample[0]) if args else str(tmp_path / "missing.npz")
+        bad = subprocess.run([str(COMMAND), "evaluate", source, *args, "--out", str(tmp_path / "b")],
+                             capture_output=True, text=True, timeout=600)
+        assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+        assert fragment in bad.stderr and "Traceback" not in bad.stderr
