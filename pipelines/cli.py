@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 # Only light modules here: `--help` and a mistyped option must not wait for zarr and numba (the
 # commands import what they run).
@@ -175,6 +176,8 @@ def _parser() -> argparse.ArgumentParser:
     i = sub.add_parser("inspect", help="describe an archive or a trajectory store")
     i.add_argument("archive", help="an archive, or a store made by 'coddyac ingest'")
     i.add_argument("--json", action="store_true", help="print one JSON object")
+    i.add_argument("--plot", default=None, metavar="FILE.png",
+                   help="also draw the archive's parts (basis, mean, residuals, connectivity, order, other)")
     _storage_option(i)
 
     e = sub.add_parser("evaluate", help="rate against distortion on your animation, beside the peers")
@@ -311,6 +314,12 @@ def _run(args) -> int:
     elif args.command == "inspect":
         from coddyac_batch import api
         info = api.inspect_path(args.archive, dict(args.storage_option) or None)
+        if args.plot is not None:
+            if info.get("kind") == "trajectory store":
+                return _fail(f"{args.archive}: --plot draws an archive's parts; this is a trajectory store",
+                             EXIT_USAGE)
+            from coddyac_batch.evaluate.pictures import archive_parts
+            archive_parts(info, Path(args.plot))
         if args.json:
             print(json.dumps(info))
         elif info.get("kind") == "trajectory store":
@@ -322,7 +331,6 @@ def _run(args) -> int:
     elif args.command == "sample":
         from coddyac_batch.io import Animation, write_animation
         from coddyac_batch.sample import sample_animation
-        from pathlib import Path
         out = Path(args.output)
         if out.exists() and not args.overwrite:
             raise OutputExistsError(f"{out}: output exists (use --overwrite to replace it)")

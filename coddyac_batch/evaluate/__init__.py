@@ -64,9 +64,10 @@ def _versions() -> dict:
     return found
 
 
-def codec_point(source, settings: Settings, method: str) -> tuple[dict, list, list, dict]:
+def codec_point(source, settings: Settings, method: str) -> tuple[dict, list, list, dict, tuple]:
     """Compress ``source`` with ``settings`` into a temporary archive, decode every frame and
-    measure it: the point, per-frame RMS and largest errors, and the archive's parts in bits."""
+    measure it: the point, per-frame RMS and largest errors, the archive's parts in bits, and
+    the frame of the largest error (its number, its input and decoded vertices)."""
     with tempfile.TemporaryDirectory(prefix="coddyac-evaluate-") as scratch:
         root = Path(scratch) / "archive.zarr"
         builder = ArchiveBuilder(root)
@@ -84,11 +85,14 @@ def codec_point(source, settings: Settings, method: str) -> tuple[dict, list, li
             return decoded.rebuild(a, b, np.empty((b - a, source.n_vertices, 3), np.float32))
 
         error, decode_seconds, rms, largest = measured_error(source, frames)
+        worst = int(np.argmax(largest))
+        worst_frame = (worst, source.read_frames(0, source.n_vertices, worst, worst + 1)[0],
+                       frames(worst, worst + 1)[0])
     target = settings.target_kg if settings.target_bpvf is None else None
     point = {"method": method, "setting": f"KG {target:g}", "target_kg": target, "bytes": parts["total"] // 8,
              "compress_s": compress_seconds, "decompress_s": open_seconds + decode_seconds, **error}
-    return point, rms.tolist(), largest.tolist(), {k: parts[k] for k in ("basis", "mean", "residuals",
-                                                                          "connectivity", "order", "other")}
+    parts = {k: parts[k] for k in ("basis", "mean", "residuals", "connectivity", "order", "other")}
+    return point, rms.tolist(), largest.tolist(), parts, worst_frame
 
 
 def evaluate(input, faces=None, kg=DEFAULT_KG, peers=DEFAULT_PEERS, out=None, settings: Settings = Settings(),
@@ -123,17 +127,18 @@ def evaluate(input, faces=None, kg=DEFAULT_KG, peers=DEFAULT_PEERS, out=None, se
             jobs += [("draco", bits) for bits in peer_points.DRACO_BITS]
         if "zstd" in peers and "zstd" not in skipped:
             jobs.append(("zstd", None))
-        points, frames_error, parts = [], [], []
+        points, frames_error, parts, worst_frames = [], [], [], []
         for done, (method, value) in enumerate(jobs):
             if progress is not None:
                 progress(done, len(jobs), f"{method} {value if value is not None else ''}".strip())
             if method in ("coddyac", "paper"):
                 profile = "default" if method == "coddyac" else "paper"
                 run = replace(settings, profile=profile, target_kg=value, target_bpvf=None)
-                point, rms, largest, archive_parts = codec_point(source, run, method)
+                point, rms, largest, archive_parts, worst = codec_point(source, run, method)
                 if method == "coddyac":
                     frames_error.append({"target_kg": value, "rms": rms, "max": largest})
                     parts.append({"target_kg": value, **archive_parts})
+                    worst_frames.append((value, *worst, source.faces))
             elif method == "draco":
                 point = peer_points.draco_point(source, value)[0]
             else:
@@ -147,9 +152,9 @@ def evaluate(input, faces=None, kg=DEFAULT_KG, peers=DEFAULT_PEERS, out=None, se
                              "triangles": source.n_faces},
                    "points": points, "frames_error": frames_error, "parts": parts, "skipped": skipped,
                    "versions": _versions(), "machine": _machine(), "python": platform.python_version()}
-    if out is not None:
-        write_results(results, Path(out))
-        results["pictures"] = [str(p) for p in draw_all(results, Path(out))]
+        if out is not None:
+            write_results(results, Path(out))
+            results["pictures"] = [str(p) for p in draw_all(results, Path(out), worst_frames)]
     return results
 
 

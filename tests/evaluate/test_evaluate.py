@@ -99,12 +99,21 @@ def test_the_pictures_are_pngs_that_show_the_curves(evaluated):
     from matplotlib.image import imread
     results, out = evaluated
     assert sorted(Path(p).name for p in results["pictures"]) == \
-        ["bit_parts.png", "error_over_time.png", "rate_distortion.png"]
+        ["bit_parts.png", "error_on_mesh_kg0.3.png", "error_on_mesh_kg1.png", "error_over_time.png",
+         "rate_distortion.png"]
     for path in results["pictures"]:
         assert Path(path).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         image = imread(path)[..., :3]
         assert image.shape[:2] == (int(SIZE[1] * DPI), int(SIZE[0] * DPI))
         assert image.std() > 0.05  # not blank
+    # The mesh pictures: the input in grey beside the decoded frame in the colours of its error.
+    from matplotlib import pyplot as plt
+    mesh = imread(out / "error_on_mesh_kg1.png")[..., :3]
+    grey = np.abs(mesh - mesh.mean(axis=-1, keepdims=True)).max(axis=-1) < 0.01
+    coloured = ~grey & (mesh.sum(axis=-1) < 2.9)
+    assert grey[:, :mesh.shape[1] // 2].sum() > 500 and coloured[:, mesh.shape[1] // 2:].sum() > 500
+    inferno = plt.get_cmap("inferno")(np.linspace(0, 1, 64))[:, :3]
+    assert (np.abs(mesh[coloured][:, None] - inferno[None]).max(axis=-1).min(axis=1) < 0.15).mean() > 0.5
     rd = imread(out / "rate_distortion.png")[..., :3]
     ours = np.array([int(COLOURS["coddyac"][i:i + 2], 16) / 255 for i in (1, 3, 5)])
     assert (np.abs(rd - ours).max(axis=-1) < 0.02).sum() > 100  # the codec's curve is drawn
@@ -148,3 +157,19 @@ def test_the_command_writes_everything_and_refuses_bad_options_in_one_line(sampl
                              capture_output=True, text=True, timeout=600)
         assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
         assert fragment in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_inspect_plot_draws_one_archives_parts(sample, tmp_path):
+    from matplotlib.image import imread
+    archive = tmp_path / "a.zarr"
+    assert subprocess.run([str(COMMAND), "compress", str(sample[0]), str(archive), "--quiet"],
+                          capture_output=True, timeout=600).returncode == 0
+    picture = tmp_path / "parts.png"
+    done = subprocess.run([str(COMMAND), "inspect", str(archive), "--plot", str(picture)], capture_output=True,
+                          text=True, timeout=600)
+    assert done.returncode == 0 and "bpvf" in done.stdout, done.stderr
+    image = imread(picture)[..., :3]
+    assert image.shape[:2] == (int(SIZE[1] * DPI), int(SIZE[0] * DPI)) and image.std() > 0.05
+    from coddyac_batch.evaluate.pictures import PARTS
+    residuals = np.array([int(PARTS["residuals"][i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    assert (np.abs(image - residuals).max(axis=-1) < 0.02).sum() > 100  # the residuals' bar
