@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import datetime
-import os
 import platform
 import statistics
 import time
@@ -38,17 +37,11 @@ def load(name: str, frames: int | None = None):
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import numba
     import zarr
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, numpy {np.__version__}, "
+
+    from coddyac_batch.evaluate import processor
+    return (f"{processor()}, Python {platform.python_version()}, numpy {np.__version__}, "
             f"numba {numba.__version__}, zarr {zarr.__version__}")
 
 

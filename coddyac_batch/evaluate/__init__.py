@@ -40,10 +40,11 @@ COLUMNS = ("method", "setting", "target_kg", "bpvf", "bytes", "kg", "mse", "max_
 PACKAGES = ("coddyac-batch", "numpy", "scipy", "numba", "zarr", "dask", "DracoPy", "zstandard")
 
 
-def _machine() -> str:
-    """The processor and core count, as the results record them."""
+def processor() -> str:
+    """The processor and its core count ("AMD EPYC, 2 cores"), as results and benchmarks
+    record the machine they ran on."""
     import os
-    name = platform.processor() or platform.machine()
+    name = platform.processor() or "unknown CPU"
     try:
         for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
@@ -151,7 +152,7 @@ def evaluate(input, faces=None, kg=DEFAULT_KG, peers=DEFAULT_PEERS, out=None, se
         results = {"input": {"path": str(input), "frames": source.n_frames, "vertices": source.n_vertices,
                              "triangles": source.n_faces},
                    "points": points, "frames_error": frames_error, "parts": parts, "skipped": skipped,
-                   "versions": _versions(), "machine": _machine(), "python": platform.python_version()}
+                   "versions": _versions(), "machine": processor(), "python": platform.python_version()}
         if out is not None:
             write_results(results, Path(out))
             results["pictures"] = [str(p) for p in draw_all(results, Path(out), worst_frames)]
