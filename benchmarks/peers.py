@@ -1,49 +1,45 @@
-"""What users pick instead, measured here on the same data: Draco on every frame (DracoPy) and
-float32 with zstd. Draco renumbers vertices; its error is measured after matching each decoded
-vertex to the nearest original vertex of the same frame."""
+"""What users pick instead, measured on a shared data set by the same code path as
+``coddyac evaluate`` (:func:`coddyac_batch.evaluate.evaluate`): Draco on every frame, float32 +
+zstd, and this codec at a few KG targets, every point measured against the input the same way."""
 
 from __future__ import annotations
 
-import numpy as np
-from scipy.spatial import cKDTree
+from coddyac_batch.evaluate import evaluate
 
-from coddyac_batch import metrics
+from .common import DATA, machine, today
 
-from .common import load
-
-
-def zstd_bpvf(vertices: np.ndarray, level: int = 19) -> float:
-    import zstandard
-    data = zstandard.ZstdCompressor(level=level).compress(np.ascontiguousarray(vertices, np.float32).tobytes())
-    return 8 * len(data) / (vertices.shape[0] * vertices.shape[1])
+#: The KG targets of this codec's rows (about Draco's errors at 8 to 14 bits on dance).
+TARGETS = (0.16, 0.3, 0.63, 1.75)
 
 
-def draco_point(vertices: np.ndarray, faces: np.ndarray, bits: int, level: int = 7) -> dict:
-    import DracoPy
-    total = 0
-    decoded = np.empty_like(vertices)
-    for f in range(vertices.shape[0]):
-        blob = DracoPy.encode(vertices[f], faces.astype(np.uint32), quantization_bits=bits,
-                              compression_level=level)
-        total += len(blob)
-        mesh = DracoPy.decode(blob)
-        points = np.asarray(mesh.points, dtype=np.float32).reshape(-1, 3)
-        _, nearest = cKDTree(points).query(vertices[f])
-        decoded[f] = points[nearest]
-    err = metrics.error_report(vertices, decoded)
-    return {"quantization_bits": bits, "bpvf": 8 * total / (vertices.shape[0] * vertices.shape[1]), **err}
-
-
-def run(name: str = "dance", bits=(8, 10, 12, 14)) -> dict:
-    data = load(name)
-    if data is None:
+def run(name: str = "dance", targets=TARGETS) -> dict:
+    """The evaluation of ``name`` (empty where the shared data are absent)."""
+    path = DATA / name / f"{name}.npz"
+    if not path.exists():
         return {}
-    vertices, faces = data
-    return {"name": name, "frames": vertices.shape[0], "vertices": vertices.shape[1],
-            "zstd19_float32_bpvf": zstd_bpvf(vertices),
-            "draco": [draco_point(vertices, faces, b) for b in bits]}
+    results = evaluate(path, kg=targets, peers=("draco", "zstd"))
+    return {"name": name, **results}
 
 
-if __name__ == "__main__":
-    import json
-    print(json.dumps(run(), indent=2))
+def render(per: dict) -> list[str]:
+    """The section "Against what users pick instead" of BENCHMARKS.md."""
+    if not per:
+        return []
+    points = per["points"]
+    lines = ["", f"## Against what users pick instead: {per['name']}, {per['input']['frames']} frames x "
+                 f"{per['input']['vertices']} vertices", "",
+             f"Measured on {today()} on {machine()} by `coddyac evaluate`'s code path (one run; the times "
+             "are single runs): every point's whole archive or stream on disk, its error against the input "
+             "over every frame and vertex; Draco's renumbered vertices matched back by the nearest decoded "
+             "point.", ""]
+    for p in points:
+        if p["method"] == "zstd":
+            lines += [f"float32 + zstd {p['setting']} (lossless): {p['bpvf']:.1f} bpvf.", ""]
+    lines += ["| method | bpvf | KG | MSE | max error | compress s | decompress s |", "|---|---|---|---|---|---|---|"]
+    names = {"draco": "Draco per frame, level 7, {setting} positions", "coddyac": "coddyac default, --target-kg {kg:g}"}
+    for p in points:
+        if p["method"] in names:
+            label = names[p["method"]].format(setting=p["setting"].replace(" bits", "-bit"), kg=p["target_kg"] or 0)
+            lines.append(f"| {label} | {p['bpvf']:.3f} | {p['kg']:.3f} | {p['mse']:.3g} | {p['max_error']:.3g} | "
+                         f"{p['compress_s']:.2f} | {p['decompress_s']:.2f} |")
+    return lines

@@ -73,39 +73,10 @@ def render(results: dict) -> str:
                   "100 frames instead of 200. The part that measures the coder, the entropy per coded "
                   "value, is in the paper's range (its 2.01 at N = 18 down to 1.78 at N = 30). The jump "
                   "sequence is not among the data here, so its rows are not reproduced."]
-    per = results["peers"]
-    if per:
-        lines += ["", f"## Against what users pick instead: {per['name']}, {per['frames']} frames x {per['vertices']} vertices", "",
-                  f"float32 + zstd level 19 (lossless): {per['zstd19_float32_bpvf']:.1f} bpvf.", "",
-                  "| method | bpvf | KG | MSE | max error |", "|---|---|---|---|---|"]
-        for d in per["draco"]:
-            lines.append(f"| Draco per frame, level 7, {d['quantization_bits']}-bit positions | {d['bpvf']:.2f} | "
-                         f"{d['kg']:.3f} | {d['mse']:.3g} | {d['max_error']:.3g} |")
-        for d in per.get("coddyac", []):
-            lines.append(f"| coddyac default, --target-kg {d['target_kg']} | {d['bpvf']:.3f} | {d['kg']:.3f} | "
-                         f"{d['mse']:.3g} | {d['max_error']:.3g} |")
+    lines += peers.render(results["peers"])
     lines.append("")
     lines += rate_distortion.render(results.get("rate_distortion") or {})
     return "\n".join(lines)
-
-
-def _coddyac_points(name: str, targets) -> list:
-    import tempfile
-    from coddyac_batch import encoder
-    from coddyac_batch.archive import stored_bits, write_archive
-    from coddyac_batch.settings import Settings
-    from .common import load
-    data = load(name)
-    if data is None:
-        return []
-    v, f = data
-    out = []
-    for kg in targets:
-        result = encoder.encode(v, f, Settings(target_kg=kg))
-        with tempfile.TemporaryDirectory() as tmp:
-            bits = stored_bits(write_archive(Path(tmp) / "a.zarr", result.contents))
-        out.append({"target_kg": kg, "bpvf": bits["total"] / (v.shape[0] * v.shape[1]), **result.error})
-    return out
 
 
 def main(argv=None) -> int:
@@ -121,8 +92,6 @@ def main(argv=None) -> int:
     results["paper"] = paper.run()
     results["rate_distortion"] = rate_distortion.run()
     results["peers"] = peers.run("dance")
-    if results["peers"]:
-        results["peers"]["coddyac"] = _coddyac_points("dance", (0.16, 0.3, 0.63, 1.75))
     path = REPO / "BENCHMARKS.md"
     text = render(results)
     # The out-of-core section comes from `make bench-scale` (far longer to run): keep it.
