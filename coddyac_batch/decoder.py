@@ -210,11 +210,6 @@ class SegmentState:
         """Rows ``rows`` of its trajectories (its own frames' rows) into ``out``."""
         return reconstruct_cells(self.coefficients, self.cells, self.bases, rows, self.steps, threads, out)
 
-    def rebuild_vertices(self, rows: slice, out: np.ndarray, start: int, stop: int) -> np.ndarray:
-        """The same for vertices ``start .. stop - 1`` only."""
-        return reconstruct_cells(self.coefficients[start:stop], self.cells[start:stop], self.bases, rows,
-                                 self.steps, 1, out)
-
 
 class BlockedSegment:
     """A segment's coefficients decoded into a scratch (a CoefficientScratch) by vertex block of

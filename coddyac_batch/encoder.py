@@ -457,6 +457,7 @@ def _measured_error(source, plan: list, coded: list, contents: ArchiveContents, 
                                              np.empty_like(original))
             chunks.append(metrics.error_chunk(original, rebuilt))
         partials.append(metrics.error_combine(chunks))
+        remove_location(f"{scratch_root}/{k}", storage_options)  # segment k has no border left
     remove_location(scratch_root, storage_options)
     return metrics.error_over_frames(partials)
 

@@ -65,14 +65,19 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
             faces = coded[wanted[0]].faces
 
             @functools.lru_cache(maxsize=1)  # the tiles of one vertex block share its coefficients
-            def states_of(a, b):
+            def states_of(a):
                 return {k: coded[k].state(a // block) for k in wanted}
+
+            def rebuild_block(a, f, g, out):
+                states = states_of(a)
+                return decoder.rebuild_frames(segment_list, f, g,
+                                              lambda k, rows, target: states[k].rebuild(rows, target, threads), out)
         else:
             decoded = decoder.SegmentCoefficients(contents, map_fn)
             faces = decoded.decode_faces(wanted[0])
 
-            def states_of(a, b):
-                return None
+            def rebuild_block(a, f, g, out):
+                return decoded.rebuild(f, g, out, threads)
         sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite,
                          axis="vertices" if kind in EITHER_AXIS else None,
                          chunk_frames=tile_frames if kind == "zarr" else None)
@@ -83,13 +88,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
             largest = max(3 * (b - a) * (g - f) for (a, b), (f, g) in blocks)
             with WriteBehind(sink, largest) as writer:
                 for (a, b), (f, g) in blocks:
-                    out = writer.buffer((g - f, b - a, 3))
-                    states = states_of(a, b)
-                    if states is None:
-                        values = decoded.rebuild(f, g, out, threads)
-                    else:
-                        values = decoder.rebuild_frames(
-                            segment_list, f, g, lambda k, rows, target: states[k].rebuild(rows, target, threads), out)
+                    values = rebuild_block(a, f, g, writer.buffer((g - f, b - a, 3)))
                     if g - f < stop - start and sink.axis == "vertices":
                         writer.write_tile(a, b, f - start, g - start, values)
                     else:

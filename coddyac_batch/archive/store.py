@@ -422,10 +422,8 @@ def _check_segments(path, header: dict) -> None:
             value = entry.get(key)
             if not isinstance(value, kind) or isinstance(value, bool):
                 raise FormatError(f"{path}: header field 'segments[{k}].{key}' is missing or not a {kind.__name__}")
-        if not entry["cells"] or not all(isinstance(c, list) and len(c) == 3 for c in entry["cells"]) \
-                or not all(isinstance(c[1], int) and not isinstance(c[1], bool) for c in entry["cells"]):
-            raise FormatError(f"{path}: header field 'segments[{k}].cells' is not a list of "
-                              f"[patches, basis_size, step]")
+        # Checked before the segment's header is derived from them (its basis_size is their largest).
+        entry["cells"] = _cell_triples(path, entry["cells"], f"segments[{k}].cells")
         view = segment_header(header, k)
         _check_coding(path, view, 7, f"segment {k}")
         entry["cells"] = view["cells"]
@@ -442,20 +440,25 @@ def _check_segments(path, header: dict) -> None:
         raise FormatError(f"{path}: header counts out of range")
 
 
+def _cell_triples(path, cells, field: str = "cells") -> list:
+    """A header's list of [patches, basis_size, step] triples (counts at least 1), checked, with
+    the steps as floats."""
+    triples = isinstance(cells, list) and all(
+        isinstance(c, list) and len(c) == 3 and all(isinstance(v, int) and not isinstance(v, bool) for v in c[:2])
+        and isinstance(c[2], (int, float)) and not isinstance(c[2], bool) for c in cells)
+    if not cells or not triples or min(min(c[0], c[1]) for c in cells) < 1:
+        raise FormatError(f"{path}: header field '{field}' is not a list of [patches, basis_size, step]")
+    try:
+        return [[c[0], c[1], float(c[2])] for c in cells]
+    except OverflowError:
+        raise FormatError(f"{path}: header field '{field}' has a step out of range") from None
+
+
 def _check_cells(path, header: dict) -> None:
     """A version-7 header's 'cells': [patches, basis_size, step] triples whose runs cover the
     patches, whose largest basis is the header's basis_size, and of which the float codecs (one
     plain basis array) allow one. Steps become floats, as every float field does."""
-    cells = header["cells"]
-    triples = all(isinstance(c, list) and len(c) == 3 and all(isinstance(v, int) and not isinstance(v, bool)
-                                                             for v in c[:2])
-                  and isinstance(c[2], (int, float)) and not isinstance(c[2], bool) for c in cells)
-    if not cells or not triples or min(min(c[0], c[1]) for c in cells) < 1:
-        raise FormatError(f"{path}: header field 'cells' is not a list of [patches, basis_size, step]")
-    try:
-        header["cells"] = [[c[0], c[1], float(c[2])] for c in cells]
-    except OverflowError:
-        raise FormatError(f"{path}: header field 'cells' has a step out of range") from None
+    cells = header["cells"] = _cell_triples(path, header["cells"])
     if sum(c[0] for c in cells) != header["patches"] or max(c[1] for c in cells) != header["basis_size"]:
         raise FormatError(f"{path}: header field 'cells' covers {sum(c[0] for c in cells)} patches with at most "
                           f"{max(c[1] for c in cells)} basis vectors, the header says {header['patches']} and "
