@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from coddyac_batch import decoder, encoder
 from coddyac_batch.archive.format import header_cells
-from coddyac_batch.settings import Settings
+from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.settings import Settings
 
 from .common import load, median_seconds
 

@@ -27,12 +27,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from coddyac_batch.connectivity import _edgebreaker_kernels as K  # noqa: E402
 from coddyac_batch.connectivity import (  # noqa: E402
     decode_connectivity,
     encode_connectivity,
     encode_vertex_order,
 )
-from coddyac_batch.connectivity import _edgebreaker_kernels as K  # noqa: E402
 from coddyac_batch.connectivity._constants import N_INT_CTX  # noqa: E402
 from coddyac_batch.connectivity._manifold import build_closed_manifold  # noqa: E402
 from coddyac_batch.connectivity.codec import _parse_header, _side_int_layout  # noqa: E402

@@ -78,9 +78,7 @@ def write_generated_section(text: str, heading: str, begin: str, end: str, path:
     else:
         new = f"{heading}\n\n{generated}"
         fuzz = body.find("\n## Fuzzing")
-        if fuzz >= 0:
-            body = body[:fuzz + 1] + new + "\n" + body[fuzz + 1:]
-        else:
-            body = body.rstrip() + "\n\n" + new
+        # a new section goes before the hand-written 'Fuzzing' one, else at the end
+        body = body[:fuzz + 1] + new + "\n" + body[fuzz + 1:] if fuzz >= 0 else body.rstrip() + "\n\n" + new
     path.write_text(body)
     return replaced

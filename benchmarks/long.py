@@ -1,5 +1,5 @@
 """``make bench-long``: long sequences (issue 13, temporal segments). Compress sequences of 1000 to
-18 000 frames, made by ``coddyac_batch.tools.long_sequence`` (real frames ping-ponged, plus a slow
+18 000 frames, made by ``tools.long_sequence`` (real frames ping-ponged, plus a slow
 drift), measuring time and peak resident memory with /usr/bin/time -v, the rate against one
 global basis, a seek into the middle of a long archive from a fresh process and the error around
 the segment borders; rewrites the section "Long sequences (temporal segments)" of BENCHMARKS.md.
@@ -46,8 +46,14 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.segments import DEFAULT_SEGMENT_FRAMES, SEGMENT_OVERLAP, SHORTEST_SEGMENT, Segment, plan_segments
-from coddyac_batch.tools.long_sequence import DEFAULT_DRIFT, write_long_sequence
+from coddyac_batch.codec.segments import (
+    DEFAULT_SEGMENT_FRAMES,
+    SEGMENT_OVERLAP,
+    SHORTEST_SEGMENT,
+    Segment,
+    plan_segments,
+)
+from tools.long_sequence import DEFAULT_DRIFT, write_long_sequence
 
 from .common import DATA, REPO, machine, today, write_generated_section
 from .scale import _timed
@@ -490,7 +496,7 @@ def render(results: dict) -> str:
         f"(`python -m benchmarks.long{' --quick' if plan.quick else ''}`; `/usr/bin/time -v`, peak resident set of "
         "the whole process; MB = 2^20 bytes)." + scaled,
         "",
-        f"Inputs: made by `python -m coddyac_batch.tools.long_sequence`: a real sequence's frames ping-ponged "
+        f"Inputs: made by `python -m tools.long_sequence`: a real sequence's frames ping-ponged "
         f"(0..n-1, n-2..1, 0, ...) to F frames, plus a rigid drift along +x growing linearly from 0 at the first "
         f"frame to {plan.drift:g} times frame 0's bounding-box diagonal at the last; {plan.dense.name} "
         f"({dense['vertices']} vertices, {dense['source_frames']} frames){long_text}; as a PC2 point cache with "

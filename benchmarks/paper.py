@@ -11,12 +11,12 @@ import math
 import tempfile
 from pathlib import Path
 
-from coddyac_batch import encoder
 from coddyac_batch.archive import stored_bits, write_archive
+from coddyac_batch.codec import encoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.metrics import error_report  # noqa: F401  (same metric the archive stores)
 from coddyac_batch.pca import gram_chunk
 from coddyac_batch.pca.gram import centered_energy
-from coddyac_batch.settings import Settings
 
 from .common import load
 

@@ -104,7 +104,7 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     bin_dir = Path(sys.executable).parent
     store = scratch / f"{name}-L{levels}-F{frames}.zarr"
     if not store.exists():
-        subprocess.run([sys.executable, "-m", "coddyac_batch.tools.loop_subdivide", str(DATA / name / f"{name}.npz"),
+        subprocess.run([sys.executable, "-m", "tools.loop_subdivide", str(DATA / name / f"{name}.npz"),
                         str(store), "--levels", str(levels), "--frames", str(frames), "--chunk-vertices", "8192"], check=True,
                        capture_output=True)
     archive = scratch / f"{name}-L{levels}.coddyac.zarr"
@@ -222,7 +222,7 @@ def render(rows: list[dict]) -> str:
     lines = [SECTION, "",
              f"Measured on {today()} on {machine()}, with `make bench-scale` (`/usr/bin/time -v`; "
              "peak resident set of the whole process). Inputs are trajectory stores made by "
-             "`coddyac_batch.tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
+             "`tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
              "its real frames), and the same vertices as a PC2 point cache with a binary PLY faces mesh; "
              "default profile, --target-kg 0.5, 32768-vertex patches, 2 workers unless noted. Compress "
              f"(2 workers) and the bare PCA: medians of {REPEATS} runs (time and peak memory); the other "

@@ -5,7 +5,7 @@ with :func:`open_archive`; the batch jobs are in ``pipelines``."""
 def __getattr__(name):
     # Imported on first use: the command line imports this package and must start quickly.
     if name in ("open_archive", "OpenArchive"):
-        from . import random_access
+        from coddyac_batch.codec import random_access
         return getattr(random_access, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 

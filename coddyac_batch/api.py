@@ -7,10 +7,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .archive import read_archive, stored_bits
-from .archive.store import compact_source
-from .archive.format import header_cells, segment_header, version_field
-from .errors import OutputExistsError
+from coddyac_batch.archive import read_archive, stored_bits
+from coddyac_batch.archive.format import header_cells, segment_header, version_field
+from coddyac_batch.archive.store import compact_source
+from coddyac_batch.errors import OutputExistsError
 
 
 def refuse_existing(path: Path, overwrite: bool) -> None:
@@ -75,7 +75,7 @@ def _segments(h: dict) -> list[dict]:
 
 def inspect_store(path) -> dict:
     """What a trajectory store (made by ``coddyac ingest``) holds."""
-    from .io import StoreSource
+    from coddyac_batch.io import StoreSource
     with StoreSource(path) as store:
         on_disk = sum(p.stat().st_size for p in Path(path).rglob("*") if p.is_file())
         return {"path": str(path), "kind": "trajectory store", "frames": store.n_frames,
@@ -87,8 +87,8 @@ def inspect_store(path) -> dict:
 
 def inspect_path(path, storage_options: dict | None = None) -> dict:
     """:func:`inspect_store` for a trajectory store, else :func:`inspect_archive`."""
-    from .io.store import STORE_ATTRIBUTE
-    from .storage.remote import is_url
+    from coddyac_batch.io.store import STORE_ATTRIBUTE
+    from coddyac_batch.storage.remote import is_url
     if is_url(path):
         return inspect_archive(path, storage_options)
     meta = Path(path) / "zarr.json"

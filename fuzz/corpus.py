@@ -18,16 +18,32 @@ import numpy as np
 from coddyac_batch import connectivity, entropy, readers
 from coddyac_batch.archive.blob import unpack_blob
 from coddyac_batch.archive.format import header_cells
-from coddyac_batch.connectivity._constants import (N_INT_CTX, N_OPS, ORDER_CLASSES, ORDER_MODE_ABS, ORDER_MODE_PREV,
-                                                   ORDER_MODE_PREV2)
+from coddyac_batch.common.varint import get_varint
+from coddyac_batch.connectivity._constants import (
+    N_INT_CTX,
+    N_OPS,
+    ORDER_CLASSES,
+    ORDER_MODE_ABS,
+    ORDER_MODE_PREV,
+    ORDER_MODE_PREV2,
+)
 from coddyac_batch.connectivity.codec import _header, _parse_header, _side_int_layout
 from coddyac_batch.connectivity.vertex_order import _encode_mode, _encode_recent
 from coddyac_batch.pca.storage import COLUMN_HEADER, MAX_CONTEXTS
 from coddyac_batch.testing import strategies as ms
-from coddyac_batch.varint import get_varint
 
-from .targets import (TARGETS, archive_part_bytes, archive_parts, golden_archives, golden_contents,
-                      golden_views, order_contexts, params, patch_contexts, polygon_contexts)
+from .targets import (
+    TARGETS,
+    archive_part_bytes,
+    archive_parts,
+    golden_archives,
+    golden_contents,
+    golden_views,
+    order_contexts,
+    params,
+    patch_contexts,
+    polygon_contexts,
+)
 
 
 def _generated_meshes():

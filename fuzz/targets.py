@@ -29,19 +29,19 @@ import crc32c
 import numpy as np
 from numcodecs import Zstd
 
-from coddyac_batch import connectivity, decoder, entropy, tasks
+from coddyac_batch import connectivity, entropy
 from coddyac_batch.archive import read_archive, stored_bits
 from coddyac_batch.archive.blob import patch_index, patch_lengths, unpack_blob
-from coddyac_batch.archive.format import HEADER_KEY, PATCH_CHUNK_BYTES, PATCH_ZSTD_LEVEL
+from coddyac_batch.archive.format import HEADER_KEY, PATCH_CHUNK_BYTES, PATCH_ZSTD_LEVEL, header_cells
+from coddyac_batch.codec import decoder, tasks
+from coddyac_batch.common.varint import MAX_VARINT, put_varint
 from coddyac_batch.connectivity._constants import MAX_ITEMS_PER_BYTE, N_INT_CTX, N_OPS
 from coddyac_batch.connectivity.codec import _header, _side_int_layout
 from coddyac_batch.connectivity.polygons import decode_polygons
 from coddyac_batch.errors import CoddyacError
-from coddyac_batch.archive.format import header_cells
 from coddyac_batch.pca.storage import COLUMN_HEADER, decode_columns
 from coddyac_batch.readers import segment_views
 from coddyac_batch.readers.v5 import restored_faces
-from coddyac_batch.varint import MAX_VARINT, put_varint
 
 __all__ = ["TARGETS", "MemoryBoundExceeded", "memory_bound", "params", "golden_archives"]
 

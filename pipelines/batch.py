@@ -14,8 +14,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import CoddyacError
-from coddyac_batch.settings import Settings
 
 from .compress import compress
 

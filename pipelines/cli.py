@@ -11,12 +11,14 @@ import json
 import sys
 from pathlib import Path
 
+from coddyac_batch.codec.segments import SEGMENT_OVERLAP
+from coddyac_batch.codec.settings import EVALUATE_KG, EVALUATE_PEERS, Settings
+
 # Only light modules here: `--help` and a mistyped option must not wait for zarr and numba (the
 # commands import what they run).
 from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
+from coddyac_batch.io import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.storage.remote import storage_failure
-from coddyac_batch.segments import SEGMENT_OVERLAP
-from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES, EVALUATE_KG, EVALUATE_PEERS, Settings
 
 EXIT_USAGE = 2
 #: The storage (file system, object store) failed after its retries: rerun later.
@@ -386,7 +388,7 @@ def _run(args) -> int:
         return _evaluate(args)
     elif args.command == "sample":
         from coddyac_batch.io import Animation, write_animation
-        from coddyac_batch.sample import sample_animation
+        from coddyac_batch.testing.sample import sample_animation
         out = Path(args.output)
         if out.exists() and not args.overwrite:
             raise OutputExistsError(f"{out}: output exists (use --overwrite to replace it)")

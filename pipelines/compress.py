@@ -8,12 +8,12 @@ from pathlib import Path
 
 from coddyac_batch.api import inspect_archive, refuse_existing
 from coddyac_batch.archive import ArchiveBuilder
-from coddyac_batch.storage.atomic import publish_directory, remove_stale_temporaries
-from coddyac_batch.encoder import encode_source
+from coddyac_batch.codec.encoder import encode_source
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import open_source
+from coddyac_batch.storage.atomic import publish_directory, remove_stale_temporaries
 from coddyac_batch.storage.remote import exists, is_url, local_form, remove_location
-from coddyac_batch.settings import Settings
 
 from .resume import finish, input_fingerprint, job_lock, resumable, staging_directory, work_directory
 from .scheduler import cluster_address, dask_map

@@ -17,7 +17,7 @@ import time
 import dask
 from threadpoolctl import threadpool_limits
 
-from coddyac_batch._memory import pin_mmap_threshold
+from coddyac_batch.common.memory import pin_mmap_threshold
 
 ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 
@@ -64,7 +64,7 @@ def dask_map(address: str | None = None, workers: int | None = None, quiet: bool
     """Yield a ``map_fn`` running on the cluster at ``address`` (or DASK_SCHEDULER_ADDRESS),
     else on a local thread pool of ``workers`` threads (default: every core)."""
     reporter = Reporter(quiet=quiet)
-    # Freed chunk-sized arrays must leave the resident set (see coddyac_batch._memory); cluster
+    # Freed chunk-sized arrays must leave the resident set (see coddyac_batch.common.memory); cluster
     # workers get the same with MALLOC_MMAP_THRESHOLD_=1048576 in their environment.
     pin_mmap_threshold()
     address = cluster_address(address)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+
 import pytest
 from hypothesis import HealthCheck, settings
 
@@ -16,5 +17,5 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 @pytest.fixture
 def sample():
-    from coddyac_batch.sample import sample_animation
+    from coddyac_batch.testing.sample import sample_animation
     return sample_animation(24)

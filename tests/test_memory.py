@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from coddyac_batch import _memory
+from coddyac_batch.common import _memory
 
 GLIBC = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
 
@@ -16,7 +16,7 @@ WORKLOAD = r'''
 import sys
 from concurrent.futures import ThreadPoolExecutor
 import numpy as np
-from coddyac_batch._memory import pin_mmap_threshold
+from coddyac_batch.common.memory import pin_mmap_threshold
 if sys.argv[1] == "pin":
     pin_mmap_threshold()
 def rss():

@@ -10,7 +10,6 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from tests.naive.metrics import error_chunk_reference
 from coddyac_batch.metrics import (
     error_aggregate,
     error_chunk,
@@ -20,6 +19,7 @@ from coddyac_batch.metrics import (
     max_error,
     mse,
 )
+from tests.naive.metrics import error_chunk_reference
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import coddyac_batch
-from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
+from coddyac_batch.codec import decoder
 from coddyac_batch.errors import FormatError
 from pipelines.decompress import decompress
 
@@ -88,7 +88,7 @@ def test_an_archive_that_is_not_one_is_named(tmp_path):
 
 def test_frames_from_the_integers_when_a_float_copy_would_be_too_large(golden, monkeypatch):
     """Above SCALED_BYTES the coefficients stay integers, scaled block by block: the same values."""
-    from coddyac_batch import random_access
+    from coddyac_batch.codec import random_access
     path, written = golden
     monkeypatch.setattr(random_access, "SCALED_BYTES", 0)
     anim = coddyac_batch.open_archive(path)

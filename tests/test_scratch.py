@@ -3,7 +3,8 @@
 import tempfile
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows
 

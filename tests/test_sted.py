@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from coddyac_batch.metrics.sted import StedAccumulator, bounding_diagonal, sted
-from coddyac_batch.sample import sample_animation
+from coddyac_batch.testing.sample import sample_animation
 from tests.naive.sted import sted_reference
 
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coddyac_batch.errors import InputError
-from coddyac_batch.validate import (
+from coddyac_batch.common.validate import (
     validate_animation,
     validate_compatible_frames,
     validate_faces,
     validate_vertices,
 )
+from coddyac_batch.errors import InputError
 
 SRC = "data/walk.npz"
 

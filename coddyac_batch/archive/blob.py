@@ -5,9 +5,9 @@ mesh names them, and a blob holds only its residuals."""
 
 from __future__ import annotations
 
-from ..errors import CorruptArchiveError
-from ..varint import get_varint, put_varint
-from .format import LAYOUTS
+from coddyac_batch.archive.format import LAYOUTS
+from coddyac_batch.common.varint import get_varint, put_varint
+from coddyac_batch.errors import CorruptArchiveError
 
 #: The two counts that open every blob header (then one length per stream).
 BLOB_COUNTS = ("owned", "ghosts")

@@ -26,15 +26,37 @@ import zarr
 from numcodecs import Zstd
 from zarr.codecs import BytesCodec, Crc32cCodec, ZstdCodec
 
-from ..storage.atomic import atomic_directory
-from ..storage.remote import exists, filesystem, is_url, sizes, storage_call, url_options
-from ..errors import (CorruptArchiveError, FormatError, IncompleteArchiveError, OutputExistsError,
-                      StorageError, UnsupportedVersionError)
-from .blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
-from ..segments import Segment, check_layout
-from .format import (BASIS_CODECS, HEADER_KEY, LAYOUTS, PATCH_CHUNK_BYTES, PATCH_ROW_BYTES, PATCH_ZSTD_LEVEL,
-                     PREDICTORS, PROFILES, READABLE_VERSIONS, SEGMENT_FIELDS, SOURCE_KEY, SOURCE_TIME_LISTS,
-                     STREAM_NAMES, header_cells, segment_header, segment_stream, writer_version)
+from coddyac_batch.archive.blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
+from coddyac_batch.archive.format import (
+    BASIS_CODECS,
+    HEADER_KEY,
+    LAYOUTS,
+    PATCH_CHUNK_BYTES,
+    PATCH_ROW_BYTES,
+    PATCH_ZSTD_LEVEL,
+    PREDICTORS,
+    PROFILES,
+    READABLE_VERSIONS,
+    SEGMENT_FIELDS,
+    SOURCE_KEY,
+    SOURCE_TIME_LISTS,
+    STREAM_NAMES,
+    header_cells,
+    segment_header,
+    segment_stream,
+    writer_version,
+)
+from coddyac_batch.codec.segments import Segment, check_layout
+from coddyac_batch.errors import (
+    CorruptArchiveError,
+    FormatError,
+    IncompleteArchiveError,
+    OutputExistsError,
+    StorageError,
+    UnsupportedVersionError,
+)
+from coddyac_batch.storage.atomic import atomic_directory
+from coddyac_batch.storage.remote import exists, filesystem, is_url, sizes, storage_call, url_options
 
 
 @dataclass
@@ -107,7 +129,7 @@ class PatchWriter:
         self.storage_options = storage_options
         self.first = first
 
-    def at(self, first: int) -> "PatchWriter":
+    def at(self, first: int) -> PatchWriter:
         """A writer whose patch p is row ``first + p`` (version 8: a segment's run of rows)."""
         return PatchWriter(self.root, self.storage_options, first)
 
@@ -251,7 +273,7 @@ class ArchivePatches:
         self._array = None  # opened on the first read, in the process that reads
         self._direct = None
 
-    def rows(self, first: int, count: int) -> "ArchivePatches":
+    def rows(self, first: int, count: int) -> ArchivePatches:
         """The blobs ``first .. first + count - 1`` of these, as blobs 0 .. count - 1."""
         return ArchivePatches(self.root, self.storage_options, self.lengths[first:first + count], self.first + first)
 
@@ -300,7 +322,7 @@ class _DirectChunks:
         self.zstd = Zstd()
 
     @classmethod
-    def of(cls, base: Path, array) -> "_DirectChunks | None":
+    def of(cls, base: Path, array) -> _DirectChunks | None:
         kinds = [type(codec) for codec in array.metadata.codecs]
         if array.dtype != np.uint8 or kinds != [BytesCodec, ZstdCodec, Crc32cCodec]:
             return None

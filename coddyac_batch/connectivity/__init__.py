@@ -12,7 +12,7 @@ decode_vertex_order(data, decoded, n_original, complete=True, format_version=Non
 Byte format: ``docs/format/connectivity.md`` (format version 1).
 """
 
-from .codec import (
+from coddyac_batch.connectivity.codec import (
     ConnectivityEncoding,
     DecodedConnectivity,
     clers_string,
@@ -21,7 +21,7 @@ from .codec import (
     restore_faces,
     traverse,
 )
-from .vertex_order import decode_vertex_order, encode_vertex_order
+from coddyac_batch.connectivity.vertex_order import decode_vertex_order, encode_vertex_order
 
 __all__ = [
     "ConnectivityEncoding",

@@ -24,7 +24,7 @@ The kernels never raise: they return a status code from ``_constants``. They rel
 import numpy as np
 from numba import njit
 
-from ._constants import (
+from coddyac_batch.connectivity._constants import (
     OP_C,
     OP_D,
     OP_E,
@@ -42,7 +42,7 @@ from ._constants import (
     ST_OPS_LONG,
     ST_OPS_SHORT,
 )
-from ._corner_kernels import _nx, _pv
+from coddyac_batch.connectivity._corner_kernels import _nx, _pv
 
 
 # ----------------------------------------------------------------------------- offsets

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from . import _manifold_kernels as K
+from coddyac_batch.connectivity import _manifold_kernels as K
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ patches at once.
 import numpy as np
 from numba import njit
 
-from ._corner_kernels import _nx, _pv
+from coddyac_batch.connectivity._corner_kernels import _nx, _pv
 
 
 # ----------------------------------------------------------------------------- grouping

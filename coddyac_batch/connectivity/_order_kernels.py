@@ -6,7 +6,6 @@ import numpy as np
 from numba import njit
 
 
-
 # ----------------------------------------------------------------------------- vertex order
 @njit(cache=True, nogil=True)
 def _order_undelta(mode, delta, choice, out):

@@ -401,7 +401,7 @@ def _code_polygons(encoding, faces, mates, n_vertices, n_polygons, largest, trut
             else:
                 assigned[t0] = p
                 t = t0
-                for k in range(n - 3):
+                for _ in range(n - 3):
                     there, gap = _read_int(explicit, pos, EXPLICIT)
                     if not there:
                         return ST_SYMBOLS, p

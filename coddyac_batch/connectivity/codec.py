@@ -12,11 +12,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols, encode_symbols_shortest
-from ..errors import CorruptArchiveError, InputError
-from ..varint import get_varint, put_varint
-from . import _edgebreaker_kernels as K
-from ._constants import (
+from coddyac_batch.common.varint import get_varint, put_varint
+from coddyac_batch.connectivity import _edgebreaker_kernels as K
+from coddyac_batch.connectivity._constants import (
     CLERS_BASE_MAX_ORDER,
     CLERS_HIGH_ORDERS_SINCE,
     CLERS_LONG,
@@ -45,7 +43,9 @@ from ._constants import (
     ST_OPS_LONG,
     ST_OPS_SHORT,
 )
-from ._manifold import build_closed_manifold
+from coddyac_batch.connectivity._manifold import build_closed_manifold
+from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols, encode_symbols_shortest
+from coddyac_batch.errors import CorruptArchiveError, InputError
 
 __all__ = [
     "DecodedConnectivity",

@@ -26,10 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
-from ..errors import CorruptArchiveError, InputError
-from ..varint import get_varint, put_varint
-from . import _polygon_kernels as K
+from coddyac_batch.common.varint import get_varint, put_varint
+from coddyac_batch.connectivity import _polygon_kernels as K
+from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
+from coddyac_batch.errors import CorruptArchiveError, InputError
 
 __all__ = ["PolygonEncoding", "decode_polygons", "edge_mates", "encode_mesh_polygons", "encode_polygons",
            "pack_polygon_stream", "polygon_of_triangle", "polygon_symbols", "polygons_of_restored_faces"]

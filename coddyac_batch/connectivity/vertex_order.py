@@ -17,12 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
-from ..errors import CorruptArchiveError
-from . import _order_kernels as K
-from ..varint import get_varint, put_varint
-from .codec import require_archive_version
-from ._constants import (
+from coddyac_batch.common.varint import get_varint, put_varint
+from coddyac_batch.connectivity import _order_kernels as K
+from coddyac_batch.connectivity._constants import (
     N_ORDER_MODES,
     ORDER_CLASSES,
     ORDER_MAX_EXP,
@@ -37,6 +34,9 @@ from ._constants import (
     ORDER_RECENT_SLOTS,
     ORDER_VERSION,
 )
+from coddyac_batch.connectivity.codec import require_archive_version
+from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
+from coddyac_batch.errors import CorruptArchiveError
 
 __all__ = ["encode_vertex_order", "decode_vertex_order"]
 

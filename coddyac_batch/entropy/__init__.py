@@ -16,7 +16,7 @@ INTS_PER_BYTE / SYMBOLS_PER_BYTE
 Byte format: ``docs/format/entropy.md`` (format version 1).
 """
 
-from .coder import (
+from coddyac_batch.entropy.coder import (
     INTS_PER_BYTE,
     SYMBOLS_PER_BYTE,
     decode_ints,

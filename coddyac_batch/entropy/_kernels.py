@@ -27,15 +27,7 @@ constants are frozen by the format, and anyone changing them for an experiment m
 import numpy as np
 from numba import njit
 
-from ._constants import (
-    ST_OK,
-    ST_OUTPUT_FULL,
-    ST_TRUNCATED,
-    ST_BAD_SYMBOL,
-    ST_BAD_RAW,
-    ST_BAD_VALUE,
-    ST_BAD_END,
-    ST_BAD_HEAD,
+from coddyac_batch.entropy._constants import (
     INT_ESCAPE,
     INT_EXP_SYMBOLS,
     INT_LITERALS,
@@ -50,6 +42,14 @@ from ._constants import (
     RC_TOP,
     RES_BUCKETS,
     RES_K_CLASSES,
+    ST_BAD_END,
+    ST_BAD_HEAD,
+    ST_BAD_RAW,
+    ST_BAD_SYMBOL,
+    ST_BAD_VALUE,
+    ST_OK,
+    ST_OUTPUT_FULL,
+    ST_TRUNCATED,
 )
 
 if RES_BUCKETS != 4:  # pragma: no cover - _res_bucket below is written for 4 buckets

@@ -10,9 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import CorruptArchiveError
-from . import _kernels as K
-from ._constants import (
+from coddyac_batch.entropy import _kernels as K
+from coddyac_batch.entropy._constants import (
     INT_EXP_SYMBOLS,
     INT_MAIN_SYMBOLS,
     INT_MAX_ABS,
@@ -23,6 +22,7 @@ from ._constants import (
     SYM_MAX_MODEL,
     SYM_MAX_ORDER,
 )
+from coddyac_batch.errors import CorruptArchiveError
 
 __all__ = [
     "INTS_PER_BYTE",

@@ -23,16 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import decoder
-from ..archive import ArchiveBuilder, read_archive, stored_bits
-from ..encoder import encode_source
-from ..io import open_source
-from ..settings import EVALUATE_KG, EVALUATE_PEERS, Settings
-from ..tasks import serial_map
-from . import peers as peer_points
-from .measure import measured_error
-from .pictures import draw_all
-from .report import DisplaySample, write_report
+from coddyac_batch.archive import ArchiveBuilder, read_archive, stored_bits
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.encoder import encode_source
+from coddyac_batch.codec.settings import EVALUATE_KG, EVALUATE_PEERS, Settings
+from coddyac_batch.codec.tasks import serial_map
+from coddyac_batch.evaluate import peers as peer_points
+from coddyac_batch.evaluate.measure import measured_error
+from coddyac_batch.evaluate.pictures import draw_all
+from coddyac_batch.evaluate.report import DisplaySample, write_report
+from coddyac_batch.io import open_source
 
 #: The KG targets swept by default, and the peers measured beside them.
 DEFAULT_KG, DEFAULT_PEERS = EVALUATE_KG, EVALUATE_PEERS

@@ -8,8 +8,8 @@ import time
 
 import numpy as np
 
-from .. import metrics
-from ..metrics.sted import StedAccumulator, bounding_diagonal
+from coddyac_batch import metrics
+from coddyac_batch.metrics.sted import StedAccumulator, bounding_diagonal
 
 #: Float32 values of the input (and as many decoded) compared at a time.
 BLOCK_VALUES = 1 << 24

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .measure import frame_blocks, measured_error
+from coddyac_batch.evaluate.measure import frame_blocks, measured_error
 
 #: Every peer, by the name ``--peers`` takes, and the module it needs.
 PEER_MODULES = {"draco": "DracoPy", "zstd": "zstandard"}

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coddyac_batch.validate import validate_animation, validate_polygons
+from coddyac_batch.common.validate import validate_animation, validate_polygons
 
 __all__ = ["Animation"]
 
@@ -18,7 +18,7 @@ class Animation:
     Constructing one directly only brings the arrays to the canonical dtypes and layout (float32
     / int64, C-contiguous; no copy when they already are) and checks their shapes and kinds
     (cheap, raises ``ValueError``); use :meth:`from_arrays` to run the full input validation of
-    :func:`coddyac_batch.validate.validate_animation` (NaN, index range, ...; raises
+    :func:`coddyac_batch.common.validate.validate_animation` (NaN, index range, ...; raises
     ``InputError``).
 
     Attributes
@@ -77,7 +77,7 @@ class Animation:
         Raises
         ------
         InputError
-            See :func:`coddyac_batch.validate.validate_animation`.
+            See :func:`coddyac_batch.common.validate.validate_animation`.
         """
         v, f = validate_animation(vertices, faces, source)
         if polygons is not None:

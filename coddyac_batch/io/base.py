@@ -36,11 +36,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from coddyac_batch.common.validate import _one_line, _shape_text, validate_faces, validate_polygons, validate_vertices
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.polygons import triangulate
-from coddyac_batch.settings import DEFAULT_CHUNK_VERTICES
-from coddyac_batch.validate import _one_line, _shape_text, validate_faces, validate_polygons, validate_vertices
 
 __all__ = [
     "AXES",
@@ -59,6 +58,11 @@ __all__ = [
     "polygon_faces",
     "validate_block",
 ]
+
+#: Block size (vertices) of the sources without a natural chunking of their own, and the default
+#: ``chunk_vertices`` of the trajectory store ``coddyac ingest`` writes: 8192 vertices x 200
+#: frames x 12 bytes = 19 MiB, so a task holding a chunk and its float64 work stays near 100 MB.
+DEFAULT_CHUNK_VERTICES = 8192
 
 #: The values of :attr:`Sink.axis`.
 AXES = ("frames", "vertices")
@@ -92,7 +96,7 @@ def open_input(path: str, what: str, buffering: int = -1):
 def validate_block(block, source: str, start: int, first_frame: int = 0) -> np.ndarray:
     """Validate a vertex block read from ``source`` and return it as float32.
 
-    The checks are those of :func:`coddyac_batch.validate.validate_vertices`; a message about a
+    The checks are those of :func:`coddyac_batch.common.validate.validate_vertices`; a message about a
     coordinate names the global vertex index ``start + i`` and the global frame index
     ``first_frame + f`` rather than the indices in the block, so that it points into the file.
 
@@ -497,7 +501,7 @@ def polygon_faces(sizes, corners, points, source: str) -> tuple[np.ndarray, tupl
     Parameters
     ----------
     sizes : (P,) array_like of integers
-        Corners of each face (validated: :func:`~coddyac_batch.validate.validate_polygons`).
+        Corners of each face (validated: :func:`~coddyac_batch.common.validate.validate_polygons`).
     corners : (sum(sizes),) array_like of integers
         The faces' vertex indices, one face after the other.
     points : (V, 3) array_like of real numbers
@@ -744,7 +748,7 @@ class WriteBehind:
         if pending is not None:
             pending.result()
 
-    def __enter__(self) -> "WriteBehind":
+    def __enter__(self) -> WriteBehind:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

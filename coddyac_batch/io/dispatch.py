@@ -37,6 +37,7 @@ import os
 import stat
 from pathlib import Path
 
+from coddyac_batch.common.validate import _one_line
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, AnimationSource, Sink, VertexSource
@@ -48,7 +49,6 @@ from coddyac_batch.io.pc2 import PC2Source, PC2Writer
 from coddyac_batch.io.store import StoreSource, StoreWriter
 from coddyac_batch.io.usd import USD_SUFFIXES, USDSink, USDSource
 from coddyac_batch.storage.remote import is_url
-from coddyac_batch.validate import _one_line
 
 __all__ = [
     "input_kind",

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.storage.atomic import atomic_file
+from coddyac_batch.common.validate import validate_faces
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, Sink, Staging, VertexSource, open_input, polygon_faces
 from coddyac_batch.io.mesh import FRAME_FORMATS, read_mesh_file
-from coddyac_batch.validate import validate_faces
+from coddyac_batch.storage.atomic import atomic_file
 
 __all__ = [
     "INT32_MAX",

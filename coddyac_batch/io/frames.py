@@ -24,17 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.storage.atomic import atomic_directory
-from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.base import Sink, Staging, check_faces, check_polygons, polygon_faces
-from coddyac_batch.io.mesh import FRAME_FORMATS, MeshFile, read_mesh_file
-from coddyac_batch.validate import (
+from coddyac_batch.common.validate import (
     _one_line,
     validate_compatible_frames,
     validate_faces,
     validate_vertices,
 )
+from coddyac_batch.errors import InputError, OutputExistsError
+from coddyac_batch.io.animation import Animation
+from coddyac_batch.io.base import Sink, Staging, check_faces, check_polygons, polygon_faces
+from coddyac_batch.io.mesh import FRAME_FORMATS, MeshFile, read_mesh_file
+from coddyac_batch.storage.atomic import atomic_directory
 
 __all__ = [
     "FRAME_FORMATS",
@@ -135,7 +135,7 @@ def read_frames(directory: str | os.PathLike) -> Animation:
     InputError
         No frame files, an unreadable file, a file with several meshes, a frame whose vertex
         count or faces differ from the first frame's (naming that frame's file and how it
-        differs), or any failure of the checks of :mod:`coddyac_batch.validate` (naming the
+        differs), or any failure of the checks of :mod:`coddyac_batch.common.validate` (naming the
         frame's file).
     """
     source = os.fspath(directory)

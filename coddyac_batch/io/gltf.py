@@ -60,11 +60,11 @@ from pathlib import Path
 
 import numpy as np
 
+from coddyac_batch.common.validate import _one_line
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import AnimationSource, Sink, check_faces, open_input
 from coddyac_batch.storage.atomic import _prepare, atomic_file
-from coddyac_batch.validate import _one_line
 
 __all__ = ["DEFAULT_FPS", "GLTF_SUFFIXES", "GltfSink", "GltfSource", "read_gltf"]
 

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from coddyac_batch.common.validate import _one_line
 from coddyac_batch.errors import InputError
-from coddyac_batch.validate import _one_line
 
 __all__ = ["FRAME_FORMATS", "MeshFile", "load_mesh", "read_mesh_file"]
 

@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
+from coddyac_batch.common.validate import _one_line, validate_animation, validate_vertices
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.storage.atomic import _prepare, atomic_file
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import Sink, check_faces, check_polygons, open_input, polygon_faces
-from coddyac_batch.validate import _one_line, validate_animation, validate_vertices
+from coddyac_batch.storage.atomic import _prepare, atomic_file
 
 __all__ = ["NpzSink", "read_npz", "write_npz"]
 
@@ -58,8 +58,8 @@ def read_npz(path: str | os.PathLike) -> Animation:
     InputError
         Missing or unreadable file, not a zip/npz archive, missing or unreadable ``vertices``,
         ``faces`` or ``face_sizes`` array, or any failure of
-        :func:`coddyac_batch.validate.validate_animation` (or, for polygons,
-        :func:`coddyac_batch.validate.validate_polygons`); the one-line message names the file
+        :func:`coddyac_batch.common.validate.validate_animation` (or, for polygons,
+        :func:`coddyac_batch.common.validate.validate_polygons`); the one-line message names the file
         and the field.
     """
     source = os.fspath(path)

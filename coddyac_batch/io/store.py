@@ -14,7 +14,7 @@ Store version 1 (frozen) has every frame in one chunk (Cf = F, no ``chunk_frames
 version 2 adds ``chunk_frames`` and is written only when Cf < F, so a store whose frames fit in
 one chunk is byte for byte what version 1 wrote. :func:`store_chunk_frames` is the rule that
 picks Cf: :data:`DEFAULT_CHUNK_FRAMES` for sequences longer than one temporal segment
-(:data:`~coddyac_batch.segments.DEFAULT_SEGMENT_FRAMES`), else F.
+(:data:`FRAME_CHUNKS_ABOVE`), else F.
 
 ``complete`` is written false when the store is created and set true only after the last chunk
 (the last write of all); readers refuse a store without it. On top of that the store is built
@@ -34,8 +34,8 @@ from pathlib import Path
 
 import numpy as np
 
+from coddyac_batch.common.validate import _one_line, validate_faces
 from coddyac_batch.errors import InputError, OutputExistsError
-from coddyac_batch.storage.atomic import atomic_directory
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
     Sink,
@@ -45,9 +45,8 @@ from coddyac_batch.io.base import (
     first_gap,
     validate_block,
 )
-from coddyac_batch.segments import DEFAULT_SEGMENT_FRAMES
+from coddyac_batch.storage.atomic import atomic_directory
 from coddyac_batch.storage.remote import exists, is_url, storage_call
-from coddyac_batch.validate import _one_line, validate_faces
 
 __all__ = [
     "DEFAULT_CHUNK_FRAMES",
@@ -68,7 +67,11 @@ STORE_ATTRIBUTE = "coddyac_store"
 STORE_VERSION = 2
 #: The store versions the reader reads.
 STORE_VERSIONS = (1, 2)
-#: Frames per chunk of a sequence longer than :data:`DEFAULT_SEGMENT_FRAMES` (one temporal
+#: A store of more frames than this is chunked by frames too: the codec's default temporal segment
+#: length (``codec.segments.DEFAULT_SEGMENT_FRAMES``; a test holds the two equal), so that a long
+#: sequence's segments each read few frame chunks.
+FRAME_CHUNKS_ABOVE = 1024
+#: Frames per chunk of a sequence longer than :data:`FRAME_CHUNKS_ABOVE` (one temporal
 #: segment): a segment's read then decodes about ``S / 256 + 1`` frame chunks of its vertices, and
 #: a chunk of 8192 vertices is 24 MiB before compression.
 DEFAULT_CHUNK_FRAMES = 256
@@ -87,7 +90,7 @@ def store_chunk_frames(n_frames: int, chunk_frames: int | None = None) -> int:
         ``F >= 1``.
     chunk_frames : int, optional
         The frames per chunk asked for (capped at ``F``). None: :data:`DEFAULT_CHUNK_FRAMES`
-        when ``F > DEFAULT_SEGMENT_FRAMES`` (a sequence cut into temporal segments), else ``F``.
+        when ``F > FRAME_CHUNKS_ABOVE`` (a sequence cut into temporal segments), else ``F``.
 
     Returns
     -------
@@ -102,7 +105,7 @@ def store_chunk_frames(n_frames: int, chunk_frames: int | None = None) -> int:
     """
     f = _positive("n_frames", n_frames)
     if chunk_frames is None:
-        return DEFAULT_CHUNK_FRAMES if f > DEFAULT_SEGMENT_FRAMES else f
+        return DEFAULT_CHUNK_FRAMES if f > FRAME_CHUNKS_ABOVE else f
     return min(_positive("chunk_frames", chunk_frames), f)
 
 

@@ -60,6 +60,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coddyac_batch.common.validate import _one_line
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
@@ -71,7 +72,6 @@ from coddyac_batch.io.base import (
 )
 from coddyac_batch.io.polygons import reverse_winding
 from coddyac_batch.storage.atomic import _make_temporary_directory, prepare_file, publish_file
-from coddyac_batch.validate import _one_line
 
 __all__ = [
     "DEFAULT_CACHE_BYTES",

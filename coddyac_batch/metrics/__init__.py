@@ -32,7 +32,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ._kernels import error_chunk_kernel
+from coddyac_batch.metrics._kernels import error_chunk_kernel
 
 __all__ = [
     "REPORT_BLOCK_VERTICES",
@@ -181,7 +181,7 @@ def error_over_frames(partials: Iterable[dict], weights: Iterable[float] | None 
     """The report ``{"kg", "mse", "max_error"}`` of partials over disjoint sets of frames (each
     over the same vertices), their squared errors and energies weighed by ``weights`` (None: all
     1). A temporal segment weighs each frame it shares with the next by its share of the frame
-    (:func:`coddyac_batch.segments.frame_weights`)."""
+    (:func:`coddyac_batch.codec.segments.frame_weights`)."""
     partials = list(partials)
     weights = [1.0] * len(partials) if weights is None else list(weights)
     sse = sum(w * float(p["sse"]) for w, p in zip(weights, partials))

@@ -4,9 +4,17 @@ decoder both run, FORMAT.md section 5; kernels in :mod:`._kernels`), :mod:`.codi
 decodes one patch's blob of the current format version (and the whole mesh's connectivity and
 vertex order, coded once)."""
 
-from .coding import (DecodedPatch, PatchCoding, code_connectivity, compact_faces, decode_patch, mesh_patches,
-                     owned_prediction, patch_coding)
-from .partition import Partition, bisection_cells, partition
+from coddyac_batch.patches.coding import (
+                     DecodedPatch,
+                     PatchCoding,
+                     code_connectivity,
+                     compact_faces,
+                     decode_patch,
+                     mesh_patches,
+                     owned_prediction,
+                     patch_coding,
+)
+from coddyac_batch.patches.partition import Partition, bisection_cells, partition
 
 __all__ = ["DecodedPatch", "Partition", "PatchCoding", "bisection_cells", "code_connectivity", "compact_faces",
            "decode_patch", "mesh_patches", "owned_prediction", "partition", "patch_coding"]

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .partition import bisection_cells
+from coddyac_batch.patches.partition import bisection_cells
 
 #: Fewest vertices a cell of a level may average: below, its basis costs more than it saves.
 MIN_CELL_VERTICES = 256

@@ -13,12 +13,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import connectivity, entropy
-from ..errors import CorruptArchiveError
-from ..predict import (PredictionPlan, coding_slots, coefficients_from_residuals, plan_for,
-                      residuals_from_coefficients)
-from ..archive.blob import pack_blob, unpack_blob
-from ..archive.format import FORMAT_VERSION
+from coddyac_batch import connectivity, entropy
+from coddyac_batch.archive.blob import pack_blob, unpack_blob
+from coddyac_batch.archive.format import FORMAT_VERSION
+from coddyac_batch.errors import CorruptArchiveError
+from coddyac_batch.predict import (
+    PredictionPlan,
+    coding_slots,
+    coefficients_from_residuals,
+    plan_for,
+    residuals_from_coefficients,
+)
 
 
 def owned_prediction(decoded, owned_rank: np.ndarray, n_owned: int, predictor: str):

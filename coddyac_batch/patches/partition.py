@@ -54,7 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels as _k
+from coddyac_batch.patches import _kernels as _k
 
 
 @dataclass

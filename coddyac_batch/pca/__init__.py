@@ -5,9 +5,9 @@ frames (frame-major, row ``3 f + c``). The trajectories form the columns of a 3F
 only the 3F x 3F Gram matrix ``A A^T`` is ever held, accumulated over chunks of vertices.
 """
 
-from .gram import GramPartial, gram_chunk, gram_combine, gram_finalize, trajectories
-from .basis import Eigenbasis, eigenbasis
-from .projection import Projection, project, reconstruct
+from coddyac_batch.pca.basis import Eigenbasis, eigenbasis
+from coddyac_batch.pca.gram import GramPartial, gram_chunk, gram_combine, gram_finalize, trajectories
+from coddyac_batch.pca.projection import Projection, project, reconstruct
 
 __all__ = [
     "GramPartial", "gram_chunk", "gram_combine", "gram_finalize", "trajectories",

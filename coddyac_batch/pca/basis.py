@@ -7,8 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from ..determinism import single_threaded_blas
-
+from coddyac_batch.common.determinism import single_threaded_blas
 
 #: Eigenvalues below this fraction of the largest are rounding noise, not motion: eigh computes
 #: each to within about eps x the largest, and float32 input carries about 1e-14 of relative

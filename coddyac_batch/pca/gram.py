@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..determinism import single_threaded_blas
+from coddyac_batch.common.determinism import single_threaded_blas
 
 
 def trajectories(vertices: np.ndarray) -> np.ndarray:
@@ -109,7 +109,7 @@ def centered_energy(part: GramPartial) -> float:
 @single_threaded_blas()
 def weighted_energy(part: GramPartial, weights: np.ndarray) -> float:
     """:func:`centered_energy` with frame f's part weighed by ``weights[f]`` (F,): a temporal
-    segment's share of the KG error's denominator (:func:`coddyac_batch.segments.frame_weights`)."""
+    segment's share of the KG error's denominator (:func:`coddyac_batch.codec.segments.frame_weights`)."""
     mean = part.total / part.n
     per_row = np.diagonal(part.gram) - part.n * mean * mean
     return float(np.repeat(np.asarray(weights, dtype=np.float64), 3) @ per_row)

@@ -7,15 +7,15 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import scipy.linalg
 
-from ..determinism import single_threaded_blas
-from . import _kernels
-from .gram import trajectories
+from coddyac_batch.common.determinism import single_threaded_blas
+from coddyac_batch.pca import _kernels
+from coddyac_batch.pca.gram import trajectories
 
 #: Most vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
 RECONSTRUCT_BLOCK = 4096
 #: Bytes of one block's float64 product, which sets how many vertices a block has (at least
 #: MIN_RECONSTRUCT_BLOCK): small enough to stay in cache for the pass that writes it out, and below
-#: the mmap threshold the jobs pin (coddyac_batch._memory), where each product would otherwise be
+#: the mmap threshold the jobs pin (coddyac_batch.common.memory), where each product would otherwise be
 #: a fresh mapping whose page faults cost more than the product (measured: 0.1 s of a 0.13 s
 #: block of 33 frames of 169k vertices).
 PRODUCT_BYTES = 1 << 19

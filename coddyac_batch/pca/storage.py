@@ -20,9 +20,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .. import entropy
-from ..errors import CorruptArchiveError
-from .projection import independence
+from coddyac_batch import entropy
+from coddyac_batch.errors import CorruptArchiveError
+from coddyac_batch.pca.projection import independence
 
 #: Temporal predictors of a quantized column: none, previous frame, linear extrapolation.
 PREDICTOR_ORDERS = (0, 1, 2)

@@ -4,9 +4,14 @@ Both sides build the same :class:`PredictionPlan` from the decoded connectivity,
 same integer predictor, so the decoder reproduces the encoder's predictions bit for bit.
 """
 
-from .plan import (PredictionPlan, coding_slots, multi_parallelogram_plan, plan_for,
-                   single_parallelogram_plan)
-from .codec import residuals_from_coefficients, coefficients_from_residuals
+from coddyac_batch.predict.codec import coefficients_from_residuals, residuals_from_coefficients
+from coddyac_batch.predict.plan import (
+                   PredictionPlan,
+                   coding_slots,
+                   multi_parallelogram_plan,
+                   plan_for,
+                   single_parallelogram_plan,
+)
 
 __all__ = [
     "PredictionPlan", "coding_slots", "single_parallelogram_plan", "multi_parallelogram_plan", "plan_for",

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels
-from .plan import PredictionPlan
+from coddyac_batch.predict import _kernels
+from coddyac_batch.predict.plan import PredictionPlan
 
 
 def _check_plan(plan: PredictionPlan, rows: int) -> None:

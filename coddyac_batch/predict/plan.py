@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import _kernels
+from coddyac_batch.predict import _kernels
 
 
 @dataclass

@@ -13,10 +13,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..pca.storage import StoredBasis, store_basis
-from ..settings import Settings
-from ..tasks import coding_task, quantize
-from .search import choose_basis_and_step, quantization_error
+from coddyac_batch.codec.settings import Settings
+from coddyac_batch.codec.tasks import coding_task, quantize
+from coddyac_batch.pca.storage import StoredBasis, store_basis
+from coddyac_batch.ratecontrol.search import choose_basis_and_step, quantization_error
 
 #: Patches coded to measure the rate while choosing N and q: about this many vertices. (50 000
 #: and 100 000 choose the same N and q on elephant_gallop x4 and x16; the smaller sample takes
@@ -52,7 +52,7 @@ class RateSample:
     error_rows: np.ndarray
     codings: list
 
-    def of_cell(self, cell_of: np.ndarray, k: int, codings: list) -> "RateSample":
+    def of_cell(self, cell_of: np.ndarray, k: int, codings: list) -> RateSample:
         """The part of the sample in cell ``k`` (``cell_of``: (V,) cell of every vertex), whose
         rate patches are ``codings``."""
         inside = cell_of[self.ids] == k
@@ -62,7 +62,7 @@ class RateSample:
         return RateSample(self.mask & (cell_of == k), self.ids[inside], error_rows[error_rows >= 0], codings)
 
     @classmethod
-    def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> "RateSample":
+    def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> RateSample:
         sampled = [patch_items[p] for p in _rate_sample(n_patches, n_vertices)]
         codings = map_fn(coding_task, sampled, stage="patch traversals (rate sample)",
                          vertices=sum(len(owned) for _, owned, _ in sampled))

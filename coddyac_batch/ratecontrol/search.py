@@ -14,11 +14,11 @@ from the coefficients alone, and the rate can be measured by coding the residual
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from ._kernels import quantization_error_kernel
+from coddyac_batch.ratecontrol._kernels import quantization_error_kernel
 
 
 def quantization_error(coefficients: np.ndarray, step: float) -> float:

@@ -5,10 +5,10 @@ new module and one entry here (and one in :data:`coddyac_batch.archive.format.LA
 
 from __future__ import annotations
 
-from . import v1, v2, v3, v5, v7
-from .v8 import segment_views, segments
-from .v9 import mesh_polygons
-from .job import PatchJob, VersionReader, read_source, stored_bytes
+from coddyac_batch.readers import v1, v2, v3, v5, v7
+from coddyac_batch.readers.job import PatchJob, VersionReader, read_source, stored_bytes
+from coddyac_batch.readers.v8 import segment_views, segments
+from coddyac_batch.readers.v9 import mesh_polygons
 
 #: Format version -> its reader (3 and 4 differ only inside the vertex-order stream, 5 and 6 only
 #: in the predictors a header may name, which the archive layer checks; 9 only in its polygons,

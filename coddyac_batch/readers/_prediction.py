@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import CorruptArchiveError
-from ..patches import owned_prediction as _owned_prediction
+from coddyac_batch.errors import CorruptArchiveError
+from coddyac_batch.patches import owned_prediction as _owned_prediction
 
 
 def owned_prediction(decoded, owned_rank: np.ndarray, n_owned: int, predictor: str, what: str):

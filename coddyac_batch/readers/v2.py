@@ -7,13 +7,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import connectivity, entropy
-from ..archive.blob import patch_spans, unpack_blob
-from ..errors import CorruptArchiveError
-from ..patches import DecodedPatch
-from ..predict import coefficients_from_residuals
-from ._prediction import owned_prediction
-from .job import PatchJob, VersionReader
+from coddyac_batch import connectivity, entropy
+from coddyac_batch.archive.blob import patch_spans, unpack_blob
+from coddyac_batch.errors import CorruptArchiveError
+from coddyac_batch.patches import DecodedPatch
+from coddyac_batch.predict import coefficients_from_residuals
+from coddyac_batch.readers._prediction import owned_prediction
+from coddyac_batch.readers.job import PatchJob, VersionReader
 
 
 def _ids_from_stream(data: bytes, count: int, limit: int, what: str) -> np.ndarray:

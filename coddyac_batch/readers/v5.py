@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .. import connectivity
-from ..errors import CorruptArchiveError
-from ..patches import compact_faces, decode_patch, mesh_patches, partition
-from .job import PatchJob, VersionReader
-from .v3 import array_sources
+from coddyac_batch import connectivity
+from coddyac_batch.errors import CorruptArchiveError
+from coddyac_batch.patches import compact_faces, decode_patch, mesh_patches, partition
+from coddyac_batch.readers.job import PatchJob, VersionReader
+from coddyac_batch.readers.v3 import array_sources
 
 
 def restored_faces(contents, where: str):

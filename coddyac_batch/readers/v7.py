@@ -4,11 +4,11 @@ the residuals of its cell's N coefficients a vertex."""
 
 from __future__ import annotations
 
-from ..archive.format import header_cells
-from ..patches import decode_patch
-from .job import PatchJob, VersionReader
-from .v3 import array_sources
-from .v5 import mesh
+from coddyac_batch.archive.format import header_cells
+from coddyac_batch.patches import decode_patch
+from coddyac_batch.readers.job import PatchJob, VersionReader
+from coddyac_batch.readers.v3 import array_sources
+from coddyac_batch.readers.v5 import mesh
 
 
 def jobs(contents, blobs: list, where: str):

@@ -2,14 +2,14 @@
 a version-7 archive of its frames over the mesh coded once for all of them: :func:`segment_views`
 gives those archives (sharing the decoded mesh and its partitions), and everything that decodes
 a version-7 archive decodes a segment. The decoder stitches their frames together
-(:mod:`coddyac_batch.segments`)."""
+(:mod:`coddyac_batch.codec.segments`)."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-from ..archive.format import segment_header, segment_stream
-from ..segments import Segment
+from coddyac_batch.archive.format import segment_header, segment_stream
+from coddyac_batch.codec.segments import Segment
 
 
 def segments(header: dict) -> list[Segment]:

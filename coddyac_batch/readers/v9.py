@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..archive.format import LAYOUTS
-from ..connectivity.polygons import decode_polygons
-from ..errors import CorruptArchiveError
-from .v5 import restored_faces
+from coddyac_batch.archive.format import LAYOUTS
+from coddyac_batch.connectivity.polygons import decode_polygons
+from coddyac_batch.errors import CorruptArchiveError
+from coddyac_batch.readers.v5 import restored_faces
 
 
 def mesh_polygons(contents, where: str) -> tuple[np.ndarray, np.ndarray] | None:

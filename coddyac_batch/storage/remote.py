@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..errors import CoddyacError, InputError, OutputExistsError, StorageError
+from coddyac_batch.errors import CoddyacError, InputError, OutputExistsError, StorageError
 
 #: Pauses (seconds) before the second, third and fourth try of a storage operation that failed
 #: in a way that may pass: 4 tries over 3.5 s. It comes on top of the retries s3fs and botocore

@@ -22,7 +22,7 @@ import os
 import numpy as np
 import zarr
 
-from .remote import filesystem, is_url, storage_call, url_options
+from coddyac_batch.storage.remote import filesystem, is_url, storage_call, url_options
 
 
 class TrajectoryScratch:

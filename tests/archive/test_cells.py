@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder
 from coddyac_batch.api import inspect_archive
 from coddyac_batch.archive import read_archive
 from coddyac_batch.archive.format import BasisCell, header_cells
+from coddyac_batch.codec import decoder
 from coddyac_batch.errors import CorruptArchiveError, FormatError
 from coddyac_batch.patches import bisection_cells, partition
 from coddyac_batch.patches.cells import cell_levels, leaf_count

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder, encoder
 from coddyac_batch.archive import read_archive, write_archive
+from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import FormatError
-from coddyac_batch.settings import Settings
 from coddyac_batch.testing import strategies as s
 
 

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from coddyac_batch.archive import read_archive, write_archive
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.random_access import open_archive
+from coddyac_batch.errors import CorruptArchiveError, FormatError
+from coddyac_batch.testing.compare import archive_bytes
 from tests.archive.header_edit import with_header
 from tests.fixtures.regenerate import CASES, SEGMENTED_CASES, regenerate
-
-from coddyac_batch import decoder
-from coddyac_batch.archive import read_archive, write_archive
-from coddyac_batch.errors import CorruptArchiveError, FormatError
-from coddyac_batch.random_access import open_archive
-from coddyac_batch.testing.compare import archive_bytes
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 QUADS, MIXED, SEGMENTED = FIXTURES / "v9" / "quads.zarr", FIXTURES / "v9" / "mixed-patches.zarr", \

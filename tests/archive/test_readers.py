@@ -4,8 +4,14 @@ outside the readers asks which version it reads."""
 import ast
 from pathlib import Path
 
-from coddyac_batch.archive.format import (FORMAT_VERSION, LAYOUTS, POLYGONS_VERSION, READABLE_VERSIONS,
-                                          SEGMENTED_POLYGONS_VERSION, SEGMENTED_VERSION)
+from coddyac_batch.archive.format import (
+    FORMAT_VERSION,
+    LAYOUTS,
+    POLYGONS_VERSION,
+    READABLE_VERSIONS,
+    SEGMENTED_POLYGONS_VERSION,
+    SEGMENTED_VERSION,
+)
 from coddyac_batch.readers import READERS, SEGMENTED_VERSIONS
 
 PACKAGE = Path(__file__).resolve().parents[2] / "coddyac_batch"
@@ -23,8 +29,8 @@ def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
     assert not set(READERS) & set(SEGMENTED_VERSIONS)
     assert SEGMENTED_VERSIONS == (SEGMENTED_VERSION, SEGMENTED_POLYGONS_VERSION)
     # What writers write: the newest of each kind (triangles or polygons, segments or not).
-    assert FORMAT_VERSION == max(v for v in READERS if v != POLYGONS_VERSION) and POLYGONS_VERSION == max(READERS)
-    assert SEGMENTED_POLYGONS_VERSION == max(READABLE_VERSIONS)
+    assert max(v for v in READERS if v != POLYGONS_VERSION) == FORMAT_VERSION and max(READERS) == POLYGONS_VERSION
+    assert max(READABLE_VERSIONS) == SEGMENTED_POLYGONS_VERSION
     assert {int(p.name[1:]) for p in FIXTURES.glob("v*") if p.is_dir()} == set(READABLE_VERSIONS)
 
 

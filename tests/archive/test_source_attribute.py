@@ -10,12 +10,12 @@ import zarr
 from coddyac_batch.archive import ArchiveBuilder, read_archive
 from coddyac_batch.archive.format import SOURCE_KEY
 from coddyac_batch.archive.store import compact_source
-from coddyac_batch.encoder import encode_source
+from coddyac_batch.codec.encoder import encode_source
+from coddyac_batch.codec.settings import Settings
+from coddyac_batch.codec.tasks import serial_map
 from coddyac_batch.errors import FormatError
 from coddyac_batch.io import Animation, AnimationSource
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
-from coddyac_batch.tasks import serial_map
+from coddyac_batch.testing.sample import sample_animation
 
 
 def test_uniform_time_lists_are_kept_as_start_step_count_and_others_as_they_are():

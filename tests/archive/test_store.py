@@ -5,8 +5,13 @@ import numpy as np
 import pytest
 
 from coddyac_batch.archive import FORMAT_VERSION, ArchiveContents, read_archive, stored_bits, write_archive
-from coddyac_batch.errors import (CorruptArchiveError, FormatError, IncompleteArchiveError,
-                                  OutputExistsError, UnsupportedVersionError)
+from coddyac_batch.errors import (
+    CorruptArchiveError,
+    FormatError,
+    IncompleteArchiveError,
+    OutputExistsError,
+    UnsupportedVersionError,
+)
 
 
 def _contents():
@@ -96,7 +101,7 @@ def _big_blob_archive(tmp_path, name="big.zarr"):
     from coddyac_batch.archive.format import PATCH_CHUNK_BYTES
     contents = _contents()
     big = np.random.default_rng(5).integers(0, 256, 2 * PATCH_CHUNK_BYTES + 777, dtype=np.uint8).tobytes()
-    from coddyac_batch.varint import put_varint
+    from coddyac_batch.common.varint import put_varint
     contents.patches = [contents.patches[0], big]
     index = bytearray()
     for blob in contents.patches:

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
 from coddyac_batch.archive.blob import pack_blob, patch_index, patch_spans, unpack_blob
+from coddyac_batch.codec import decoder
 from coddyac_batch.connectivity import decode_connectivity, decode_vertex_order
 from coddyac_batch.connectivity.vertex_order import _encode_recent
 from coddyac_batch.errors import CorruptArchiveError

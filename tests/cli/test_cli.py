@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch.sample import sample_animation
+from coddyac_batch.testing.sample import sample_animation
 
 COMMAND = Path(sys.executable).parent / "coddyac"
 
@@ -178,8 +178,9 @@ def test_decompress_a_frame_range(archive, tmp_path):
 
 
 def test_ingest_point_caches_and_inspect_the_store(sample_npz, tmp_path):
-    from coddyac_batch.io import write_pc2
     import trimesh
+
+    from coddyac_batch.io import write_pc2
     v, f = sample_animation(16)
     write_pc2(tmp_path / "anim.pc2", v)
     trimesh.Trimesh(v[0], f, process=False).export(tmp_path / "mesh.ply")

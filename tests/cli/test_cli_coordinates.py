@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from coddyac_batch.sample import sample_animation
+from coddyac_batch.testing.sample import sample_animation
 
 
 @pytest.mark.parametrize("scale, dtype, words", [

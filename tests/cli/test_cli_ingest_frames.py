@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from coddyac_batch.sample import sample_animation
+from coddyac_batch.testing.sample import sample_animation
 
 COMMAND = Path(sys.executable).parent / "coddyac"
 

@@ -5,12 +5,12 @@ the connectivity and the Gram matrices alone (the same on every scheduler)."""
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder, encoder, metrics
+from coddyac_batch import metrics
 from coddyac_batch.archive.format import header_cells
-from coddyac_batch.settings import Settings
-from tests.shared_data import load_dataset
-
+from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.settings import Settings
 from tests.fixtures.regenerate import _two_motions_mesh
+from tests.shared_data import load_dataset
 
 
 def _archive_bytes(contents) -> int:

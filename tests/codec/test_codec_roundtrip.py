@@ -2,11 +2,13 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from coddyac_batch import decoder, encoder, metrics
+from coddyac_batch import metrics
 from coddyac_batch.archive.format import header_cells
-from coddyac_batch.settings import Settings
+from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.testing.compare import same_oriented_faces
 from tests.shared_data import dataset_names, load_dataset
 

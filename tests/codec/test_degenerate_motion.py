@@ -8,13 +8,13 @@ target would like. Each must compress and decode within the target, never end in
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder, encoder
 from coddyac_batch.archive.format import header_cells
+from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import InputError
 from coddyac_batch.pca import Projection, eigenbasis, gram_chunk, gram_finalize
 from coddyac_batch.pca.projection import MIN_INDEPENDENCE, independence
 from coddyac_batch.pca.storage import STORED_INDEPENDENCE, encode_basis
-from coddyac_batch.settings import Settings
 from coddyac_batch.testing.strategies import grid, icosahedron, subdivide
 
 

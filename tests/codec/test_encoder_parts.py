@@ -1,6 +1,7 @@
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
-from coddyac_batch.encoder import GRAM_MIN_TASKS, GRAM_RUN, _gram_runs
+from coddyac_batch.codec.encoder import GRAM_MIN_TASKS, GRAM_RUN, _gram_runs
 
 
 @given(st.integers(0, 200))

@@ -6,16 +6,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.tasks import serial_map
 from coddyac_batch.errors import FormatError
-from coddyac_batch.patches.partition import partition
 from coddyac_batch.patches import decode_patch, mesh_patches, patch_coding
+from coddyac_batch.patches.partition import partition
 from coddyac_batch.readers import v3
 from coddyac_batch.storage.scratch import CoefficientScratch
-from coddyac_batch.tasks import serial_map
 from coddyac_batch.testing import strategies as s
 
 V4_PATCHED = Path(__file__).resolve().parents[1] / "fixtures" / "v4" / "messy-patches.zarr"
@@ -135,9 +136,9 @@ def test_v4_ids_beyond_the_mesh_are_rejected():
 
 
 def _sample_contents():
-    from coddyac_batch import encoder
-    from coddyac_batch.sample import sample_animation
-    from coddyac_batch.settings import Settings
+    from coddyac_batch.codec import encoder
+    from coddyac_batch.codec.settings import Settings
+    from coddyac_batch.testing.sample import sample_animation
     vertices, faces = sample_animation(6)
     return encoder.encode(vertices, faces, Settings(target_kg=1.0, patch_vertices=500, max_cells=1)).contents
 
@@ -173,9 +174,9 @@ def test_a_vertex_owned_by_two_v4_patches_is_reported_by_its_block(tmp_path):
 
 
 def test_cutting_into_patches_costs_no_connectivity_or_vertex_order_bits():
-    from coddyac_batch import encoder
-    from coddyac_batch.sample import sample_animation
-    from coddyac_batch.settings import Settings
+    from coddyac_batch.codec import encoder
+    from coddyac_batch.codec.settings import Settings
+    from coddyac_batch.testing.sample import sample_animation
     vertices, faces = sample_animation(6)
     one = encoder.encode(vertices, faces, Settings(target_kg=1.0, max_cells=1)).contents
     cut = _sample_contents()

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive, stored_bits
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import InputError
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
+from coddyac_batch.testing.sample import sample_animation
 from pipelines.compress import compress
 from tests.shared_data import dataset_names, load_dataset
 

@@ -7,13 +7,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder, encoder, metrics, open_archive
+from coddyac_batch import metrics, open_archive
 from coddyac_batch.archive import read_archive, write_archive
+from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.segments import (
+    SEGMENT_OVERLAP,
+    SHORTEST_SEGMENT,
+    Segment,
+    check_layout,
+    covering,
+    frame_weights,
+    pieces,
+    plan_segments,
+)
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import InputError
 from coddyac_batch.readers import segment_views
-from coddyac_batch.segments import (SEGMENT_OVERLAP, SHORTEST_SEGMENT, Segment, check_layout, covering,
-                                    frame_weights, pieces, plan_segments)
-from coddyac_batch.settings import Settings
 from coddyac_batch.testing import strategies as s
 
 
@@ -261,8 +270,8 @@ def test_a_long_sequence_decompresses_to_a_store_chunked_by_frames(segmented, tm
 
 def _encode_at_once(vertices, faces, settings, at_once, root):
     from coddyac_batch.archive import ArchiveBuilder
+    from coddyac_batch.codec.tasks import serial_map
     from coddyac_batch.io import Animation, AnimationSource
-    from coddyac_batch.tasks import serial_map
     from coddyac_batch.testing.compare import archive_bytes
     builder = ArchiveBuilder(root)
     source = AnimationSource(Animation(vertices=vertices, faces=faces, source="input"))

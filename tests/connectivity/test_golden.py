@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.connectivity._conn_helpers import assert_same_decoded, round_trip
 
 from coddyac_batch.connectivity import clers_string, decode_connectivity, encode_vertex_order
+from tests.connectivity._conn_helpers import assert_same_decoded, round_trip
 
 MESSY = [
     [5, 4, 1], [1, 5, 2], [2, 5, 3], [0, 3, 2], [7, 6, 3], [3, 7, 4], [8, 7, 4], [5, 8, 4],

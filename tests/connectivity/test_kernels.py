@@ -9,7 +9,6 @@ from hypothesis import strategies as st
 from coddyac_batch.connectivity import _edgebreaker_kernels as EB
 from coddyac_batch.connectivity import _manifold_kernels as MF
 from coddyac_batch.connectivity import _order_kernels as OK
-from tests.naive import connectivity as R
 from coddyac_batch.connectivity._constants import N_OPS, OP_M, OP_S, OP_X, ST_OK
 from coddyac_batch.connectivity._manifold import (
     build_closed_manifold,
@@ -17,6 +16,7 @@ from coddyac_batch.connectivity._manifold import (
 )
 from coddyac_batch.connectivity.codec import _side_int_layout
 from coddyac_batch.testing import strategies as ms
+from tests.naive import connectivity as R
 
 
 def _kernel_encode(mf):

@@ -2,7 +2,8 @@
 (what they replaced: the same labels, in the order of each loop's lowest edge)."""
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import pytest
 from hypothesis import given
@@ -17,7 +19,6 @@ from coddyac_batch.connectivity._constants import CONN_MAGIC, MAX_ITEMS_PER_BYTE
 from coddyac_batch.connectivity.vertex_order import _encode_recent
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.testing import strategies as ms
-
 from tests.connectivity._conn_helpers import assert_same_decoded
 
 
@@ -105,7 +106,7 @@ def test_counts_beyond_stream_length_are_refused():
             head.append(b | (0x80 if v else 0))
             if not v:
                 break
-    assert 10**9 > MAX_ITEMS_PER_BYTE * len(head)
+    assert MAX_ITEMS_PER_BYTE * len(head) < 10**9
     with pytest.raises(CorruptArchiveError, match="too large"):
         decode_connectivity(bytes(head))
 
@@ -161,10 +162,8 @@ def test_vertex_order_garbage(data, prefix):
     # The prefixes reach mode RECENT's header and sub-streams.
     f, n = ms.octahedron()
     enc = encode_connectivity(f, n)
-    try:
+    with contextlib.suppress(CorruptArchiveError):
         decode_vertex_order(prefix + data, enc.decoded, n)
-    except CorruptArchiveError:
-        pass
 
 
 @given(st.data())

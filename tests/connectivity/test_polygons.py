@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from tests.naive import polygons as naive
 
 from coddyac_batch.connectivity import polygons as P
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.io.polygons import triangulate
 from coddyac_batch.patches import code_connectivity
 from coddyac_batch.testing.polygons import mixed_grid, polygon_meshes, quad_grid, quad_sphere, with_defects
+from tests.naive import polygons as naive
 
 
 def _coded(points, sizes, corners):

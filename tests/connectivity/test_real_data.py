@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.connectivity._conn_helpers import round_trip
 
 from coddyac_batch.connectivity import encode_vertex_order
+from tests.connectivity._conn_helpers import round_trip
 from tests.shared_data import dataset_names, load_dataset
 
 CLEAN_CLOSED = ("cow", "dance", "elephant_gallop")

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.connectivity._conn_helpers import round_trip
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -16,6 +15,7 @@ from coddyac_batch.connectivity import (
 )
 from coddyac_batch.errors import InputError
 from coddyac_batch.testing import strategies as ms
+from tests.connectivity._conn_helpers import round_trip
 
 
 @settings(max_examples=150)

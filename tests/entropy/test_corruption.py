@@ -24,7 +24,6 @@ from coddyac_batch.entropy import (
     encode_symbols,
 )
 from coddyac_batch.errors import CorruptArchiveError
-
 from tests.entropy._entropy_strategies import residual_matrices
 
 

@@ -7,15 +7,14 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from coddyac_batch.entropy import _kernels as K
-from tests.naive import entropy as ref
-from coddyac_batch.entropy import coder
 from coddyac_batch.entropy import (
+    coder,
     encode_ints,
     encode_residual_matrix,
     encode_symbols,
 )
-
 from tests.entropy._entropy_strategies import ints_with_contexts, residual_matrices, symbol_strings
+from tests.naive import entropy as ref
 
 
 def _kernel_decode_ints(data, contexts, n_contexts):

@@ -16,7 +16,6 @@ from coddyac_batch.entropy import (
     encode_symbols,
     encode_symbols_shortest,
 )
-
 from tests.entropy._entropy_strategies import MAX_ABS, ints_with_contexts, residual_matrices, symbol_strings
 
 

@@ -159,8 +159,8 @@ class Browser:
 
     def next_frames(self, count: int = 2) -> None:
         """Wait until the page has painted ``count`` more frames."""
-        self.evaluate("new Promise(done => { let left = %d; const step = () => --left > 0 ? "
-                      "requestAnimationFrame(step) : done(true); requestAnimationFrame(step); })" % count,
+        self.evaluate(f"new Promise(done => {{ let left = {count:d}; const step = () => --left > 0 ? "
+                      "requestAnimationFrame(step) : done(true); requestAnimationFrame(step); })",
                       await_promise=True)
 
     def screenshot(self, region: dict) -> np.ndarray:

@@ -13,7 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder, metrics
+from coddyac_batch import metrics
+from coddyac_batch.codec import decoder
 from coddyac_batch.evaluate import COLUMNS, evaluate, measure, peers
 from coddyac_batch.evaluate.pictures import COLOURS, DPI, SIZE
 from coddyac_batch.io import Animation, AnimationSource
@@ -121,8 +122,8 @@ def test_a_missing_peer_is_reported_and_skipped(sample, monkeypatch, tmp_path):
 
 def test_the_measured_codec_error_is_what_the_decoder_gives(sample, tmp_path):
     """The evaluation's KG for a point equals the error of decoder.decode of the same archive."""
-    from coddyac_batch import encoder
-    from coddyac_batch.settings import Settings
+    from coddyac_batch.codec import encoder
+    from coddyac_batch.codec.settings import Settings
     path, vertices = sample
     with np.load(path) as data:
         faces = data["faces"]

@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from coddyac_batch.evaluate import evaluate, report
 from coddyac_batch.io import Animation, AnimationSource
-from coddyac_batch.sample import sample_animation
+from coddyac_batch.testing.sample import sample_animation
 from tests.evaluate import devtools
 
 COMMAND = Path(sys.executable).parent / "coddyac"

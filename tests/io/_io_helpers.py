@@ -56,7 +56,9 @@ def bits_equal(a, b):
 def input_error(call, path, *fragments, separator: str = ": ") -> str:
     """The one-line InputError ``call()`` raises, starting with ``path`` and naming ``fragments``."""
     import os
+
     import pytest
+
     from coddyac_batch.errors import InputError
     with pytest.raises(InputError) as info:
         call()

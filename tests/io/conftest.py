@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import pytest
-from tests.io._io_helpers import messy_animation
 
 from coddyac_batch.io import Animation
+from tests.io._io_helpers import messy_animation
 
 
 @pytest.fixture

@@ -9,13 +9,13 @@ import pickle
 import numpy as np
 import pytest
 import zarr
-from tests.io._io_helpers import bits_equal, write_rest_mdd
 
 from coddyac_batch.errors import InputError
 from coddyac_batch.io import (
     Animation,
     AnimationSource,
     FrameWindow,
+    frame_major,
     iter_chunks,
     open_source,
     write_mdd,
@@ -23,9 +23,9 @@ from coddyac_batch.io import (
     write_pc2,
     write_store,
 )
-from coddyac_batch.io import frame_major
 from coddyac_batch.io.base import validate_block
 from coddyac_batch.io.frame_major import read_frame_major
+from tests.io._io_helpers import bits_equal, write_rest_mdd
 
 F, V, CHUNK = 9, 41, 16
 KINDS = ["memory", "pc2", "mdd", "mdd-rest", "store", "npz"]

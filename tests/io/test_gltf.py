@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 import pygltflib
 import pytest
-from tests.io._io_helpers import input_error
-from tests.shared_data import DATA
 
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import GltfSink, GltfSource, open_sink, open_source, read_gltf, write_npz
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.dispatch import sink_kind
+from tests.io._io_helpers import input_error
+from tests.shared_data import DATA
 
 FLOAT, BYTE, UBYTE, SHORT, USHORT, UINT = 5126, 5120, 5121, 5122, 5123, 5125
 _DTYPES = {BYTE: "<i1", UBYTE: "<u1", SHORT: "<i2", USHORT: "<u2", UINT: "<u4", FLOAT: "<f4"}
@@ -620,10 +620,9 @@ def test_sink_writes_atomically(tmp_path):
         sink.write(0, 5, _frames())
     with pytest.raises(OutputExistsError):
         open_sink(path, 5, 7, FACES)
-    with pytest.raises(RuntimeError):
-        with open_sink(path, 5, 7, FACES, overwrite=True) as sink:
-            sink.write(0, 5, _frames(seed=2))
-            raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError), open_sink(path, 5, 7, FACES, overwrite=True) as sink:
+        sink.write(0, 5, _frames(seed=2))
+        raise RuntimeError("interrupted")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out.glb"]
     np.testing.assert_array_equal(open_source(path).read(0, 7)[0], _frames()[0])  # the old one
 

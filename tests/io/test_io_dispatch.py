@@ -6,10 +6,10 @@ import os
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import DATA, assert_same_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import read_animation, write_animation
+from tests.io._io_helpers import DATA, assert_same_animation
 
 
 def _input_error(path, *fragments) -> str:

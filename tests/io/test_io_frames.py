@@ -6,12 +6,12 @@ import os
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import assert_same_animation, messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import Animation, list_frame_files, read_frames, write_frames
 from coddyac_batch.io import frames as frames_module
 from coddyac_batch.io.frames import natural_sort_key
+from tests.io._io_helpers import assert_same_animation, messy_animation
 
 TRI = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n"
 

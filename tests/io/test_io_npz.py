@@ -7,11 +7,11 @@ import zipfile
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import DATA, assert_same_animation, messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import Animation, read_npz, write_npz
 from coddyac_batch.io import npz as npz_module
+from tests.io._io_helpers import DATA, assert_same_animation, messy_animation
 
 
 def _input_error(path, *fragments) -> str:

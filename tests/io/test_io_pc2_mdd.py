@@ -9,8 +9,6 @@ import tracemalloc
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import bits_equal, input_error
-from tests.io._io_helpers import messy_animation
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io import (
@@ -25,6 +23,7 @@ from coddyac_batch.io import (
     write_mdd,
     write_pc2,
 )
+from tests.io._io_helpers import bits_equal, input_error, messy_animation
 
 FACES = np.array([[0, 1, 2], [1, 2, 3]], dtype=np.int64)
 
@@ -373,7 +372,7 @@ def test_chunked_read_memory_is_bounded(tmp_path):
     tracemalloc.start()
     try:
         total = np.zeros(3, np.float64)
-        for start, stop, chunk in iter_chunks(src, block):
+        for _start, _stop, chunk in iter_chunks(src, block):
             total += chunk.sum(axis=(0, 1), dtype=np.float64)
             del chunk
         _, peak = tracemalloc.get_traced_memory()

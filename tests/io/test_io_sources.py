@@ -8,7 +8,6 @@ import os
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import messy_animation, write_rest_mdd
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -27,8 +26,9 @@ from coddyac_batch.io import (
     write_pc2,
     write_store,
 )
-from coddyac_batch.io.dispatch import sink_kind
 from coddyac_batch.io.base import WriteBehind, validate_block
+from coddyac_batch.io.dispatch import sink_kind
+from tests.io._io_helpers import messy_animation, write_rest_mdd
 
 F, V = 4, 157
 KINDS = ["pc2", "mdd", "mdd-rest", "store", "npz", "obj", "ply"]
@@ -236,10 +236,9 @@ def test_sink_abort_and_exceptions_leave_nothing(tmp_path, name):
     assert os.listdir(tmp_path) == []
     with pytest.raises(ValueError, match="aborted"):
         sink.write(0, 1, anim.vertices[:1])
-    with pytest.raises(RuntimeError):
-        with open_sink(path, F, V, anim.faces, chunk_vertices=40) as sink:
-            _write_blocks(sink, anim)
-            raise RuntimeError("decoder failed")
+    with pytest.raises(RuntimeError), open_sink(path, F, V, anim.faces, chunk_vertices=40) as sink:
+        _write_blocks(sink, anim)
+        raise RuntimeError("decoder failed")
     assert os.listdir(tmp_path) == []
 
 
@@ -265,13 +264,12 @@ def test_write_behind_writes_every_block_from_two_alternating_buffers(tmp_path):
     anim = _animation()
     path = tmp_path / "a.pc2"
     seen = []
-    with open_sink(path, F, V, anim.faces) as sink:
-        with WriteBehind(sink, V * 3) as writer:
-            for f in range(F):
-                out = writer.buffer((1, V, 3))
-                seen.append(out.__array_interface__["data"][0])
-                out[...] = anim.vertices[f:f + 1]
-                writer.write(f, f + 1, out)
+    with open_sink(path, F, V, anim.faces) as sink, WriteBehind(sink, V * 3) as writer:
+        for f in range(F):
+            out = writer.buffer((1, V, 3))
+            seen.append(out.__array_interface__["data"][0])
+            out[...] = anim.vertices[f:f + 1]
+            writer.write(f, f + 1, out)
     assert seen[0] == seen[2] != seen[1] == seen[3]
     _bits_equal(anim.vertices, open_source(path, faces=anim.faces).read(0, V))
 
@@ -281,9 +279,8 @@ def test_write_behind_raises_the_writes_error_and_refuses_oversized_blocks(tmp_p
     sink = open_sink(tmp_path / "a.pc2", F, V, anim.faces)
     with pytest.raises(ValueError, match="does not fit"):
         WriteBehind(sink, 10).buffer((1, V, 3))
-    with pytest.raises(ValueError, match=r"range \[3, 9\)"):
-        with WriteBehind(sink, V * 3) as writer:
-            writer.write(3, 9, writer.buffer((1, V, 3)))  # rejected by the sink, on the thread
+    with pytest.raises(ValueError, match=r"range \[3, 9\)"), WriteBehind(sink, V * 3) as writer:
+        writer.write(3, 9, writer.buffer((1, V, 3)))  # rejected by the sink, on the thread
     sink.abort()
     assert os.listdir(tmp_path) == []
 

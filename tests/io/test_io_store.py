@@ -10,9 +10,7 @@ import shutil
 
 import numpy as np
 import pytest
-from tests.io._io_helpers import bits_equal, edit_store_header, input_error
 import zarr
-from tests.io._io_helpers import messy_animation
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,6 +23,7 @@ from coddyac_batch.io import (
     write_store,
 )
 from coddyac_batch.storage import atomic as _atomic
+from tests.io._io_helpers import bits_equal, edit_store_header, input_error, messy_animation
 
 
 def _animation(frames=5, vertices=203, seed=0) -> Animation:

@@ -14,8 +14,8 @@ import pytest
 import zarr
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tests.io._io_helpers import bits_equal, edit_store_header, input_error
 
+from coddyac_batch.codec.segments import DEFAULT_SEGMENT_FRAMES
 from coddyac_batch.errors import InputError
 from coddyac_batch.io import (
     DEFAULT_CHUNK_FRAMES,
@@ -28,8 +28,8 @@ from coddyac_batch.io import (
     store_chunk_frames,
     write_store,
 )
-from coddyac_batch.io.store import STORE_VERSIONS, _codecs
-from coddyac_batch.segments import DEFAULT_SEGMENT_FRAMES
+from coddyac_batch.io.store import FRAME_CHUNKS_ABOVE, STORE_VERSIONS, _codecs
+from tests.io._io_helpers import bits_equal, edit_store_header, input_error
 
 F, V, C, CF = 37, 50, 16, 8  # 5 x 4 chunks, the last partial in both directions
 
@@ -70,6 +70,8 @@ def store(tmp_path, anim):
 
 def test_chunk_frames_rule():
     assert DEFAULT_CHUNK_FRAMES == 256 and DEFAULT_SEGMENT_FRAMES == 1024
+    # the store chunks by frames above one default segment, so that each segment reads few chunks
+    assert FRAME_CHUNKS_ABOVE == DEFAULT_SEGMENT_FRAMES
     assert store_chunk_frames(1) == 1
     assert store_chunk_frames(DEFAULT_SEGMENT_FRAMES) == DEFAULT_SEGMENT_FRAMES  # version 1
     assert store_chunk_frames(DEFAULT_SEGMENT_FRAMES + 1) == DEFAULT_CHUNK_FRAMES

@@ -12,12 +12,12 @@ import sys
 import numpy as np
 import pytest
 from pxr import Gf, Sdf, Usd, UsdGeom, UsdUtils, Vt
-from tests.io._io_helpers import bits_equal, input_error
 
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import StoreSource, USDSink, USDSource, open_sink, open_source, write_store
 from coddyac_batch.io.dispatch import sink_kind
 from coddyac_batch.io.polygons import reverse_winding, triangulate
+from tests.io._io_helpers import bits_equal, input_error
 
 # Two quads sharing an edge and a triangle beside them (7 points, 4 + 4 + 3 corners).
 BASE = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0], [1, 1, 0], [2, 1, 0], [3, 0.5, 0]],
@@ -215,7 +215,8 @@ def test_a_binary_file_is_not_held_open_between_reads(tmp_path):
     path, _ = _input(tmp_path, ".usdc")
     source = USDSource(path)
     source.read(0, 7)
-    assert str(path) not in open("/proc/self/maps").read()
+    with open("/proc/self/maps") as maps:
+        assert str(path) not in maps.read()
 
 
 def test_a_source_pickles_and_reads_the_same(tmp_path):
@@ -514,10 +515,9 @@ def test_an_unfinished_or_aborted_output_leaves_nothing(tmp_path):
     sink.write(0, 2, np.zeros((2, 3, 3)))
     with pytest.raises(ValueError, match=r"frames \[2, 3\) were never written"):
         sink.close()
-    with pytest.raises(RuntimeError):
-        with open_sink(tmp_path / "b.usda", 3, 3, faces) as sink:
-            sink.write(0, 3, np.zeros((3, 3, 3)))
-            raise RuntimeError("interrupted")
+    with pytest.raises(RuntimeError), open_sink(tmp_path / "b.usda", 3, 3, faces) as sink:
+        sink.write(0, 3, np.zeros((3, 3, 3)))
+        raise RuntimeError("interrupted")
     assert os.listdir(tmp_path) == []
 
 

@@ -264,7 +264,7 @@ def eb_encode_ref(cv, co, n_real, vdummy):
                 cur = [[tip, co[cn]]] + cur[1:j]
                 stack.append([loop2, True])
                 continue
-            for si, (loop, alive) in enumerate(stack):
+            for si, (loop, alive) in enumerate(stack):  # noqa: B007 (si is read after the loop)
                 if not alive:
                     continue
                 hits = [j for j, o in enumerate(loop) if o[1] == want]

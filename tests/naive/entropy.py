@@ -30,8 +30,6 @@ from coddyac_batch.entropy._constants import (
     RES_BUCKETS,
     RES_CONTEXTS,
     RES_K_CLASSES,
-)
-from coddyac_batch.entropy._constants import (
     ST_BAD_END,
     ST_BAD_RAW,
     ST_BAD_SYMBOL,

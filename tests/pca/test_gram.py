@@ -1,5 +1,6 @@
 import numpy as np
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from coddyac_batch.pca import eigenbasis, gram_chunk, gram_combine, gram_finalize, project, reconstruct, trajectories

@@ -2,10 +2,10 @@
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from coddyac_batch.pca import reconstruct
-from coddyac_batch.pca import projection
+from coddyac_batch.pca import projection, reconstruct
 
 
 def _reference(coefficients, basis, mean):

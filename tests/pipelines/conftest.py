@@ -5,8 +5,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
+from coddyac_batch.codec.settings import Settings
+from coddyac_batch.testing.sample import sample_animation
 from pipelines.compress import compress
 
 

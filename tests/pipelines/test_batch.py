@@ -1,11 +1,11 @@
 import numpy as np
 
-from coddyac_batch import encoder
 from coddyac_batch.api import inspect_archive
 from coddyac_batch.archive import write_archive
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
+from coddyac_batch.codec import encoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.testing.compare import archive_bytes
+from coddyac_batch.testing.sample import sample_animation
 from pipelines.batch import compress_many, main
 from pipelines.ingest import ingest
 

@@ -8,17 +8,17 @@ import distributed
 import numpy as np
 import pytest
 
-from coddyac_batch import decoder
 from coddyac_batch.archive import read_archive
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import open_source
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
 from coddyac_batch.testing.compare import archive_bytes, same_oriented_faces
-from tests.shared_data import load_dataset
+from coddyac_batch.testing.sample import sample_animation
 from pipelines.compress import compress
 from pipelines.decompress import decompress
 from pipelines.ingest import ingest
+from tests.shared_data import load_dataset
 
 SETTINGS = Settings(target_kg=1.0, read_vertices=300, patch_vertices=700)
 COMMAND = Path(sys.executable).parent / "coddyac"

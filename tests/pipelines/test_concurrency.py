@@ -118,9 +118,9 @@ def test_a_killed_run_resumes_and_a_concurrent_run_leaves_it_alone(sample_run, t
 def test_the_lock_is_held_for_the_job_and_released_after(sample_run, tmp_path):
     npz, clean = sample_run.npz, sample_run.archive
     out = tmp_path / "out.zarr"
-    with job_lock(work_directory(out), out):
-        with pytest.raises(OutputBusyError, match=r"another compress is writing this output \(pid \d+"):
-            compress(npz, out, sample_run.settings)
+    with job_lock(work_directory(out), out), \
+            pytest.raises(OutputBusyError, match=r"another compress is writing this output \(pid \d+"):
+        compress(npz, out, sample_run.settings)
     assert not work_directory(out).exists(), "a job that kept nothing leaves nothing"
     compress(npz, out, sample_run.settings)
     assert archive_bytes(out) == archive_bytes(clean)

@@ -2,7 +2,7 @@
 
 BLAS sums in an order that depends on its thread count (seen here: the Gram matrix of a 150 x 4096
 chunk differs in its last digits with one thread or two), and dask workers run with one. Every
-computation whose floats reach the archive runs with BLAS on one thread (coddyac_batch.determinism),
+computation whose floats reach the archive runs with BLAS on one thread (coddyac_batch.common.determinism),
 and the step comes from a fixed grid.
 """
 
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from coddyac_batch.determinism import single_threaded_blas
+from coddyac_batch.common.determinism import single_threaded_blas
 from coddyac_batch.pca import Projection, eigenbasis, gram_chunk, gram_finalize, reconstruct
 from coddyac_batch.testing.strategies import grid
 

@@ -6,10 +6,10 @@ import io
 import numpy as np
 import pytest
 
-from coddyac_batch import encoder
+from coddyac_batch.codec import encoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import StorageError
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
+from coddyac_batch.testing.sample import sample_animation
 from pipelines import scheduler
 from pipelines.compress import compress
 

@@ -2,21 +2,21 @@
 
 import shutil
 import signal
-from dataclasses import replace
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from coddyac_batch import tasks
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
 from coddyac_batch import metrics
+from coddyac_batch.codec import tasks
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.patches import PatchCoding
 from coddyac_batch.testing.compare import archive_bytes
+from coddyac_batch.testing.sample import sample_animation
 from pipelines.compress import compress
 from pipelines.resume import work_directory
 

@@ -9,15 +9,17 @@ from pathlib import Path
 import fsspec
 import numpy as np
 import pytest
+
 # Test dependencies (the 'test' extra make installs): a broken install fails, it does not skip.
 import s3fs  # noqa: F401  (fsspec's "s3" protocol)
 from moto.server import ThreadedMotoServer
 
-from coddyac_batch import decoder, metrics
+from coddyac_batch import metrics
 from coddyac_batch.archive import read_archive
-from coddyac_batch.sample import sample_animation
-from coddyac_batch.settings import Settings
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.testing.compare import archive_bytes
+from coddyac_batch.testing.sample import sample_animation
 from pipelines.compress import compress
 from pipelines.decompress import decompress
 from pipelines.ingest import ingest

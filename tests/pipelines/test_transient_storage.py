@@ -24,12 +24,11 @@ import s3fs
 from moto.server import ThreadedMotoServer
 from zarr.storage import LocalStore
 
-from coddyac_batch.storage import remote
-from pipelines import cli
 from coddyac_batch.errors import CorruptArchiveError, FormatError, StorageError
-from coddyac_batch.io import write_store
-from coddyac_batch.io import open_source
+from coddyac_batch.io import open_source, write_store
+from coddyac_batch.storage import remote
 from coddyac_batch.testing.compare import archive_bytes
+from pipelines import cli
 from pipelines.compress import compress
 from pipelines.decompress import decompress
 
@@ -253,7 +252,7 @@ def s3_archive(sample_run):
     server = ThreadedMotoServer(ip_address="127.0.0.1", port=0)
     server.start()
     upstream = server.get_host_and_port()
-    direct = {"key": "testing", "secret": "testing", "endpoint_url": "http://%s:%d" % upstream}
+    direct = {"key": "testing", "secret": "testing", "endpoint_url": "http://{}:{:d}".format(*upstream)}
     fsspec.filesystem("s3", **direct).call_s3("create_bucket", Bucket="faulty")
     compress(sample_run.npz, "s3://faulty/a.zarr", sample_run.settings, storage_options=direct)
     proxy = FaultyProxy(upstream)

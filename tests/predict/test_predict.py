@@ -1,11 +1,17 @@
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from coddyac_batch.predict import (PredictionPlan, coding_slots, coefficients_from_residuals,
-                                   multi_parallelogram_plan, residuals_from_coefficients,
-                                   single_parallelogram_plan)
 from coddyac_batch.connectivity import traverse
+from coddyac_batch.predict import (
+    PredictionPlan,
+    coding_slots,
+    coefficients_from_residuals,
+    multi_parallelogram_plan,
+    residuals_from_coefficients,
+    single_parallelogram_plan,
+)
 from coddyac_batch.testing.strategies import meshes
 from tests.naive import predict as _reference
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from benchmarks import long as bench
-from coddyac_batch.segments import plan_segments
+from coddyac_batch.codec.segments import plan_segments
 
 #: Segment length of the tiny run: 40 frames in two segments.
 SEGMENT = 24
@@ -21,7 +21,7 @@ SEGMENT = 24
 def tiny(tmp_path_factory):
     """The reduced benchmark run on the built-in sample (2770 vertices, 24 frames ping-ponged to
     20 and 40 frames; segments of at most 24 frames: two at 40): the results and the plan."""
-    from coddyac_batch.sample import sample_animation
+    from coddyac_batch.testing.sample import sample_animation
 
     root = tmp_path_factory.mktemp("bench-long")
     npz = root / "sample.npz"

@@ -10,8 +10,8 @@ import pytest
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import open_source, read_pc2_header
 from coddyac_batch.testing import strategies as st
-from coddyac_batch.tools import long_sequence as ls
-from coddyac_batch.tools.loop_subdivide import ping_pong_indices, subdivide
+from tools import long_sequence as ls
+from tools.loop_subdivide import ping_pong_indices, subdivide
 
 OCTA = np.array([(1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 0, -1)], dtype=np.float64)
 

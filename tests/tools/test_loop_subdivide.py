@@ -12,7 +12,7 @@ from hypothesis import given, settings
 
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.testing import strategies as st
-from coddyac_batch.tools.loop_subdivide import (
+from tools.loop_subdivide import (
     STORE_KEY,
     loop_operator,
     main,

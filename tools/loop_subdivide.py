@@ -436,8 +436,8 @@ def write_subdivided_store(
     import zarr
     from zarr.codecs import ZstdCodec
 
-    from coddyac_batch.storage.atomic import atomic_directory
     from coddyac_batch.io.npz import read_npz
+    from coddyac_batch.storage.atomic import atomic_directory
 
     levels = operator.index(levels)
     if levels < 0:
@@ -554,7 +554,7 @@ def _int_at_least(minimum: int):
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m coddyac_batch.tools.loop_subdivide",
+        prog="python -m tools.loop_subdivide",
         description=(
             "Loop-subdivide an .npz animation and write a zarr v3 trajectory store chunk by "
             "chunk (frames beyond the input's are a ping-pong of the real frames)."

@@ -12,9 +12,9 @@ Output frame ``t`` (``0 <= t < F``), for an input of ``n`` frames:
 * **ping-pong**: it is input frame ``p(t)``, the sequence ``0, 1, ..., n - 1, n - 2, ..., 1, 0,
   1, ...`` (period ``2 (n - 1)``, no frame repeated at the turns; every output frame is frame 0
   when ``n == 1``), the order of
-  :func:`coddyac_batch.tools.loop_subdivide.ping_pong_indices`;
+  :func:`tools.loop_subdivide.ping_pong_indices`;
 * **subdivision** (``levels`` > 0): that frame after ``levels`` levels of Loop subdivision
-  (:func:`coddyac_batch.tools.loop_subdivide.subdivide`, Loop's weights; cow's 2904 vertices
+  (:func:`tools.loop_subdivide.subdivide`, Loop's weights; cow's 2904 vertices
   become 11 616 with one level);
 * **drift**: plus a rigid translation along +x of ``drift * diagonal * t / (F - 1)`` (0 at the
   first frame, ``drift`` times the diagonal at the last; none when ``F == 1``), ``diagonal``
@@ -30,7 +30,7 @@ The faces (``faces_out``) are written as a binary little-endian PLY: the output'
 vertices (float32 x, y, z) and the (subdivided) triangles (uchar count, int32 indices), the
 plain layout :mod:`coddyac_batch.io.mesh` reads without trimesh; ``--faces`` of the point cache.
 
-    python -m coddyac_batch.tools.long_sequence INPUT.npz OUT.pc2 --frames F [--faces-out OUT.ply]
+    python -m tools.long_sequence INPUT.npz OUT.pc2 --frames F [--faces-out OUT.ply]
         [--drift D] [--levels L] [--block-frames B] [--overwrite]
 """
 
@@ -46,7 +46,7 @@ from collections.abc import Callable
 import numpy as np
 
 from coddyac_batch.io import PC2Writer
-from coddyac_batch.tools.loop_subdivide import _int_at_least, subdivide
+from tools.loop_subdivide import _int_at_least, subdivide
 
 __all__ = ["BLOCK_BYTES", "DEFAULT_DRIFT", "ping_pong", "drift_offsets", "write_faces_ply",
            "write_long_sequence", "main"]
@@ -63,7 +63,7 @@ def ping_pong(n_source: int, frames: np.ndarray) -> np.ndarray:
     ``0, 1, ..., n_source - 1, n_source - 2, ..., 1, 0, 1, ...``.
 
     The same as ``ping_pong_indices(n_source, F)[frames]`` for any ``F`` above ``frames``
-    (:func:`coddyac_batch.tools.loop_subdivide.ping_pong_indices`), without an array of ``F``.
+    (:func:`tools.loop_subdivide.ping_pong_indices`), without an array of ``F``.
     """
     n_source = operator.index(n_source)
     if n_source < 1:
@@ -202,7 +202,7 @@ def write_long_sequence(
     if faces_out is not None:
         # Frame 0 has no drift.
         write_faces_ply(faces_out, base[0].astype(np.float32), faces, overwrite=overwrite,
-                        comment=f"coddyac_batch.tools.long_sequence: faces of {os.fspath(out_path)}")
+                        comment=f"tools.long_sequence: faces of {os.fspath(out_path)}")
 
     out = np.empty((step, n_v, 3), dtype=np.float64)
     with PC2Writer(out_path, frames, n_v, overwrite=overwrite, axis="frames") as sink:
@@ -222,7 +222,7 @@ def write_long_sequence(
 # ----------------------------------------------------------------------------- command line
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="python -m coddyac_batch.tools.long_sequence",
+        prog="python -m tools.long_sequence",
         description=(
             "Write a long PC2 point cache from an .npz animation: its frames ping-ponged "
             "(0..n-1, n-2..1, 0, ...) to F frames, optionally Loop-subdivided, plus a rigid drift "

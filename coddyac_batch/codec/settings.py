@@ -4,12 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from .segments import DEFAULT_SEGMENT_FRAMES, SHORTEST_SEGMENT
-
-#: Block size (vertices) of the sources without a natural chunking of their own, and the default
-#: ``chunk_vertices`` of the trajectory store ``coddyac ingest`` writes: 8192 vertices x 200
-#: frames x 12 bytes = 19 MiB, so a task holding a chunk and its float64 work stays near 100 MB.
-DEFAULT_CHUNK_VERTICES = 8192
+from coddyac_batch.codec.segments import DEFAULT_SEGMENT_FRAMES, SHORTEST_SEGMENT
 
 
 @dataclass(frozen=True)

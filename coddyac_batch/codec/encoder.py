@@ -22,7 +22,7 @@ restores them into patches, for every level of cells weighed (one basis, or a ba
 trajectories; every cell's Gram matrix is decomposed and pass 2 projects the sample on it; the
 level and every cell's N and q are chosen; pass 3 refits, quantizes and measures the error; then
 every patch is coded. A sequence longer than ``Settings.segment_frames`` runs passes 1 to 3 and
-the patch coding once per temporal segment (:mod:`coddyac_batch.segments`, format version 8),
+the patch coding once per temporal segment (:mod:`coddyac_batch.codec.segments`, format version 8),
 over the mesh coded once; the frames segments share are then measured as the decoder
 cross-fades them.
 What passes from task to task goes through scratches beside the archive
@@ -43,30 +43,37 @@ from pathlib import Path
 
 import numpy as np
 
-from . import connectivity, metrics
-from .archive import ArchiveBuilder, ArchiveContents, read_archive
-from .archive.blob import patch_index
-from .archive.format import segment_stream, writer_version
-from .archive.store import ArchivePatches
-from .connectivity.polygons import encode_mesh_polygons
-from .readers import segment_views
-from . import decoder
-from .io import Animation, AnimationSource, FrameWindow
-from .patches import Partition, code_connectivity, mesh_patches, partition
-from .patches.cells import CellLevel, cell_levels, leaf_count
-from .pca import gram_combine
-from .pca.gram import centered_energy, weighted_energy
-from .pca.storage import join_bases
-from .ratecontrol import grid_index, grid_step
-from .ratecontrol.cells import CellRates
-from .ratecontrol.sample import RateControl, RateSample, samples_every_patch
-from .storage.remote import remove_location
-from .storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
-from .segments import frame_weights, plan_segments
-from .settings import PROFILES, Settings
-from .tasks import blob_task, eigen_task, final_pass_to_scratch, gram_pass, projection_pass, serial_map
-from .errors import InputError
-from .validate import check_scale
+from coddyac_batch import connectivity, metrics
+from coddyac_batch.archive import ArchiveBuilder, ArchiveContents, read_archive
+from coddyac_batch.archive.blob import patch_index
+from coddyac_batch.archive.format import segment_stream, writer_version
+from coddyac_batch.archive.store import ArchivePatches
+from coddyac_batch.codec import decoder
+from coddyac_batch.codec.segments import frame_weights, plan_segments
+from coddyac_batch.codec.settings import PROFILES, Settings
+from coddyac_batch.codec.tasks import (
+    blob_task,
+    eigen_task,
+    final_pass_to_scratch,
+    gram_pass,
+    projection_pass,
+    serial_map,
+)
+from coddyac_batch.common.validate import check_scale
+from coddyac_batch.connectivity.polygons import encode_mesh_polygons
+from coddyac_batch.errors import InputError
+from coddyac_batch.io import Animation, AnimationSource, FrameWindow
+from coddyac_batch.patches import Partition, code_connectivity, mesh_patches, partition
+from coddyac_batch.patches.cells import CellLevel, cell_levels, leaf_count
+from coddyac_batch.pca import gram_combine
+from coddyac_batch.pca.gram import centered_energy, weighted_energy
+from coddyac_batch.pca.storage import join_bases
+from coddyac_batch.ratecontrol import grid_index, grid_step
+from coddyac_batch.ratecontrol.cells import CellRates
+from coddyac_batch.ratecontrol.sample import RateControl, RateSample, samples_every_patch
+from coddyac_batch.readers import segment_views
+from coddyac_batch.storage.remote import remove_location
+from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows, TrajectoryScratch
 
 #: Most basis vectors considered when choosing N.
 MAX_BASIS = 256
@@ -304,7 +311,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
     ----------
     source : object with ``n_frames``, ``n_vertices``, ``faces`` ((T, 3) int64, validated) and
         ``read(start, stop) -> (F, stop - start, 3) float32`` (validated); a sequence of several
-        temporal segments (:mod:`coddyac_batch.segments`) is read by ``read_frames`` too
+        temporal segments (:mod:`coddyac_batch.codec.segments`) is read by ``read_frames`` too
     settings : Settings
     map_fn : callable (function, items, stage=name, vertices=count) -> list of results in
         order; runs the per-chunk and per-patch steps (:func:`tasks.serial_map`, or a dask map in

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .errors import CorruptArchiveError
+from coddyac_batch.errors import CorruptArchiveError
 
 #: Largest value a header varint may hold (at most 6 bytes).
 MAX_VARINT = 2 ** 40 - 1

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import metrics
-from .errors import InputError
-from .patches import patch_coding
-from .pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
-from .storage.scratch import ScratchRows
+from coddyac_batch import metrics
+from coddyac_batch.errors import InputError
+from coddyac_batch.patches import patch_coding
+from coddyac_batch.pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
+from coddyac_batch.storage.scratch import ScratchRows
 
 #: Largest |quantized coefficient| allowed, far inside int64 so predictor sums never overflow.
 MAX_QUANTIZED = 2 ** 40

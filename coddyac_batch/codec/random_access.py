@@ -14,8 +14,8 @@ import os
 
 import numpy as np
 
-from . import decoder
-from .archive import read_archive
+from coddyac_batch.archive import read_archive
+from coddyac_batch.codec import decoder
 
 #: Vertex positions of a request above which its frames are rebuilt on every core.
 PARALLEL_VALUES = 1 << 20

@@ -9,16 +9,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import entropy
-from .archive import ArchiveContents
-from .archive.format import header_cells, version_field
-from .errors import CorruptArchiveError, FormatError
-from .patches import compact_faces
-from .pca import reconstruct
-from .pca.storage import decode_bases
-from .readers import mesh_polygons, reader_for, segment_views, segments, stored_bytes
-from .segments import blend, covering, later_weights, pieces
-from .tasks import patch_task, patch_to_scratch_task, serial_map
+from coddyac_batch import entropy
+from coddyac_batch.archive import ArchiveContents
+from coddyac_batch.archive.format import header_cells, version_field
+from coddyac_batch.codec.segments import blend, covering, later_weights, pieces
+from coddyac_batch.codec.tasks import patch_task, patch_to_scratch_task, serial_map
+from coddyac_batch.errors import CorruptArchiveError, FormatError
+from coddyac_batch.patches import compact_faces
+from coddyac_batch.pca import reconstruct
+from coddyac_batch.pca.storage import decode_bases
+from coddyac_batch.readers import mesh_polygons, reader_for, segment_views, segments, stored_bytes
 
 
 def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -273,7 +273,7 @@ def rebuild_frames(segment_list: list, start: int, stop: int, rebuild, out: np.n
     """Frames ``start .. stop - 1`` of a sequence of segments into ``out`` ((stop - start, v, 3)
     float32, C-contiguous): ``rebuild(k, rows, target)`` fills ``target`` with rows ``rows`` of
     segment k's own trajectories; frames two segments share are cross-faded
-    (:func:`coddyac_batch.segments.blend`)."""
+    (:func:`coddyac_batch.codec.segments.blend`)."""
     for a, b, k, later in pieces(segment_list, start, stop):
         target = out[a - start:b - start]
         rebuild(k, _local_rows(segment_list[k], a, b), target)

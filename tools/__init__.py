@@ -3,7 +3,7 @@
 :mod:`.loop_subdivide` builds large animated test meshes the way the CoDDyaC paper describes its
 dense scenario: a low-poly animation smoothed into a dense mesh by Loop subdivision, applied as
 one sparse linear operator to every frame and written chunk by chunk to a zarr v3 trajectory
-store (``python -m coddyac_batch.tools.loop_subdivide --help``).
+store (``python -m tools.loop_subdivide --help``).
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ __all__ = ["loop_operator", "ping_pong_indices", "subdivide", "write_subdivided_
 
 
 def __getattr__(name: str):
-    # Lazy, so that ``python -m coddyac_batch.tools.loop_subdivide`` does not import the module
+    # Lazy, so that ``python -m tools.loop_subdivide`` does not import the module
     # twice (runpy warns when the package has already imported it).
     if name in __all__:
-        from coddyac_batch.tools import loop_subdivide
+        from tools import loop_subdivide
 
         return getattr(loop_subdivide, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
