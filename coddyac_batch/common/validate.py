@@ -38,6 +38,8 @@ __all__ = [
     "validate_faces",
     "validate_polygons",
     "validate_compatible_frames",
+    "one_line",
+    "shape_text",
 ]
 
 _AXES = "xyz"
@@ -49,12 +51,14 @@ MAX_COORDINATE = 2.0 ** 100
 MIN_PEAK_COORDINATE = 2.0 ** -100
 
 
-def _shape_text(shape: tuple[int, ...]) -> str:
+def shape_text(shape: tuple[int, ...]) -> str:
+    """A shape as an error message prints it: ``(10, 3)``, ``(4,)``."""
     # Plain ints: a shape built from numpy integers would otherwise print as np.int64(10).
     return "(" + ", ".join(str(int(s)) for s in shape) + ("," if len(shape) == 1 else "") + ")"
 
 
-def _one_line(text: str) -> str:
+def one_line(text: str) -> str:
+    """``text`` with every run of white space (newlines too) made one space."""
     # Messages are printed on one line by the command line; foreign exception texts may wrap.
     return " ".join(str(text).split())
 
@@ -92,11 +96,11 @@ def validate_vertices(
         arr = np.asarray(vertices)
     except (TypeError, ValueError) as exc:  # ragged nested lists
         raise InputError(
-            f"{source}: field 'vertices' is not a numeric array ({_one_line(exc)})"
+            f"{source}: field 'vertices' is not a numeric array ({one_line(exc)})"
         ) from None
     if arr.ndim != 3 or arr.shape[2] != 3:
         raise InputError(
-            f"{source}: field 'vertices' has shape {_shape_text(arr.shape)}, "
+            f"{source}: field 'vertices' has shape {shape_text(arr.shape)}, "
             "expected (frames, vertices, 3)"
         )
     if arr.dtype.kind not in "fiu":
@@ -106,12 +110,12 @@ def validate_vertices(
     n_frames, n_vertices = int(arr.shape[0]), int(arr.shape[1])
     if n_frames == 0:
         raise InputError(
-            f"{source}: field 'vertices' has shape {_shape_text(arr.shape)}: zero frames, "
+            f"{source}: field 'vertices' has shape {shape_text(arr.shape)}: zero frames, "
             "expected at least one"
         )
     if n_vertices == 0:
         raise InputError(
-            f"{source}: field 'vertices' has shape {_shape_text(arr.shape)}: zero vertices "
+            f"{source}: field 'vertices' has shape {shape_text(arr.shape)}: zero vertices "
             "(empty mesh), expected at least one"
         )
     if frame_names is not None and len(frame_names) != n_frames:
@@ -209,12 +213,12 @@ def validate_faces(faces, n_vertices: int, source: str) -> np.ndarray:
         arr = np.asarray(faces)
     except (TypeError, ValueError) as exc:
         raise InputError(
-            f"{source}: field 'faces' is not an integer array ({_one_line(exc)}); "
+            f"{source}: field 'faces' is not an integer array ({one_line(exc)}); "
             "only triangle faces are supported"
         ) from None
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(
-            f"{source}: field 'faces' has shape {_shape_text(arr.shape)}, expected (faces, 3): "
+            f"{source}: field 'faces' has shape {shape_text(arr.shape)}, expected (faces, 3): "
             "only triangle faces are supported"
         )
     if arr.dtype.kind not in "iu":
@@ -223,7 +227,7 @@ def validate_faces(faces, n_vertices: int, source: str) -> np.ndarray:
         )
     if arr.shape[0] == 0:
         raise InputError(
-            f"{source}: field 'faces' has shape {_shape_text(arr.shape)}: zero faces "
+            f"{source}: field 'faces' has shape {shape_text(arr.shape)}: zero faces "
             "(empty mesh), expected at least one triangle"
         )
     # Compare in the input dtype: casting a uint64 index above 2**63 to int64 would wrap.
@@ -276,7 +280,7 @@ def validate_polygons(sizes, corners, n_vertices: int, source: str, *, sizes_fie
     s, c = np.asarray(sizes), np.asarray(corners)
     for name, arr in ((sizes_field, s), (corners_field, c)):
         if arr.ndim != 1 or arr.dtype.kind not in "iu":
-            raise InputError(f"{source}: field '{name}' has shape {_shape_text(arr.shape)} and dtype {arr.dtype}, "
+            raise InputError(f"{source}: field '{name}' has shape {shape_text(arr.shape)} and dtype {arr.dtype}, "
                              "expected a 1-D integer array (polygon faces)")
     if s.size == 0:
         raise InputError(f"{source}: field '{sizes_field}' is empty: zero faces (empty mesh)")

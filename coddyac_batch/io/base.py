@@ -36,7 +36,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from coddyac_batch.common.validate import _one_line, _shape_text, validate_faces, validate_polygons, validate_vertices
+from coddyac_batch.common.validate import one_line, shape_text, validate_faces, validate_polygons, validate_vertices
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.polygons import triangulate
@@ -90,7 +90,7 @@ def open_input(path: str, what: str, buffering: int = -1):
     except IsADirectoryError:
         raise InputError(f"{path}: is a directory, not {what}") from None
     except OSError as exc:
-        raise InputError(f"{path}: cannot open: {_one_line(exc.strerror or exc)}") from None
+        raise InputError(f"{path}: cannot open: {one_line(exc.strerror or exc)}") from None
 
 
 def validate_block(block, source: str, start: int, first_frame: int = 0) -> np.ndarray:
@@ -482,7 +482,7 @@ def check_faces(faces, n_vertices: int) -> np.ndarray:
     arr = np.asarray(faces)
     if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] == 0 or arr.dtype.kind not in "iu":
         raise ValueError(
-            f"faces must be a (T, 3) integer array with T >= 1, got shape {_shape_text(arr.shape)}"
+            f"faces must be a (T, 3) integer array with T >= 1, got shape {shape_text(arr.shape)}"
             f" and dtype {arr.dtype}"
         )
     bad = (arr < 0) | (arr >= n_vertices)
@@ -638,7 +638,7 @@ class Sink:
         if arr.shape != self._block_shape(b - a) or arr.dtype.kind not in "fiu":
             raise ValueError(
                 f"{self.path}: block for {self.axis} [{a}, {b}) must be a real array of shape "
-                f"{_shape_text(self._block_shape(b - a))}, got shape {_shape_text(arr.shape)} "
+                f"{shape_text(self._block_shape(b - a))}, got shape {shape_text(arr.shape)} "
                 f"and dtype {arr.dtype}"
             )
         self._write(a, b, np.ascontiguousarray(arr, dtype=np.float32))

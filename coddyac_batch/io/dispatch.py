@@ -37,7 +37,7 @@ import os
 import stat
 from pathlib import Path
 
-from coddyac_batch.common.validate import _one_line
+from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, AnimationSource, Sink, VertexSource
@@ -100,7 +100,7 @@ def stat_input(path) -> tuple[str, int]:
     except FileNotFoundError:
         raise InputError(f"{name}: no such file or directory") from None
     except OSError as exc:
-        raise InputError(f"{name}: cannot access: {_one_line(exc.strerror or exc)}") from None
+        raise InputError(f"{name}: cannot access: {one_line(exc.strerror or exc)}") from None
 
 
 def input_kind(path, streamed: bool = True) -> tuple[str, str]:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.common.validate import (
-    _one_line,
+    one_line,
     validate_compatible_frames,
     validate_faces,
     validate_vertices,
@@ -89,7 +89,7 @@ def list_frame_files(directory: str | os.PathLike) -> tuple[list[Path], str]:
     except NotADirectoryError:
         raise InputError(f"{source}: not a directory") from None
     except OSError as exc:
-        raise InputError(f"{source}: cannot list: {_one_line(exc.strerror or exc)}") from None
+        raise InputError(f"{source}: cannot list: {one_line(exc.strerror or exc)}") from None
     by_fmt: dict[str, list[str]] = {fmt: [] for fmt in FRAME_FORMATS}
     for entry in entries:
         if entry.name.startswith("."):

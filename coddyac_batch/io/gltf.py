@@ -60,7 +60,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.common.validate import _one_line
+from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import AnimationSource, Sink, check_faces, open_input
@@ -135,7 +135,7 @@ _GLB_LIMIT = 2 ** 32 - 1
 
 
 def _fail(source: str, message: str) -> InputError:
-    return InputError(f"{source}: {_one_line(message)}")
+    return InputError(f"{source}: {one_line(message)}")
 
 
 def _is_int(value) -> bool:

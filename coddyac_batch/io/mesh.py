@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.common.validate import _one_line
+from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
 
 __all__ = ["FRAME_FORMATS", "MeshFile", "load_mesh", "read_mesh_file"]
@@ -68,7 +68,7 @@ def load_mesh(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
         scene = trimesh.load_scene(os.fspath(path), file_type=fmt, **kwargs)
     except Exception as exc:  # noqa: BLE001 - trimesh raises anything from its parsers
         raise InputError(
-            f"{path}: cannot read {fmt.upper()} frame: {type(exc).__name__}: {_one_line(exc)}"
+            f"{path}: cannot read {fmt.upper()} frame: {type(exc).__name__}: {one_line(exc)}"
         ) from None
     geometries = list(scene.geometry.values())
     if not geometries:
@@ -210,7 +210,7 @@ def _read_bytes(path: Path, fmt: str) -> bytes:
     try:
         return Path(path).read_bytes()
     except OSError as exc:
-        raise InputError(f"{path}: cannot read {fmt.upper()} frame: {_one_line(exc.strerror or exc)}") from None
+        raise InputError(f"{path}: cannot read {fmt.upper()} frame: {one_line(exc.strerror or exc)}") from None
 
 
 #: An OBJ face line of at least four vertex references.

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.common.validate import _one_line, validate_animation, validate_vertices
+from coddyac_batch.common.validate import one_line, validate_animation, validate_vertices
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.base import Sink, check_faces, check_polygons, open_input, polygon_faces
@@ -76,7 +76,7 @@ def read_npz(path: str | os.PathLike) -> Animation:
         try:
             archive = np.load(fh, allow_pickle=False)
         except (zipfile.BadZipFile, ValueError, OSError, EOFError, zlib.error) as exc:
-            raise InputError(f"{source}: not a readable .npz archive: {_one_line(exc)}") from None
+            raise InputError(f"{source}: not a readable .npz archive: {one_line(exc)}") from None
         with archive:
             arrays = {}
             wanted = _FIELDS + ((_SIZES_FIELD,) if _SIZES_FIELD in archive.files else ())
@@ -90,7 +90,7 @@ def read_npz(path: str | os.PathLike) -> Animation:
                     arrays[field] = archive[field]
                 except Exception as exc:  # noqa: BLE001 - zip, zlib, npy header: all one failure
                     raise InputError(
-                        f"{source}: field '{field}' cannot be read: {_one_line(exc)}"
+                        f"{source}: field '{field}' cannot be read: {one_line(exc)}"
                     ) from None
     if _SIZES_FIELD not in arrays:
         vertices, faces = validate_animation(arrays["vertices"], arrays["faces"], source)

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.common.validate import _one_line, validate_faces
+from coddyac_batch.common.validate import one_line, validate_faces
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
@@ -518,7 +518,7 @@ def write_store(path, source, chunk_vertices: int = DEFAULT_CHUNK_VERTICES,
 
 def _unreadable(message: str):
     """What a failed read that is not the storage's failure means: not a valid store."""
-    return lambda exc: InputError(f"{message}: {type(exc).__name__}: {_one_line(exc)}")
+    return lambda exc: InputError(f"{message}: {type(exc).__name__}: {one_line(exc)}")
 
 
 def _int_field(root: Path, header: dict, key: str) -> int:

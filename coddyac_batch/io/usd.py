@@ -60,7 +60,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from coddyac_batch.common.validate import _one_line
+from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
@@ -109,7 +109,7 @@ def _usd_message(exc: BaseException) -> str:
     locations and namespaces."""
     text = str(exc)
     found = _TF_ERROR.findall(text)
-    return _one_line(_PXR_NAMESPACE.sub("", found[0] if found else text)) or type(exc).__name__
+    return one_line(_PXR_NAMESPACE.sub("", found[0] if found else text)) or type(exc).__name__
 
 
 @contextlib.contextmanager
