@@ -1,6 +1,13 @@
 """coddyac-batch: compression of animated triangle meshes (CoDDyaC). Programs open an archive
 with :func:`open_archive`; the batch jobs are in ``pipelines``."""
 
+from importlib.metadata import PackageNotFoundError, version
+
+try:
+    __version__ = version("coddyac-batch")
+except PackageNotFoundError:  # a source tree that was never installed
+    __version__ = "0+unknown"
+
 
 def __getattr__(name):
     # Imported on first use: the command line imports this package and must start quickly.
@@ -10,4 +17,4 @@ def __getattr__(name):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-__all__ = ["open_archive", "OpenArchive"]
+__all__ = ["OpenArchive", "__version__", "open_archive"]

@@ -11,13 +11,14 @@ import json
 import sys
 from pathlib import Path
 
-from coddyac_batch.codec.segments import SEGMENT_OVERLAP
-from coddyac_batch.codec.settings import EVALUATE_KG, EVALUATE_PEERS, Settings
+from coddyac_batch import __version__
 
 # Only light modules here: `--help` and a mistyped option must not wait for zarr and numba (the
 # commands import what they run).
+from coddyac_batch.codec.segments import SEGMENT_OVERLAP
+from coddyac_batch.codec.settings import EVALUATE_KG, EVALUATE_PEERS, Settings
+from coddyac_batch.common.blocks import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.errors import CoddyacError, OutputExistsError, StorageError
-from coddyac_batch.io import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.storage.remote import storage_failure
 
 EXIT_USAGE = 2
@@ -126,6 +127,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coddyac", description=(
         "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."),
         epilog=EXIT_STATUSES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"coddyac {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     defaults = Settings()

@@ -36,6 +36,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from coddyac_batch.common.blocks import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.common.validate import one_line, shape_text, validate_faces, validate_polygons, validate_vertices
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
@@ -58,11 +59,6 @@ __all__ = [
     "polygon_faces",
     "validate_block",
 ]
-
-#: Block size (vertices) of the sources without a natural chunking of their own, and the default
-#: ``chunk_vertices`` of the trajectory store ``coddyac ingest`` writes: 8192 vertices x 200
-#: frames x 12 bytes = 19 MiB, so a task holding a chunk and its float64 work stays near 100 MB.
-DEFAULT_CHUNK_VERTICES = 8192
 
 #: The values of :attr:`Sink.axis`.
 AXES = ("frames", "vertices")
