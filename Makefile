@@ -147,7 +147,7 @@ bench-evaluate: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.evaluate_all $(ARGS)
 
 # Fuzzing of every decoder under atheris (fuzz/targets.py): each target for FUZZ_SECONDS, or only
-# TARGET=name (connectivity clers vertex_order ints symbols patch_blob columns archive). The seed
+# TARGET=name (connectivity clers vertex_order ints symbols patch_blob columns archive polygons). The seed
 # corpus is rebuilt from the golden archives into fuzz/corpus/ (git-ignored; libFuzzer adds what
 # it finds there); failing inputs go to fuzz/artifacts/TARGET/. -len_control=0: the seeds are
 # whole streams of up to a few kB, which mutations must not cut short; -keep_seed=1: the kernels
@@ -161,7 +161,7 @@ FUZZ_SECONDS ?= 60
 FUZZ_SEGMENT ?= 600
 FUZZ_RSS_MB  ?= 2048
 FUZZ_TIMEOUT ?= 20
-FUZZ_TARGETS := connectivity clers vertex_order ints symbols patch_blob columns archive
+FUZZ_TARGETS := connectivity clers vertex_order ints symbols patch_blob columns archive polygons
 TARGET       ?=
 FUZZ_STAMP   := $(VENV)/.installed-fuzz
 
