@@ -1,5 +1,9 @@
 """The import graph of coddyac_batch.io: acyclic, and the formats import only the base modules.
 
+A format may be a subpackage (``gltf``, ``usd``, ``store``): its parts (``gltf.document``, ...)
+import each other and the base modules, never another format, and nothing outside the format
+imports them (the dispatch module imports the format's package).
+
 The modules are parsed with ``ast``, never imported: cheap, and a cycle cannot hide behind the
 order in which modules happen to be imported. Every import statement counts, also one inside a
 function, since a deferred import is how a cycle is usually smuggled back in.
@@ -14,9 +18,9 @@ from tests.test_imports import find_cycle, import_graph
 PACKAGE = "coddyac_batch.io"
 IO_DIR = Path(__file__).resolve().parents[2] / "coddyac_batch" / "io"
 
-#: The layers of coddyac_batch.io, by module name (``__init__`` is the package itself). A module
-#: may import modules of its own layer or of a layer before it, except that a format imports no
-#: other format.
+#: The layers of coddyac_batch.io, by module name (``__init__`` is the package itself; a format's
+#: parts are named ``FORMAT.PART`` and are in the format's layer). A module may import modules of
+#: its own layer or of a layer before it, except that a format imports no other format.
 BASE = {"animation", "base", "mesh", "frame_major", "polygons"}
 FORMATS = {"npz", "frames", "pc2", "mdd", "store", "gltf", "usd"}
 DISPATCH = {"dispatch"}
@@ -28,6 +32,11 @@ def _short(name: str) -> str:
     return "__init__" if name == PACKAGE else name.removeprefix(PACKAGE + ".")
 
 
+def _layer_name(module: str) -> str:
+    """The format (or other top-level module) a module belongs to: ``gltf`` for ``gltf.writer``."""
+    return module.partition(".")[0]
+
+
 def _io_graph() -> dict[str, set[str]]:
     return {
         _short(name): {_short(d) for d in deps}
@@ -36,7 +45,7 @@ def _io_graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_layer():
-    unknown = set(_io_graph()) - (BASE | FORMATS | DISPATCH | TOP)
+    unknown = {m for m in _io_graph() if _layer_name(m) not in BASE | FORMATS | DISPATCH | TOP}
     assert not unknown, f"give {sorted(unknown)} a layer in {Path(__file__).name}"
 
 
@@ -47,11 +56,21 @@ def test_import_graph_is_acyclic():
 
 def test_formats_import_only_base_modules():
     graph = _io_graph()
-    for module in sorted(FORMATS):
-        assert graph[module] <= BASE, (
-            f"{module} imports {sorted(graph[module] - BASE)}: a format imports only "
-            f"{sorted(BASE)}, never another format or the dispatch module"
+    formats = [m for m in graph if _layer_name(m) in FORMATS]
+    assert set(FORMATS) <= set(formats), f"formats missing: {sorted(set(FORMATS) - set(formats))}"
+    for module in sorted(formats):
+        others = {d for d in graph[module] if d not in BASE and _layer_name(d) != _layer_name(module)}
+        assert not others, (
+            f"{module} imports {sorted(others)}: a format imports only {sorted(BASE)} and its "
+            "own parts, never another format or the dispatch module"
         )
+
+
+def test_only_a_format_imports_its_parts():
+    graph = _io_graph()
+    for module, deps in sorted(graph.items()):
+        foreign = {d for d in deps if "." in d and _layer_name(d) != _layer_name(module)}
+        assert not foreign, f"{module} imports {sorted(foreign)}, parts of another format"
 
 
 def test_base_modules_import_no_format():
