@@ -1,165 +1,32 @@
-"""USD animations (``.usd``, ``.usda``, ``.usdc``, ``.usdz``): one mesh, read and written as time
-samples, through Pixar's usd-core (``pxr``, imported only when a USD file is opened).
-
-**Reading** (:class:`USDSource`). One ``UsdGeom.Mesh`` is read: ``prim=PATH``, or else the only
-animated mesh of the stage (a mesh whose ``points`` have time samples, or whose own or an
-ancestor's transform is animated; a single time sample counts). Its frames are:
-
-- without ``fps``: the authored time samples, the union of those of ``points`` and of every
-  animated transform above the mesh (the mesh's own included), in increasing order; a mesh with
-  none has one frame, at the stage's start time code;
-- with ``fps``: the stage's time range (``startTimeCode .. endTimeCode``, or the first and last
-  authored sample when the stage has no range) sampled every ``timeCodesPerSecond / fps`` time
-  codes; USD interpolates between the samples.
-
-The space of the points: **world** when a transform of the mesh or of an ancestor is animated
-(each frame's points go through ``ComputeLocalToWorldTransform`` at its time, in float64, then
-float32), else **local**: the ``points`` exactly as authored, bit for bit, and the static
-local-to-world matrix kept in ``metadata["transform"]`` so that an output can place the mesh
-where it was.
-
-Faces come from ``faceVertexCounts`` / ``faceVertexIndices`` (constant over time: a topology
-that changes is refused). Polygons of four corners or more are cut into triangles for coding by
-:func:`~.polygons.triangulate` (judged on the first frame's points), and kept in ``polygons``; a
-``leftHanded`` mesh has its faces' winding reversed, so that ``faces`` and ``polygons`` are
-always right-handed (the metadata's ``orientation`` lets an output wind them back).
-``holeIndices`` (faces not drawn) are kept in the metadata; primvars (normals, UVs) and UsdSkel
-skinning are not read.
-
-Reading follows the rule of every source: a read returns only the frames asked for, calling
-``points.Get`` once for each of them (one Get returns every point of a frame; the vertex range
-is a slice of it). A read of every frame of a vertex range (:meth:`~.base.VertexSource.read`)
-therefore gets every frame: to keep a pass over the vertex blocks (the one ``write_store``
-makes of a short sequence) from getting every frame once for each block, the source keeps the
-frames it got for the blocks ahead, up to ``cache_bytes`` (:data:`DEFAULT_CACHE_BYTES`): a pass
-costs ``ceil(F x V x 12 / cache_bytes)`` gets of every frame. Between reads no file or memory map
-is held for a binary (crate) file, which USD maps into memory; a text ``.usda`` file is parsed
-into memory once and kept while the source is open (reparsing it for each read would cost more
-than the points it holds).
-
-**Writing** (:class:`USDSink`, ``axis == "frames"``): a stage with ``defaultPrim``, ``upAxis``,
-``metersPerUnit``, ``timeCodesPerSecond``, ``framesPerSecond``, ``startTimeCode`` and
-``endTimeCode``, and the mesh with its faces, a ``points`` time sample and an ``extent`` time sample
-per frame. It is built as a binary crate file in a hidden temporary directory beside the output,
-saved every ``save_bytes`` (:data:`DEFAULT_SAVE_BYTES`) of points so that its memory stays
-bounded (USD appends each save to the crate file), and renamed into place at close (a ``.usda``
-is exported from it then, holding the animation in memory while it is written as text; a
-``.usdz`` is packaged from it).
+"""The USD reader: one mesh of a stage read time sample by time sample (:class:`USDSource`; see
+:mod:`coddyac_batch.io.usd`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
-import re
-import shutil
-import zipfile
-from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
-from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
-    Sink,
     VertexSource,
-    check_faces,
-    check_polygons,
     polygon_faces,
 )
 from coddyac_batch.io.polygons import reverse_winding
-from coddyac_batch.storage.atomic import _make_temporary_directory, prepare_file, publish_file
-
-__all__ = [
-    "DEFAULT_CACHE_BYTES",
-    "DEFAULT_SAVE_BYTES",
-    "DEFAULT_TIME_CODES_PER_SECOND",
-    "USD_SUFFIXES",
-    "USDSink",
-    "USDSource",
-]
-
-#: The suffixes of USD files, read and written.
-USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
-#: Bytes of frames a :class:`USDSource` keeps for the reads ahead (see the module documentation).
-DEFAULT_CACHE_BYTES = 128 << 20
-#: Bytes of points a :class:`USDSink` takes between two saves of its crate file.
-DEFAULT_SAVE_BYTES = 64 << 20
-#: The time codes per second of an output told nothing about its timing (USD's own default).
-DEFAULT_TIME_CODES_PER_SECOND = 24.0
-#: The prim path of an output's mesh when the metadata names none.
-DEFAULT_PRIM = "/Mesh"
-#: Bytes of frames got from one opening of a crate file, which USD maps into memory: the pages a
-#: Get touched count as resident until the stage is closed, so a long read opens the file again
-#: (an opening costs about a millisecond).
-_MAPPED_BYTES = 32 << 20
-#: Paths named at most in a message listing meshes.
-_LISTED = 8
-# The text of one error in a Tf.ErrorException: "Error in 'FUNCTION' at line N in file F : 'TEXT'".
-_TF_ERROR = re.compile(r"in file \S+ : '(.*?)'(?=\s*(?:Error in|$))", re.DOTALL)
-_PXR_NAMESPACE = re.compile(r"pxrInternal_\w+?__pxrReserved__::")
-_CRATE_MAGIC = b"PXR-USDC"
-
-
-def _usd_message(exc: BaseException) -> str:
-    """The first (root-cause) error of a Tf.ErrorException on one line, without USD's source
-    locations and namespaces."""
-    text = str(exc)
-    found = _TF_ERROR.findall(text)
-    return one_line(_PXR_NAMESPACE.sub("", found[0] if found else text)) or type(exc).__name__
-
-
-@contextlib.contextmanager
-def _usd_errors(where: str):
-    """Turn USD's errors (a corrupt value deep in a crate file, say) into a one-line InputError
-    naming ``where``."""
-    from pxr import Tf
-
-    try:
-        yield
-    except Tf.ErrorException as exc:
-        raise InputError(f"{where}: corrupt or unreadable USD data: {_usd_message(exc)}") from None
-
-
-def _listing(paths: list[str]) -> str:
-    shown = ", ".join(paths[:_LISTED])
-    return shown if len(paths) <= _LISTED else f"{shown} and {len(paths) - _LISTED} more"
-
-
-def _open_stage(name: str):
-    """The stage of a USD file, or a one-line InputError naming the file."""
-    from pxr import Tf, Usd
-
-    if not os.path.exists(name):
-        raise InputError(f"{name}: no such file")
-    if os.path.isdir(name):
-        raise InputError(f"{name}: is a directory, not a USD file")
-    try:
-        stage = Usd.Stage.Open(name, Usd.Stage.LoadAll)
-    except Tf.ErrorException as exc:
-        raise InputError(f"{name}: not a readable USD file: {_usd_message(exc)}") from None
-    if stage is None:
-        raise InputError(f"{name}: not a readable USD file")
-    return stage
-
-
-def _is_crate(name: str) -> bool:
-    """Whether a USD file's root layer is binary (crate), which USD maps into memory: a
-    ``.usdc`` (or ``.usd``) starting with the crate signature, or a ``.usdz`` package whose first
-    file (its root layer) is a ``.usdc``."""
-    try:
-        with open(name, "rb") as fh:
-            head = fh.read(len(_CRATE_MAGIC))
-        if head.startswith(b"PK"):
-            with zipfile.ZipFile(name) as package:
-                names = package.namelist()
-            return bool(names) and names[0].lower().endswith(".usdc")
-    except (OSError, zipfile.BadZipFile):
-        return False  # USD opened it: keep the stage rather than guess again
-    return head == _CRATE_MAGIC
+from coddyac_batch.io.usd.common import (
+    DEFAULT_CACHE_BYTES,
+    MAPPED_BYTES,
+    is_crate,
+    is_prim_path,
+    listing,
+    open_stage,
+    usd_errors,
+    usd_message,
+)
 
 
 def _is_animated(mesh) -> bool:
@@ -183,14 +50,6 @@ def _transform_animated(prim) -> bool:
     return any(x.TransformMightBeTimeVarying() for x in _transform_chain(prim))
 
 
-def _is_prim_path(text: str) -> bool:
-    """Whether ``text`` is an absolute prim path (``/Root/Mesh``)."""
-    from pxr import Sdf
-
-    return bool(Sdf.Path.IsValidPathString(text)[0]) and Sdf.Path(text).IsAbsolutePath() \
-        and Sdf.Path(text).IsPrimPath()
-
-
 def _pick_mesh(stage, name: str, prim):
     """The mesh to read: ``prim``, or the only animated mesh (one-line InputError otherwise)."""
     from pxr import Usd, UsdGeom
@@ -199,11 +58,11 @@ def _pick_mesh(stage, name: str, prim):
     paths = [str(p.GetPath()) for p in meshes]
     if prim is not None:
         text = str(prim)
-        if not _is_prim_path(text):
+        if not is_prim_path(text):
             raise InputError(f"{name}: prim={text!r} is not an absolute prim path such as /Root/Mesh")
         found = stage.GetPrimAtPath(text)
         if not found:
-            held = f"the meshes are {_listing(paths)}" if paths else "the stage holds no mesh"
+            held = f"the meshes are {listing(paths)}" if paths else "the stage holds no mesh"
             raise InputError(f"{name}: prim {text}: no such prim; {held}")
         if not found.IsA(UsdGeom.Mesh):
             kind = found.GetTypeName() or "typeless prim"
@@ -214,13 +73,13 @@ def _pick_mesh(stage, name: str, prim):
     animated = [UsdGeom.Mesh(p) for p in meshes if _is_animated(UsdGeom.Mesh(p))]
     if not animated:
         raise InputError(
-            f"{name}: no animated mesh: the meshes ({_listing(paths)}) have neither time-sampled "
+            f"{name}: no animated mesh: the meshes ({listing(paths)}) have neither time-sampled "
             "points nor an animated transform; give prim=PATH to read one as a single frame"
         )
     if len(animated) > 1:
         found = [str(m.GetPath()) for m in animated]
         raise InputError(
-            f"{name}: {len(found)} animated meshes ({_listing(found)}); choose one with prim=PATH"
+            f"{name}: {len(found)} animated meshes ({listing(found)}); choose one with prim=PATH"
         )
     return animated[0]
 
@@ -409,8 +268,8 @@ class USDSource(VertexSource):
         self.cache_bytes = max(0, int(cache_bytes))
         # Any vertex block costs the same Gets (each returns whole frames): the usual size.
         self.chunk_vertices = DEFAULT_CHUNK_VERTICES
-        stage = _open_stage(name)
-        with _usd_errors(name):
+        stage = open_stage(name)
+        with usd_errors(name):
             mesh = _pick_mesh(stage, name, prim)
             self.prim = str(mesh.GetPath())
             self._where = f"{name}: prim {self.prim}"
@@ -418,7 +277,7 @@ class USDSource(VertexSource):
             self.time_codes, how = _frame_times(stage, mesh, self.space == "world", fps,
                                                 self._where)
             self.n_frames = len(self.time_codes)
-            self._keep_stage = not _is_crate(name)
+            self._keep_stage = not is_crate(name)
             opened = _Opened(stage, mesh.GetPointsAttr(), UsdGeom.Xformable(mesh.GetPrim()))
             local = self._authored_points(opened, 0, None)
             self.n_vertices = int(local.shape[0])
@@ -481,7 +340,7 @@ class USDSource(VertexSource):
 
         if self._held is not None:
             return self._held
-        stage = _open_stage(self.source)
+        stage = open_stage(self.source)
         prim = stage.GetPrimAtPath(self.prim)
         if not prim or not prim.IsA(UsdGeom.Mesh):
             raise InputError(f"{self._where}: the mesh is gone (the file changed after it was "
@@ -500,7 +359,7 @@ class USDSource(VertexSource):
         try:
             value = opened.points.Get(time)
         except Tf.ErrorException as exc:
-            raise InputError(f"{at}: field 'points' cannot be read: {_usd_message(exc)}") from None
+            raise InputError(f"{at}: field 'points' cannot be read: {usd_message(exc)}") from None
         if value is None:
             raise InputError(f"{at}: field 'points' has no value")
         if not isinstance(value, Vt.Vec3fArray):
@@ -525,9 +384,9 @@ class USDSource(VertexSource):
         """Get frames ``first .. last - 1`` and keep vertices ``start .. stop - 1`` of each."""
         block = np.empty((last - first, stop - start, 3), np.float32)
         opened, mapped = self._open(), 0
-        with _usd_errors(self._where):
+        with usd_errors(self._where):
             for f in range(first, last):
-                if mapped >= _MAPPED_BYTES and not self._keep_stage:
+                if mapped >= MAPPED_BYTES and not self._keep_stage:
                     # The old stage first: opened while it lives, the file would be its layer
                     # again.
                     opened = None
@@ -568,211 +427,3 @@ class USDSource(VertexSource):
 
 
 # -- writing -------------------------------------------------------------------------------
-
-
-def _output_times(metadata: dict, n_frames: int, path: str) -> tuple[list[float], float, float]:
-    """(time code of each frame, timeCodesPerSecond, framesPerSecond) of an output."""
-    fps = metadata.get("fps")
-    per_second = float(metadata.get("time_codes_per_second") or fps or
-                       DEFAULT_TIME_CODES_PER_SECOND)
-    stage_fps = float(metadata.get("frames_per_second") or fps or per_second)
-    key = next((k for k in ("time_codes", "times") if metadata.get(k) is not None), None)
-    if key is None:
-        step = per_second / float(fps) if fps else 1.0
-        times = [k * step for k in range(n_frames)]
-    else:
-        # "times": seconds (another kind's timing, glTF's say), as time codes.
-        scale = 1.0 if key == "time_codes" else per_second
-        times = [float(t) * scale for t in metadata[key]]
-    if len(times) != n_frames:
-        raise ValueError(f"{path}: metadata '{key}' has {len(times)} times for {n_frames} "
-                         "frames")
-    if not all(math.isfinite(t) for t in times) or any(b <= a for a, b in zip(times, times[1:])):
-        raise ValueError(f"{path}: metadata '{key}' must be finite and increasing")
-    if not (math.isfinite(per_second) and per_second > 0 and math.isfinite(stage_fps)
-            and stage_fps > 0):
-        raise ValueError(f"{path}: metadata 'time_codes_per_second' / 'fps' must be positive")
-    return times, per_second, stage_fps
-
-
-def _output_faces(faces: np.ndarray, polygons,
-                  metadata: dict) -> tuple[np.ndarray, np.ndarray, str, list[int], str]:
-    """(faceVertexCounts, faceVertexIndices, orientation, holeIndices, subdivisionScheme).
-
-    The faces as they came in when they are known (``polygons``, or triangles the metadata says
-    are the input's own: ``triangulated`` false): wound back to the metadata's orientation, with
-    its holes and subdivision scheme; else the coded triangles, right-handed, with no holes
-    (they index faces that are not these) and no subdivision (a triangulated subdivision
-    surface is another surface)."""
-    if polygons is None:
-        counts, corners = np.full(faces.shape[0], 3, np.int32), faces.reshape(-1)
-    else:
-        counts, corners = polygons
-    if polygons is None and metadata.get("triangulated", False):
-        return counts, corners, "rightHanded", [], "none"
-    orientation = str(metadata.get("orientation", "rightHanded"))
-    if orientation == "leftHanded":
-        corners = reverse_winding(counts, corners)  # as the input had them
-    holes = [int(h) for h in metadata.get("holes", []) if 0 <= int(h) < counts.size]
-    return counts, corners, orientation, holes, str(metadata.get("subdivision_scheme", "none"))
-
-
-def _define_mesh(stage, path, topology, transform):
-    """The output's Mesh prim with its faces (and the input's placement, a matrix of 16
-    numbers, when it is not the identity)."""
-    from pxr import Gf, UsdGeom, Vt
-
-    counts, corners, orientation, holes, scheme = topology
-    mesh = UsdGeom.Mesh.Define(stage, path)
-    mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
-    mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(corners.astype(np.int32)))
-    mesh.CreateOrientationAttr(orientation)
-    mesh.CreateSubdivisionSchemeAttr(scheme)
-    if holes:
-        mesh.CreateHoleIndicesAttr(Vt.IntArray(holes))
-    if transform is not None:
-        matrix = Gf.Matrix4d(*[float(x) for x in transform])
-        if matrix != Gf.Matrix4d(1.0):
-            mesh.AddTransformOp().Set(matrix)
-    return mesh
-
-
-class USDSink(Sink):
-    """A USD output written frame block by frame block (``axis == "frames"``; see the module
-    documentation).
-
-    Parameters
-    ----------
-    path : str or path-like
-        Ending in ``.usd`` (binary), ``.usdc``, ``.usda`` or ``.usdz``. Missing parents are
-        created.
-    n_frames, n_vertices : int
-    faces : (T, 3) array_like of integers
-        The coded triangles (right-handed).
-    polygons : (sizes, corners), optional
-        The faces as the input had them (:attr:`USDSource.polygons`): written instead of
-        ``faces``, with the metadata's orientation, holes and subdivision scheme.
-    metadata : dict, optional
-        What :attr:`USDSource.metadata` holds (another kind's ``fps`` alone will do), for a range
-        of frames ``A .. B - 1`` with ``time_codes`` cut to it: ``time_codes`` (else ``times``
-        in seconds, else ``0 .. F - 1`` or every ``time_codes_per_second / fps``),
-        ``time_codes_per_second`` (default ``fps``, else 24), ``frames_per_second``, ``prim``
-        (default ``/Mesh``),
-        ``up_axis`` ("Y"), ``meters_per_unit`` (0.01), ``transform`` (placed on the mesh),
-        ``orientation``, ``holes``, ``subdivision_scheme`` and ``triangulated`` (see
-        :func:`_output_faces`).
-    overwrite : bool
-    save_bytes : int
-        Points taken between two saves of the crate file.
-
-    Attributes
-    ----------
-    polygons : (sizes int32, corners int64), or None
-        The polygons written (checked against ``faces``), None when the faces are triangles.
-
-    Raises
-    ------
-    OutputExistsError
-        ``path`` exists and ``overwrite`` is false (raised here, before anything is written).
-    ValueError
-        A path with another suffix, bad faces, polygons or metadata.
-    """
-
-    axis = "frames"
-
-    def __init__(self, path, n_frames: int, n_vertices: int, faces, *, polygons=None,
-                 metadata: dict | None = None, overwrite: bool = False,
-                 save_bytes: int = DEFAULT_SAVE_BYTES) -> None:
-        super().__init__(path, n_frames, n_vertices)
-        target = Path(self.path)
-        self._suffix = target.suffix.lower()
-        if self._suffix not in USD_SUFFIXES:
-            raise ValueError(f"{self.path}: a USD output ends in {', '.join(USD_SUFFIXES)}")
-        metadata = dict(metadata or {})
-        self.faces = check_faces(faces, self.n_vertices)
-        try:
-            self.polygons = check_polygons(polygons, self.faces, self.n_vertices)
-        except ValueError as exc:
-            raise ValueError(f"{self.path}: {exc}") from None
-        self._times, per_second, stage_fps = _output_times(metadata, self.n_frames, self.path)
-        topology = _output_faces(self.faces, self.polygons, metadata)
-        self._overwrite = bool(overwrite)
-        self._save_bytes = max(1, int(save_bytes))
-        self._unsaved = 0
-        prepare_file(target, self._overwrite)  # OutputExistsError now, not at the end
-        self._staging = _make_temporary_directory(target, ".tmp")
-        try:
-            self._work = self._staging / f"{target.stem}.usdc"
-            self._build(metadata, topology, per_second, stage_fps)
-        except BaseException:
-            self.abort()
-            raise
-
-    def _build(self, metadata: dict, topology, per_second: float, stage_fps: float) -> None:
-        """The stage and the mesh's topology, saved once (the points come with the blocks)."""
-        from pxr import Sdf, Usd, UsdGeom
-
-        prim_path = str(metadata.get("prim") or DEFAULT_PRIM)
-        if not _is_prim_path(prim_path):
-            raise ValueError(f"{self.path}: metadata 'prim' is {prim_path!r}, not an absolute "
-                             "prim path")
-        self._layer = Sdf.Layer.CreateNew(str(self._work))
-        self._stage = stage = Usd.Stage.Open(self._layer)
-        path = Sdf.Path(prim_path)
-        for ancestor in path.GetPrefixes()[:-1]:  # /Root, /Root/Geo of /Root/Geo/Mesh
-            UsdGeom.Xform.Define(stage, ancestor)
-        mesh = _define_mesh(stage, path, topology, metadata.get("transform"))
-        stage.SetDefaultPrim(stage.GetPrimAtPath(path.GetPrefixes()[0]))
-        UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z if str(metadata.get("up_axis")) == "Z"
-                               else UsdGeom.Tokens.y)
-        UsdGeom.SetStageMetersPerUnit(stage, float(metadata.get("meters_per_unit") or 0.01))
-        stage.SetTimeCodesPerSecond(per_second)
-        stage.SetFramesPerSecond(stage_fps)
-        stage.SetStartTimeCode(self._times[0])
-        stage.SetEndTimeCode(self._times[-1])
-        self._points = mesh.CreatePointsAttr()
-        self._extent = mesh.CreateExtentAttr()
-        self._layer.Save()
-
-    def _write(self, start: int, stop: int, block: np.ndarray) -> None:
-        from pxr import Vt
-
-        for f in range(start, stop):
-            frame = block[f - start]
-            time = self._times[f]
-            self._points.Set(Vt.Vec3fArray.FromNumpy(frame), time)
-            bounds = np.stack((frame.min(axis=0), frame.max(axis=0)))
-            self._extent.Set(Vt.Vec3fArray.FromNumpy(bounds), time)
-            self._unsaved += frame.nbytes
-            if self._unsaved >= self._save_bytes:
-                # The crate file takes the new samples and USD drops them from memory.
-                self._layer.Save()
-                self._unsaved = 0
-
-    def _finish(self) -> None:
-        from pxr import Sdf, UsdUtils
-
-        self._layer.Save()
-        target = Path(self.path)
-        built = self._work
-        if self._suffix == ".usda":
-            built = self._staging / f"{target.stem}.usda"
-            if not self._layer.Export(str(built)):
-                raise OSError(f"{self.path}: USD could not write the .usda text")
-        elif self._suffix == ".usdz":
-            built = self._staging / f"{target.stem}.usdz"
-            if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(self._work)), str(built)):
-                raise OSError(f"{self.path}: USD could not package the .usdz")
-        self._release()
-        with open(built, "rb") as fh:
-            os.fsync(fh.fileno())
-        publish_file(built, target, overwrite=self._overwrite)
-        shutil.rmtree(self._staging, ignore_errors=True)
-
-    def _release(self) -> None:
-        # The stage and the layer map the crate file: let them go before it is moved or removed.
-        self._points = self._extent = self._stage = self._layer = None
-
-    def _discard(self) -> None:
-        self._release()
-        shutil.rmtree(self._staging, ignore_errors=True)
