@@ -348,7 +348,7 @@ def test_store_writer_chunk_files_are_the_ones_zarr_writes(tmp_path, frames, ver
     import zarr
 
     from coddyac_batch.io import StoreWriter
-    from coddyac_batch.io.store import _codecs
+    from coddyac_batch.io.store.layout import store_codecs
 
     rng = np.random.default_rng(frames)
     v = (rng.standard_normal((frames, vertices, 3)) * 10).astype(np.float32)
@@ -357,7 +357,7 @@ def test_store_writer_chunk_files_are_the_ones_zarr_writes(tmp_path, frames, ver
     with StoreWriter(tmp_path / "ours.zarr", frames, vertices, faces, chunk_vertices=chunk) as sink:
         sink.write(0, vertices, v)
     theirs = zarr.open_group(tmp_path / "theirs.zarr", mode="w", zarr_format=3).create_array(
-        "vertices", shape=v.shape, dtype="float32", chunks=(frames, sink.chunk_vertices, 3), compressors=_codecs(),
+        "vertices", shape=v.shape, dtype="float32", chunks=(frames, sink.chunk_vertices, 3), compressors=store_codecs(),
         filters=None,
         fill_value=0.0, config={"write_empty_chunks": True})
     theirs[...] = v

@@ -28,7 +28,7 @@ from coddyac_batch.io import (
     store_chunk_frames,
     write_store,
 )
-from coddyac_batch.io.store import FRAME_CHUNKS_ABOVE, STORE_VERSIONS, _codecs
+from coddyac_batch.io.store.layout import FRAME_CHUNKS_ABOVE, STORE_VERSIONS, store_codecs
 from tests.io._io_helpers import bits_equal, edit_store_header, input_error
 
 F, V, C, CF = 37, 50, 16, 8  # 5 x 4 chunks, the last partial in both directions
@@ -144,7 +144,7 @@ def test_chunk_files_are_the_ones_zarr_writes(tmp_path, frames, vertices, chunk,
     assert cf < frames and sink.version == 2
     theirs = zarr.open_group(tmp_path / "theirs.zarr", mode="w", zarr_format=3).create_array(
         "vertices", shape=anim.vertices.shape, dtype="float32", chunks=(cf, sink.chunk_vertices, 3),
-        compressors=_codecs(), filters=None, fill_value=0.0, config={"write_empty_chunks": True})
+        compressors=store_codecs(), filters=None, fill_value=0.0, config={"write_empty_chunks": True})
     theirs[...] = anim.vertices
     names = _chunk_files(tmp_path / "theirs.zarr")
     assert len(names) == -(-frames // cf) * -(-vertices // sink.chunk_vertices)

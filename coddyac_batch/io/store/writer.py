@@ -1,41 +1,16 @@
-"""The trajectory store: an animation as a zarr v3 group, chunked by vertex and frame ranges.
-
-What ``coddyac ingest`` writes, so that later stages can read any vertex range, and any frame
-range of it, by reading whole chunks. The layout is specified in docs/format/store.md:
-
-- array ``vertices``: float32 (F, V, 3), chunks (Cf, C, 3), codecs bytes (little-endian) + zstd
-  level 3: chunk (j, k, 0) holds frames ``j Cf ..`` of the C vertices ``k C ..``;
-- array ``faces``: int64 (T, 3), chunks (min(T, 2**20), 3), same codecs;
-- group attribute ``coddyac_store``: ``{"version": 1 or 2, "frames": F, "vertices": V,
-  "triangles": T, "chunk_vertices": C, ("chunk_frames": Cf, version 2 only) "source": str,
-  "complete": bool}``.
-
-Store version 1 (frozen) has every frame in one chunk (Cf = F, no ``chunk_frames`` field);
-version 2 adds ``chunk_frames`` and is written only when Cf < F, so a store whose frames fit in
-one chunk is byte for byte what version 1 wrote. :func:`store_chunk_frames` is the rule that
-picks Cf: :data:`DEFAULT_CHUNK_FRAMES` for sequences longer than one temporal segment
-(:data:`FRAME_CHUNKS_ABOVE`), else F.
-
-``complete`` is written false when the store is created and set true only after the last chunk
-(the last write of all); readers refuse a store without it. On top of that the store is built
-under a hidden temporary sibling name and renamed into place when complete, so an interrupted
-ingest leaves nothing at the output path, and a killed one only a hidden ``.NAME.*.tmp``
-directory that opens as incomplete.
-
-Reads go through :func:`~coddyac_batch.storage.remote.storage_call`: a failure of the storage is retried,
-then raised as StorageError, never taken for an invalid store (InputError).
+"""Writing a trajectory store chunk by chunk (:class:`StoreWriter`), and ingesting a source into
+one (:func:`write_store`).
 """
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.common.validate import one_line, validate_faces
-from coddyac_batch.errors import InputError, OutputExistsError
+from coddyac_batch.common.validate import validate_faces
+from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io.base import (
     DEFAULT_CHUNK_VERTICES,
     Sink,
@@ -45,105 +20,16 @@ from coddyac_batch.io.base import (
     first_gap,
     validate_block,
 )
+from coddyac_batch.io.store.layout import (
+    FACE_CHUNK_ROWS,
+    STORE_ATTRIBUTE,
+    ZSTD_LEVEL,
+    is_store,
+    store_chunk_frames,
+    store_codecs,
+    store_header,
+)
 from coddyac_batch.storage.atomic import atomic_directory
-from coddyac_batch.storage.remote import exists, is_url, storage_call
-
-__all__ = [
-    "DEFAULT_CHUNK_FRAMES",
-    "DEFAULT_CHUNK_VERTICES",
-    "STORE_ATTRIBUTE",
-    "STORE_VERSION",
-    "STORE_VERSIONS",
-    "StoreSource",
-    "StoreWriter",
-    "store_chunk_frames",
-    "write_store",
-]
-
-#: Name of the group attribute holding the store header.
-STORE_ATTRIBUTE = "coddyac_store"
-#: The newest store layout (docs/format/store.md): version 2, chunked by frames too. Written
-#: only when a chunk holds fewer than every frame; otherwise the writer writes version 1.
-STORE_VERSION = 2
-#: The store versions the reader reads.
-STORE_VERSIONS = (1, 2)
-#: A store of more frames than this is chunked by frames too: the codec's default temporal segment
-#: length (``codec.segments.DEFAULT_SEGMENT_FRAMES``; a test holds the two equal), so that a long
-#: sequence's segments each read few frame chunks.
-FRAME_CHUNKS_ABOVE = 1024
-#: Frames per chunk of a sequence longer than :data:`FRAME_CHUNKS_ABOVE` (one temporal
-#: segment): a segment's read then decodes about ``S / 256 + 1`` frame chunks of its vertices, and
-#: a chunk of 8192 vertices is 24 MiB before compression.
-DEFAULT_CHUNK_FRAMES = 256
-#: Rows of ``faces`` per chunk.
-FACE_CHUNK_ROWS = 1 << 20
-_ZSTD_LEVEL = 3
-_INT_FIELDS = ("frames", "vertices", "triangles", "chunk_vertices")
-
-
-def store_chunk_frames(n_frames: int, chunk_frames: int | None = None) -> int:
-    """Frames per chunk ``Cf`` of a store of ``n_frames`` frames (the rule every writer follows).
-
-    Parameters
-    ----------
-    n_frames : int
-        ``F >= 1``.
-    chunk_frames : int, optional
-        The frames per chunk asked for (capped at ``F``). None: :data:`DEFAULT_CHUNK_FRAMES`
-        when ``F > FRAME_CHUNKS_ABOVE`` (a sequence cut into temporal segments), else ``F``.
-
-    Returns
-    -------
-    int
-        ``1 <= Cf <= F``. ``Cf == F`` means every frame in one chunk: a store version 1;
-        ``Cf < F`` a store version 2.
-
-    Raises
-    ------
-    ValueError
-        ``n_frames`` or ``chunk_frames`` is not a positive integer.
-    """
-    f = _positive("n_frames", n_frames)
-    if chunk_frames is None:
-        return DEFAULT_CHUNK_FRAMES if f > FRAME_CHUNKS_ABOVE else f
-    return min(_positive("chunk_frames", chunk_frames), f)
-
-
-def _positive(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
-def _codecs():
-    from zarr.codecs import ZstdCodec
-
-    return [ZstdCodec(level=_ZSTD_LEVEL, checksum=False)]
-
-
-def _header(n_frames, n_vertices, n_triangles, chunk_vertices, chunk_frames, source,
-            complete) -> dict:
-    # Version 1 exactly as it always was (no chunk_frames field) when a chunk holds every frame.
-    header = {
-        "version": 1 if chunk_frames >= n_frames else 2,
-        "frames": int(n_frames),
-        "vertices": int(n_vertices),
-        "triangles": int(n_triangles),
-        "chunk_vertices": int(chunk_vertices),
-    }
-    if chunk_frames < n_frames:
-        header["chunk_frames"] = int(chunk_frames)
-    header["source"] = str(source)
-    header["complete"] = bool(complete)
-    return header
-
-
-def _is_store(path: Path) -> bool:
-    try:
-        doc = json.loads((path / "zarr.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(doc, dict) and STORE_ATTRIBUTE in (doc.get("attributes") or {})
 
 
 class StoreWriter(Sink):
@@ -221,7 +107,7 @@ class StoreWriter(Sink):
         self._stored: set[tuple[int, int]] = set()  # chunks (j, k) written whole
         self._tiled = False  # whether write_tile was used (close then names missing chunks)
         target = Path(self.path)
-        if overwrite and os.path.lexists(target) and not _is_store(target):
+        if overwrite and os.path.lexists(target) and not is_store(target):
             raise OutputExistsError(
                 f"{target}: output exists and is not a trajectory store; not replacing it "
                 "(remove it yourself or choose another output)"
@@ -230,20 +116,20 @@ class StoreWriter(Sink):
         try:
             root = str(self._staging.target)
             self._group = zarr.open_group(root, mode="w", zarr_format=3)
-            self._group.attrs[STORE_ATTRIBUTE] = self._header(complete=False)
+            self._group.attrs[STORE_ATTRIBUTE] = self.store_header(complete=False)
             # write_empty_chunks: zarr skips chunks equal to the fill value by default, which
             # would make an all-zero chunk look missing to the reader's completeness check.
             config = {"write_empty_chunks": True}
             self._vertices = self._group.create_array(
                 "vertices", shape=(self.n_frames, self.n_vertices, 3), dtype="float32",
-                chunks=(self.chunk_frames, self.chunk_vertices, 3), compressors=_codecs(),
+                chunks=(self.chunk_frames, self.chunk_vertices, 3), compressors=store_codecs(),
                 filters=None, fill_value=0.0, dimension_names=("frame", "vertex", "axis"),
                 config=config,
             )
             t = self.faces.shape[0]
             faces_array = self._group.create_array(
                 "faces", shape=(t, 3), dtype="int64", chunks=(min(t, FACE_CHUNK_ROWS), 3),
-                compressors=_codecs(), filters=None, fill_value=0,
+                compressors=store_codecs(), filters=None, fill_value=0,
                 dimension_names=("triangle", "corner"), config=config,
             )
             for a in range(0, t, FACE_CHUNK_ROWS):
@@ -258,8 +144,8 @@ class StoreWriter(Sink):
         """Chunks of ``vertices`` along the frames and along the vertices."""
         return -(-self.n_frames // self.chunk_frames), -(-self.n_vertices // self.chunk_vertices)
 
-    def _header(self, complete: bool) -> dict:
-        return _header(self.n_frames, self.n_vertices, self.faces.shape[0], self.chunk_vertices,
+    def store_header(self, complete: bool) -> dict:
+        return store_header(self.n_frames, self.n_vertices, self.faces.shape[0], self.chunk_vertices,
                        self.chunk_frames, self.source, complete)
 
     def _chunk_bounds(self, k: int) -> tuple[int, int]:
@@ -284,7 +170,7 @@ class StoreWriter(Sink):
         from numcodecs import Zstd
 
         c, cf = self.chunk_vertices, self.chunk_frames
-        zstd = Zstd(level=_ZSTD_LEVEL, checksum=False)
+        zstd = Zstd(level=ZSTD_LEVEL, checksum=False)
         for j in range(first // cf, (last - 1) // cf + 1):
             fa, fb = self._frame_bounds(j)
             for k in range(start // c, (stop - 1) // c + 1):
@@ -433,7 +319,7 @@ class StoreWriter(Sink):
         if self._pending:  # cannot happen once every chunk was written; never mark it complete
             raise RuntimeError(f"{self.path}: chunks {sorted(self._pending)} were not stored")
         # The last write of all: a store is complete only once every chunk is on disk.
-        self._group.attrs[STORE_ATTRIBUTE] = self._header(complete=True)
+        self._group.attrs[STORE_ATTRIBUTE] = self.store_header(complete=True)
         self._staging.commit()
 
     def _discard(self) -> None:
@@ -514,180 +400,3 @@ def write_store(path, source, chunk_vertices: int = DEFAULT_CHUNK_VERTICES,
                         block = validate_block(block, name, start, first)
                     writer.write_tile(start, stop, first, last, block)
     return Path(path)
-
-
-def _unreadable(message: str):
-    """What a failed read that is not the storage's failure means: not a valid store."""
-    return lambda exc: InputError(f"{message}: {type(exc).__name__}: {one_line(exc)}")
-
-
-def _int_field(root: Path, header: dict, key: str) -> int:
-    value = header.get(key)
-    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-        raise InputError(
-            f"{root}: attribute '{STORE_ATTRIBUTE}.{key}' is {value!r}, expected a positive integer"
-        )
-    return value
-
-
-class StoreSource(VertexSource):
-    """A trajectory store as a :class:`~.base.VertexSource`.
-
-    Reads store versions 1 and 2. Opening checks the header attribute (version, ``complete``),
-    the arrays' shapes, dtypes and chunking, that every chunk of ``vertices`` is present, and
-    validates the faces. :meth:`read` and :meth:`read_frames` read only the chunks overlapping
-    the ranges (``chunk_vertices`` and ``chunk_frames`` are the store's ``C`` and ``Cf``:
-    aligned reads decode no chunk twice; in a version-1 store a chunk holds every frame).
-
-    Parameters
-    ----------
-    path : str or path-like
-
-    Attributes
-    ----------
-    version : int
-        The store version, 1 or 2.
-    chunk_vertices, chunk_frames : int
-        ``C`` and ``Cf`` (``F`` for a version-1 store).
-    stored_source : str
-        The header's ``source``.
-
-    Raises
-    ------
-    InputError
-        Not a zarr group or not a trajectory store, an unknown version, an incomplete store
-        (``complete`` not true: its writing was interrupted), or arrays that disagree with the
-        header; one line naming the store and the attribute or array.
-    """
-
-    def __init__(self, path, storage_options: dict | None = None) -> None:
-        import zarr
-
-        remote = is_url(path)
-        root = os.fspath(path) if remote else Path(os.fspath(path))
-        self.source = str(root)
-        self.storage_options = storage_options if remote else None
-        metadata = f"{root}/zarr.json"
-        if remote:
-            present = exists(metadata, storage_options)
-        else:
-            present = storage_call((root / "zarr.json").is_file, metadata, "looking it up")
-        if not present:
-            raise InputError(f"{root}: not a trajectory store (no zarr.json)")
-
-        def open_group():
-            group = zarr.open_group(str(root), mode="r", storage_options=self.storage_options)
-            return group, group.attrs.get(STORE_ATTRIBUTE)
-
-        # zarr raises many kinds for bad metadata: all of them mean an invalid store.
-        group, header = storage_call(open_group, root, "zarr.json",
-                                     _unreadable(f"{metadata}: not a readable zarr v3 group"))
-        if not isinstance(header, dict):
-            raise InputError(
-                f"{root}: not a trajectory store (no '{STORE_ATTRIBUTE}' group attribute)"
-            )
-        version = header.get("version")
-        if not isinstance(version, int) or isinstance(version, bool) or version not in STORE_VERSIONS:
-            raise InputError(
-                f"{root}: attribute '{STORE_ATTRIBUTE}.version' is {version!r}; this reader knows "
-                f"versions {', '.join(map(str, STORE_VERSIONS))}"
-            )
-        if header.get("complete") is not True:
-            raise InputError(
-                f"{root}: store is incomplete (attribute '{STORE_ATTRIBUTE}.complete' is not "
-                "true): its writing was interrupted; ingest the input again"
-            )
-        f, v, t, c = (_int_field(root, header, key) for key in _INT_FIELDS)
-        if not isinstance(header.get("source"), str):
-            raise InputError(f"{root}: attribute '{STORE_ATTRIBUTE}.source' is not a string")
-        cf = f  # version 1: every frame in one chunk
-        if version >= 2:
-            cf = _int_field(root, header, "chunk_frames")
-            if cf > f:
-                raise InputError(
-                    f"{root}: attribute '{STORE_ATTRIBUTE}.chunk_frames' is {cf}, more than the "
-                    f"{f} frames"
-                )
-        self.version = version
-        self.n_frames, self.n_vertices, self.chunk_vertices, self.chunk_frames = f, v, c, cf
-        self.stored_source = header["source"]
-
-        vertices = self._member(group, root, "vertices")
-        if vertices.dtype != np.float32 or tuple(vertices.shape) != (f, v, 3):
-            raise InputError(
-                f"{root}: array 'vertices' is {vertices.dtype} {tuple(vertices.shape)}, the "
-                f"header says float32 ({f}, {v}, 3)"
-            )
-        if tuple(vertices.chunks) != (cf, c, 3):
-            raise InputError(
-                f"{root}: array 'vertices' has chunks {tuple(vertices.chunks)}, the header says "
-                f"({cf}, {c}, 3)"
-            )
-        present = storage_call(lambda: vertices.nchunks_initialized, root, "array 'vertices'",
-                               _unreadable(f"{root}: array 'vertices' cannot be listed"))
-        expected = -(-f // cf) * -(-v // c)  # every chunk (j, k): ceil(F / Cf) x ceil(V / C)
-        if present != expected:
-            raise InputError(
-                f"{root}: array 'vertices' has {expected - present} of its {expected} chunks "
-                "missing"
-            )
-        faces = self._member(group, root, "faces")
-        if faces.dtype.kind not in "iu" or tuple(faces.shape) != (t, 3):
-            raise InputError(
-                f"{root}: array 'faces' is {faces.dtype} {tuple(faces.shape)}, the header says "
-                f"int64 ({t}, 3)"
-            )
-        face_data = storage_call(lambda: faces[...], root, "array 'faces'",
-                                 _unreadable(f"{root}: array 'faces' cannot be read"))
-        self.faces = validate_faces(face_data, v, f"{root}/faces")
-        self._vertices = vertices
-
-    @staticmethod
-    def _member(group, root: Path, name: str):
-        import zarr
-
-        def unreadable(exc):
-            if isinstance(exc, KeyError):
-                return InputError(f"{root}: array '{name}' is missing")
-            return _unreadable(f"{root}/{name}/zarr.json: unreadable array metadata")(exc)
-
-        member = storage_call(lambda: group[name], root, f"array '{name}'", unreadable)
-        if not isinstance(member, zarr.Array):
-            raise InputError(f"{root}: '{name}' is a group, expected an array")
-        return member
-
-    def _array(self):
-        if self._vertices is None:
-            import zarr
-
-            self._vertices = zarr.open_array(self.source, path="vertices", mode="r",
-                                             storage_options=self.storage_options)
-        return self._vertices
-
-    def _read(self, start: int, stop: int) -> np.ndarray:
-        return self._read_selection(slice(None), start, stop, f"vertices {start}..{stop - 1}")
-
-    def _read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
-        # Only the chunks overlapping both ranges are read and decoded: those of the frame
-        # chunks j Cf .. covering [first, last) (in a version-1 store, one chunk of every frame).
-        return self._read_selection(slice(first, last), start, stop,
-                                    f"vertices {start}..{stop - 1}, frames {first}..{last - 1}")
-
-    def _read_selection(self, frames: slice, start: int, stop: int, what: str) -> np.ndarray:
-        """``vertices[frames, start:stop]`` as float32; a failed read's message names ``what``
-        (storage failures are retried, then StorageError; anything else is a bad store)."""
-        # A corrupt chunk can raise anything: all of it but a storage failure means a bad store.
-        block = storage_call(lambda: self._array()[frames, start:stop, :], self.source,
-                             f"array 'vertices' at {what}",
-                             _unreadable(f"{self.source}: array 'vertices' cannot be read at "
-                                         f"{what}"))
-        return np.ascontiguousarray(block, dtype=np.float32)
-
-    def __getstate__(self) -> dict:
-        # zarr arrays hold an event-loop-bound store; reopen lazily after unpickling.
-        state = dict(self.__dict__)
-        state["_vertices"] = None
-        return state
-
-    def close(self) -> None:
-        self._vertices = None
