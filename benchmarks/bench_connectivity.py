@@ -27,13 +27,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coddyac_batch.connectivity import _edgebreaker_kernels as K  # noqa: E402
 from coddyac_batch.connectivity import (  # noqa: E402
     decode_connectivity,
     encode_connectivity,
     encode_vertex_order,
 )
 from coddyac_batch.connectivity._constants import N_INT_CTX  # noqa: E402
+from coddyac_batch.connectivity._edgebreaker_decode_kernels import _eb_decode  # noqa: E402
+from coddyac_batch.connectivity._edgebreaker_encode_kernels import _eb_encode  # noqa: E402
+from coddyac_batch.connectivity._edgebreaker_offset_kernels import _derive_offsets  # noqa: E402
 from coddyac_batch.connectivity._manifold import build_closed_manifold  # noqa: E402
 from coddyac_batch.connectivity.codec import _parse_header, _side_int_layout  # noqa: E402
 from coddyac_batch.entropy import decode_ints  # noqa: E402
@@ -58,7 +60,7 @@ def _kernel_times(faces, enc, repeats):
     bufs = (np.empty(nf, np.uint8), np.empty(nf, np.int64), np.empty(nf, np.int64),
             np.empty(nf, np.int64), np.empty((nf, 3), np.int64), np.empty(nv, np.int64),
             np.empty((nv, 3), np.int64))
-    t_enc, _ = _median_time(lambda: K._eb_encode(mf.cv, mf.co, mf.n_real, mf.vdummy, *bufs),
+    t_enc, _ = _median_time(lambda: _eb_encode(mf.cv, mf.co, mf.n_real, mf.vdummy, *bufs),
                             repeats)
     ops = enc.symbols
     v, pos = _parse_header(enc.stream)
@@ -66,15 +68,15 @@ def _kernel_times(faces, enc, repeats):
     at = pos + v["clers_bytes"]
     side = decode_ints(enc.stream[at : at + v["ints_bytes"]], ctx, N_INT_CTX)
     derived = np.empty(ops.size, np.int64)
-    K._derive_offsets(ops, side, derived)
+    _derive_offsets(ops, side, derived)
     n_comp = enc.decoded.n_components
     faces_out = np.empty((ops.size + n_comp, 3), np.int64)
     tri = np.empty((nv, 3), np.int64)
     dd = np.empty(nv, np.uint8)
 
     def dec():
-        K._derive_offsets(ops, side, derived)
-        return K._eb_decode(ops, derived, side, n_comp, faces_out, tri, dd)
+        _derive_offsets(ops, side, derived)
+        return _eb_decode(ops, derived, side, n_comp, faces_out, tri, dd)
 
     t_dec, _ = _median_time(dec, repeats)
     return t_enc, t_dec, nf

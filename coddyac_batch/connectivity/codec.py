@@ -13,7 +13,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from coddyac_batch.common.varint import get_varint, put_varint
-from coddyac_batch.connectivity import _edgebreaker_kernels as K
 from coddyac_batch.connectivity._constants import (
     CLERS_BASE_MAX_ORDER,
     CLERS_HIGH_ORDERS_SINCE,
@@ -43,6 +42,9 @@ from coddyac_batch.connectivity._constants import (
     ST_OPS_LONG,
     ST_OPS_SHORT,
 )
+from coddyac_batch.connectivity._edgebreaker_decode_kernels import _eb_decode
+from coddyac_batch.connectivity._edgebreaker_encode_kernels import _eb_encode
+from coddyac_batch.connectivity._edgebreaker_offset_kernels import _derive_offsets
 from coddyac_batch.connectivity._manifold import build_closed_manifold
 from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols, encode_symbols_shortest
 from coddyac_batch.errors import CorruptArchiveError, InputError
@@ -298,7 +300,7 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
     tri = np.empty((n_faces_c, 3), dtype=np.int32)
     dec_vertex = np.empty(n_vert_c, dtype=np.int32)
     triples = np.empty((n_vert_c, 3), dtype=np.int32)
-    st, n_ops, n_tri, n_dec, n_comp = K._eb_encode(
+    st, n_ops, n_tri, n_dec, n_comp = _eb_encode(
         mf.cv, mf.co, mf.n_real, mf.vdummy, ops, op_a, op_b, tri_corner, tri, dec_vertex, triples
     )
     if st != ST_OK or n_tri != n_faces_c or n_dec != n_vert_c:  # pragma: no cover - a bug
@@ -314,7 +316,7 @@ def _traverse(f: np.ndarray, n_vertices: int) -> _Traversal:
     is_m = ops == OP_M
     m_ints = np.stack([op_a[is_m], op_b[is_m]], axis=1).ravel().astype(np.int64)
     derived = np.empty(n_ops, dtype=np.int64)
-    st = K._derive_offsets(ops, m_ints, derived)
+    st = _derive_offsets(ops, m_ints, derived)
     if st != ST_OK:  # pragma: no cover - a bug
         raise AssertionError(f"internal error deriving split offsets (status {st})")
     ops[(ops == OP_S) & (derived != op_a)] = OP_X
@@ -491,7 +493,7 @@ def decode_connectivity(stream, format_version: int | None = None) -> DecodedCon
     _, _, _, int_ctx = _side_int_layout(ops)
     side = decode_ints(ints_data, int_ctx, N_INT_CTX)
     derived = np.empty(n_ops, dtype=np.int64)
-    st = K._derive_offsets(ops, side, derived)
+    st = _derive_offsets(ops, side, derived)
     if st != ST_OK:
         raise CorruptArchiveError(f"{what}: {_STATUS.get(st, f'status {st}')}")
     counts = np.bincount(ops, minlength=N_OPS)
@@ -499,7 +501,7 @@ def decode_connectivity(stream, format_version: int | None = None) -> DecodedCon
     faces = np.empty((n_ops + n_comp, 3), dtype=np.int64)
     triples = np.empty((n_trav_v + n_iso, 3), dtype=np.int64)
     is_dummy = np.zeros(n_trav_v + n_iso, dtype=np.uint8)
-    st, n_tri, n_dec = K._eb_decode(ops, derived, side, n_comp, faces, triples[:n_trav_v],
+    st, n_tri, n_dec = _eb_decode(ops, derived, side, n_comp, faces, triples[:n_trav_v],
                                     is_dummy[:n_trav_v])
     if st != ST_OK:
         raise CorruptArchiveError(f"{what}: {_STATUS.get(st, f'status {st}')}")

@@ -6,10 +6,12 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coddyac_batch.connectivity import _edgebreaker_kernels as EB
 from coddyac_batch.connectivity import _manifold_kernels as MF
 from coddyac_batch.connectivity import _order_kernels as OK
 from coddyac_batch.connectivity._constants import N_OPS, OP_M, OP_S, OP_X, ST_OK
+from coddyac_batch.connectivity._edgebreaker_decode_kernels import _eb_decode
+from coddyac_batch.connectivity._edgebreaker_encode_kernels import _eb_encode
+from coddyac_batch.connectivity._edgebreaker_offset_kernels import _derive_offsets
 from coddyac_batch.connectivity._manifold import (
     build_closed_manifold,
     split_extra_faces,
@@ -29,7 +31,7 @@ def _kernel_encode(mf):
     faces = np.empty((nf, 3), np.int64)
     dv = np.empty(nv, np.int64)
     tr = np.empty((nv, 3), np.int64)
-    st_, n_ops, n_tri, n_dec, n_comp = EB._eb_encode(mf.cv, mf.co, mf.n_real, mf.vdummy,
+    st_, n_ops, n_tri, n_dec, n_comp = _eb_encode(mf.cv, mf.co, mf.n_real, mf.vdummy,
                                                      ops, a, b, tc, faces, dv, tr)
     assert st_ == ST_OK and n_tri == nf and n_dec == nv
     dec_of = np.empty(nv, np.int64)
@@ -75,7 +77,7 @@ def test_encoder_and_decoder_match_reference(mesh):
     m = ops == OP_M
     derived = np.empty(ops.size, np.int64)
     m_ints = np.stack([a[m], b[m]], 1).ravel()
-    assert EB._derive_offsets(ops, m_ints, derived) == ST_OK
+    assert _derive_offsets(ops, m_ints, derived) == ST_OK
     st_r, rder = R.derive_offsets_ref(ops, m_ints)
     assert st_r == ST_OK
     np.testing.assert_array_equal(derived, rder)
@@ -87,12 +89,12 @@ def test_encoder_and_decoder_match_reference(mesh):
     side[start[is_m]] = a[is_m]
     side[start[is_m] + 1] = b[is_m]
     derived2 = np.empty(ops.size, np.int64)
-    assert EB._derive_offsets(ops, side, derived2) == ST_OK
+    assert _derive_offsets(ops, side, derived2) == ST_OK
     np.testing.assert_array_equal(derived2, derived)  # choosing X changes no derived value
     faces = np.empty((ops.size + n_comp, 3), np.int64)
     dtr = np.empty((tr.shape[0], 3), np.int64)
     dd = np.empty(tr.shape[0], np.uint8)
-    st_, n_tri, n_dec = EB._eb_decode(ops, derived, side, n_comp, faces, dtr, dd)
+    st_, n_tri, n_dec = _eb_decode(ops, derived, side, n_comp, faces, dtr, dd)
     assert st_ == ST_OK
     st_r, rf, rt, rd = R.eb_decode_ref(ops, derived, side, n_comp)
     assert st_r == ST_OK
@@ -110,7 +112,7 @@ def test_kernels_on_garbage_match_reference(ops, ints, n_comp):
     ops = np.array(ops, np.uint8)
     ints = np.array(ints, np.int64)
     derived = np.empty(ops.size, np.int64)
-    st_k = EB._derive_offsets(ops, ints, derived)
+    st_k = _derive_offsets(ops, ints, derived)
     st_r, rder = R.derive_offsets_ref(ops, ints)
     assert st_k == st_r
     if st_k != ST_OK:
@@ -120,7 +122,7 @@ def test_kernels_on_garbage_match_reference(ops, ints, n_comp):
     faces = np.empty((ops.size + n_comp, 3), np.int64)
     tr = np.empty((nv, 3), np.int64)
     dd = np.empty(nv, np.uint8)
-    st_k, n_tri, n_dec = EB._eb_decode(ops, derived, ints, n_comp, faces, tr, dd)
+    st_k, n_tri, n_dec = _eb_decode(ops, derived, ints, n_comp, faces, tr, dd)
     st_r, rf, rt, rd = R.eb_decode_ref(ops, derived, ints, n_comp)
     assert st_k == st_r
     if st_k == ST_OK:
