@@ -47,7 +47,7 @@ $(STAMP): pyproject.toml
 QUAD_SAMPLE := import sys, numpy as np; \
   from coddyac_batch.testing.polygons import quad_grid; \
   from coddyac_batch.io import Animation, write_animation; \
-  from coddyac_batch.io.polygons import triangulate; \
+  from coddyac_batch.io.triangulate import triangulate; \
   p, s, c = quad_grid(8, 8); \
   v = np.stack([p * (1 + 0.05 * k) for k in range(6)]).astype(np.float32); \
   write_animation(sys.argv[1], Animation(v, triangulate(s, c, v[0])[0], 'warm-up', (s, c)))

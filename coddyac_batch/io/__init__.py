@@ -17,15 +17,17 @@ into a store chunk by chunk (chunked by frames too for long sequences:
 The modules, in the order they import each other (no module imports one after it):
 
 - :mod:`.animation`: the in-memory :class:`Animation`;
-- :mod:`.polygons`: polygons cut into triangles for coding (every reader of polygon faces');
-- :mod:`.base`: the base classes :class:`VertexSource` and :class:`Sink`, and what every kind
-  shares (block validation, the staging of writes, polygon faces as a source's ``polygons``);
+- :mod:`.triangulate`: polygons cut into triangles for coding (every reader of polygon faces');
+- :mod:`.source`: the base class :class:`VertexSource` of every input and what every reader
+  shares (block validation, polygon faces as a source's ``polygons``, :func:`iter_blocks`);
+- :mod:`.sink`: the base class :class:`Sink` of every output and what every writer shares (the
+  staging of writes, face and polygon checks, :class:`~.sink.WriteBehind`);
 - :mod:`.mesh`: one OBJ / PLY mesh file read through trimesh (its polygons kept);
 - :mod:`.frame_major`: what the PC2 and MDD point caches share (frame-major float32 blocks, the
   faces mesh);
 - the formats, each with its reader and its writer, importing only the modules above:
-  :mod:`.npz`, :mod:`.frames`, :mod:`.pc2`, :mod:`.mdd`, :mod:`.gltf`, :mod:`.usd`,
-  :mod:`.store`;
+  :mod:`.npz`, :mod:`.frames`, :mod:`.pc2`, :mod:`.mdd`, and the packages :mod:`.gltf`,
+  :mod:`.usd`, :mod:`.store` (whose parts import each other, never another format);
 - :mod:`.dispatch`: the kind of a path, :func:`open_source`, :func:`open_sink`,
   :func:`read_animation`, :func:`write_animation`.
 """
@@ -33,14 +35,6 @@ The modules, in the order they import each other (no module imports one after it
 from __future__ import annotations
 
 from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.base import (
-    DEFAULT_CHUNK_VERTICES,
-    AnimationSource,
-    FrameWindow,
-    Sink,
-    VertexSource,
-    iter_chunks,
-)
 from coddyac_batch.io.dispatch import open_sink, open_source, read_animation, write_animation
 from coddyac_batch.io.frames import (
     FRAME_FORMATS,
@@ -53,6 +47,8 @@ from coddyac_batch.io.gltf import GltfSink, GltfSource, read_gltf
 from coddyac_batch.io.mdd import MDDInfo, MDDSource, MDDWriter, read_mdd_header, write_mdd
 from coddyac_batch.io.npz import NpzSink, read_npz, write_npz
 from coddyac_batch.io.pc2 import PC2Info, PC2Source, PC2Writer, read_pc2_header, write_pc2
+from coddyac_batch.io.sink import Sink
+from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, AnimationSource, FrameWindow, VertexSource, iter_blocks
 from coddyac_batch.io.store import (
     DEFAULT_CHUNK_FRAMES,
     StoreSource,
@@ -85,7 +81,7 @@ __all__ = [
     "USDSink",
     "USDSource",
     "VertexSource",
-    "iter_chunks",
+    "iter_blocks",
     "list_frame_files",
     "open_sink",
     "open_source",

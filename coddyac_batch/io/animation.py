@@ -34,7 +34,7 @@ class Animation:
         The faces as the input gave them, where some have 4 or more corners (None: every face is
         a triangle): each face's corners in its cyclic order, one face after the other. ``faces``
         then holds their triangulation, face 0's ``sizes[0] - 2`` triangles first
-        (:func:`coddyac_batch.io.polygons.triangulate`), which is what is coded; outputs that
+        (:func:`coddyac_batch.io.triangulate.triangulate`), which is what is coded; outputs that
         hold polygons write these.
     """
 

@@ -7,7 +7,7 @@ read whole into memory):
   and one read per frame; the faces come from ``faces=MESH``;
 - a directory holding ``zarr.json``, the trajectory store (:class:`~.store.StoreSource`): the
   zarr chunks that overlap the range;
-- ``NAME.npz`` and directories of OBJ / PLY frames (:class:`~.base.AnimationSource`): read whole
+- ``NAME.npz`` and directories of OBJ / PLY frames (:class:`~coddyac_batch.io.source.AnimationSource`): read whole
   into memory once (an ``.npz`` cannot be streamed; large frame sequences should be ingested into
   a store);
 - ``NAME.glb`` and ``NAME.gltf`` (:class:`~.gltf.GltfSource`): one glTF 2.0 clip evaluated into
@@ -20,7 +20,7 @@ Outputs (:func:`open_sink`, written block by block; :func:`write_animation`, wri
 - ``NAME.pc2`` (:class:`~.pc2.PC2Writer`) and ``NAME.mdd`` (:class:`~.mdd.MDDWriter`): point
   caches (faces are not stored), ``axis == "frames"``;
 - ``NAME.npz`` (:class:`~.npz.NpzSink`): gathered in memory and written at
-  :meth:`~.base.Sink.close` (the input's polygons when given them), ``axis == "frames"``;
+  :meth:`~coddyac_batch.io.sink.Sink.close` (the input's polygons when given them), ``axis == "frames"``;
 - ``NAME.zarr`` (:class:`~.store.StoreWriter`): a trajectory store (docs/format/store.md),
   ``axis == "vertices"``;
 - ``NAME.glb`` (:class:`~.gltf.GltfSink`): frame 0 with one morph target per frame and a step
@@ -40,12 +40,13 @@ from pathlib import Path
 from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
 from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, AnimationSource, Sink, VertexSource
 from coddyac_batch.io.frames import FRAME_FORMATS, FramesSink, read_frames, write_frames
 from coddyac_batch.io.gltf import GLTF_SUFFIXES, GltfSink, read_gltf
 from coddyac_batch.io.mdd import MDDSource, MDDWriter
 from coddyac_batch.io.npz import NpzSink, read_npz, write_npz
 from coddyac_batch.io.pc2 import PC2Source, PC2Writer
+from coddyac_batch.io.sink import Sink
+from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, AnimationSource, VertexSource
 from coddyac_batch.io.store import StoreSource, StoreWriter
 from coddyac_batch.io.usd import USD_SUFFIXES, USDSink, USDSource
 from coddyac_batch.storage.remote import is_url
@@ -175,7 +176,7 @@ def open_source(
     path: str | os.PathLike, faces=None, storage_options: dict | None = None, *,
     animation=None, mesh=None, fps=None, prim=None,
 ) -> VertexSource:
-    """Open any input as a :class:`~.base.VertexSource`, choosing the reader from the path.
+    """Open any input as a :class:`~coddyac_batch.io.source.VertexSource`, choosing the reader from the path.
 
     Parameters
     ----------
@@ -381,7 +382,7 @@ def open_sink(
     source : str
         Store outputs only: the ``source`` recorded in the store's attributes.
     axis : {None, "frames", "vertices"}
-        The blocks :meth:`~.base.Sink.write` is to take, where the kind can take either
+        The blocks :meth:`~coddyac_batch.io.sink.Sink.write` is to take, where the kind can take either
         (:data:`EITHER_AXIS`: point caches); None: the kind's own (its sink's ``axis``).
     fps : float, optional
         ``.glb`` outputs only: the frame rate of the animation (the input's, when known); default
@@ -398,7 +399,7 @@ def open_sink(
     -------
     Sink
         Use as a context manager (close on success, abort on an exception) or call
-        :meth:`~.base.Sink.close` / :meth:`~.base.Sink.abort`.
+        :meth:`~coddyac_batch.io.sink.Sink.close` / :meth:`~coddyac_batch.io.sink.Sink.abort`.
 
     Raises
     ------

@@ -16,8 +16,9 @@ import numpy as np
 
 from coddyac_batch.common.validate import validate_faces
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES, Sink, Staging, VertexSource, open_input, polygon_faces
 from coddyac_batch.io.mesh import FRAME_FORMATS, read_mesh_file
+from coddyac_batch.io.sink import Sink, Staging
+from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, VertexSource, open_input, polygon_faces
 from coddyac_batch.storage.atomic import atomic_file
 
 __all__ = [
@@ -142,7 +143,7 @@ def load_faces_mesh(mesh, n_points: int, cache: str) -> tuple[np.ndarray, tuple 
     The mesh is read like a frame file (:func:`~.mesh.read_mesh_file`: no vertex is merged,
     dropped or reordered, polygons kept); only its faces are kept, and its vertex count must
     equal the cache's point count. Polygons are cut into triangles by the mesh file's own shape
-    (:func:`~.base.polygon_faces`).
+    (:func:`~coddyac_batch.io.source.polygon_faces`).
 
     Parameters
     ----------

@@ -4,7 +4,7 @@ Reading goes through trimesh in a way that keeps every vertex in file order (:mo
 Frames are taken in natural order (``frame_2`` before ``frame_10``); hidden files (``.name``) and
 files with other extensions are ignored. Faces of 4 or more corners are kept as they are stored
 (:func:`~.mesh.read_mesh_file`): the animation's ``polygons``, cut into triangles for coding
-(:func:`~.base.polygon_faces`, which follows the first frame's shape); every frame must have the
+(:func:`~coddyac_batch.io.source.polygon_faces`, which follows the first frame's shape); every frame must have the
 same faces.
 
 Writing does not go through trimesh: the writers here (:func:`write_frames`, and
@@ -32,8 +32,9 @@ from coddyac_batch.common.validate import (
 )
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.base import Sink, Staging, check_faces, check_polygons, polygon_faces
 from coddyac_batch.io.mesh import FRAME_FORMATS, MeshFile, read_mesh_file
+from coddyac_batch.io.sink import Sink, Staging, check_faces, check_polygons
+from coddyac_batch.io.source import polygon_faces
 from coddyac_batch.storage.atomic import atomic_directory
 
 __all__ = [

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.base import open_input
 from coddyac_batch.io.frame_major import (
     POINT_BYTES,
     FrameMajorSource,
@@ -39,6 +38,7 @@ from coddyac_batch.io.frame_major import (
     read_exactly,
     write_array,
 )
+from coddyac_batch.io.source import open_input
 
 __all__ = ["MDDInfo", "MDDSource", "MDDWriter", "read_mdd_header", "write_mdd"]
 
@@ -117,7 +117,7 @@ def read_mdd_header(path: str | os.PathLike) -> MDDInfo:
 
 
 class MDDSource(FrameMajorSource):
-    """An MDD file as a :class:`~.base.VertexSource` (the rest frame, if any, dropped).
+    """An MDD file as a :class:`~coddyac_batch.io.source.VertexSource` (the rest frame, if any, dropped).
 
     Parameters
     ----------

@@ -25,7 +25,8 @@ import numpy as np
 from coddyac_batch.common.validate import one_line, validate_animation, validate_vertices
 from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.base import Sink, check_faces, check_polygons, open_input, polygon_faces
+from coddyac_batch.io.sink import Sink, check_faces, check_polygons
+from coddyac_batch.io.source import open_input, polygon_faces
 from coddyac_batch.storage.atomic import _prepare, atomic_file
 
 __all__ = ["NpzSink", "read_npz", "write_npz"]

@@ -25,7 +25,6 @@ import struct
 from dataclasses import dataclass
 
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.base import open_input
 from coddyac_batch.io.frame_major import (
     POINT_BYTES,
     FrameMajorSource,
@@ -35,6 +34,7 @@ from coddyac_batch.io.frame_major import (
     read_exactly,
     write_array,
 )
+from coddyac_batch.io.source import open_input
 
 __all__ = ["PC2_MAGIC", "PC2_VERSION", "PC2Info", "PC2Source", "PC2Writer", "read_pc2_header",
            "write_pc2"]
@@ -112,7 +112,7 @@ def read_pc2_header(path: str | os.PathLike) -> PC2Info:
 
 
 class PC2Source(FrameMajorSource):
-    """A PC2 file as a :class:`~.base.VertexSource`.
+    """A PC2 file as a :class:`~coddyac_batch.io.source.VertexSource`.
 
     Parameters
     ----------

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from coddyac_batch.io import Animation, read_animation, write_animation
-from coddyac_batch.io.polygons import triangulate
+from coddyac_batch.io.triangulate import triangulate
 from coddyac_batch.testing.polygons import mixed_grid, quad_sphere, with_defects
 
 COMMAND = Path(sys.executable).parent / "coddyac"

@@ -16,15 +16,15 @@ from coddyac_batch.io import (
     AnimationSource,
     FrameWindow,
     frame_major,
-    iter_chunks,
+    iter_blocks,
     open_source,
     write_mdd,
     write_npz,
     write_pc2,
     write_store,
 )
-from coddyac_batch.io.base import validate_block
 from coddyac_batch.io.frame_major import read_frame_major
+from coddyac_batch.io.source import validate_block
 from tests.io._io_helpers import bits_equal, write_rest_mdd
 
 F, V, CHUNK = 9, 41, 16
@@ -253,7 +253,7 @@ def test_window_is_a_source_of_the_frames(inputs, kind):
         assert window.chunk_vertices == src.chunk_vertices
         for a, b in VERTEX_RANGES:
             bits_equal(src.read(a, b)[first:last], window.read(a, b))
-        got = np.concatenate([block for _, _, block in iter_chunks(window, 10)], axis=1)
+        got = np.concatenate([block for _, _, block in iter_blocks(window, 10)], axis=1)
         bits_equal(anim.vertices[first:last], got)
 
 

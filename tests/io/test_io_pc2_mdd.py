@@ -15,7 +15,7 @@ from coddyac_batch.io import (
     Animation,
     MDDWriter,
     PC2Writer,
-    iter_chunks,
+    iter_blocks,
     open_source,
     read_mdd_header,
     read_pc2_header,
@@ -317,7 +317,7 @@ def test_nan_names_frame_and_global_vertex(tmp_path, kind):
     src.read(0, 73)  # the range before it is fine
     _error(lambda: src.read(64, 100), path, "frame 2, vertex 73", "NaN", "axis y")
     with pytest.raises(InputError, match="frame 2, vertex 73"):
-        list(iter_chunks(src, 16))
+        list(iter_blocks(src, 16))
 
 
 def test_file_shrinking_after_open(tmp_path):
@@ -372,7 +372,7 @@ def test_chunked_read_memory_is_bounded(tmp_path):
     tracemalloc.start()
     try:
         total = np.zeros(3, np.float64)
-        for _start, _stop, chunk in iter_chunks(src, block):
+        for _start, _stop, chunk in iter_blocks(src, block):
             total += chunk.sum(axis=(0, 1), dtype=np.float64)
             del chunk
         _, peak = tracemalloc.get_traced_memory()

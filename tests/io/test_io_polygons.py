@@ -10,7 +10,7 @@ import pytest
 from coddyac_batch.errors import InputError
 from coddyac_batch.io import Animation, open_sink, open_source, read_animation, write_animation
 from coddyac_batch.io.mesh import read_mesh_file
-from coddyac_batch.io.polygons import triangulate
+from coddyac_batch.io.triangulate import triangulate
 from coddyac_batch.testing.polygons import mixed_grid, quad_grid
 
 

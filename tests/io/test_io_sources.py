@@ -16,7 +16,7 @@ from coddyac_batch.io import (
     Animation,
     AnimationSource,
     VertexSource,
-    iter_chunks,
+    iter_blocks,
     open_sink,
     open_source,
     read_animation,
@@ -26,8 +26,9 @@ from coddyac_batch.io import (
     write_pc2,
     write_store,
 )
-from coddyac_batch.io.base import WriteBehind, validate_block
 from coddyac_batch.io.dispatch import sink_kind
+from coddyac_batch.io.sink import WriteBehind
+from coddyac_batch.io.source import validate_block
 from tests.io._io_helpers import messy_animation, write_rest_mdd
 
 F, V = 4, 157
@@ -104,16 +105,16 @@ def test_ranges_equal_slices(inputs, data):
 @pytest.mark.parametrize("size", [1, 32, 50, V, 1000])
 def test_iter_chunks_covers_everything(inputs, kind, size):
     anim, sources = inputs
-    blocks = list(iter_chunks(sources[kind], size))
+    blocks = list(iter_blocks(sources[kind], size))
     assert [(a, b) for a, b, _ in blocks] == [(a, min(a + size, V)) for a in range(0, V, size)]
     _bits_equal(anim.vertices, np.concatenate([blk for _, _, blk in blocks], axis=1))
 
 
 def test_iter_chunks_default_size_is_the_natural_one(inputs):
     _, sources = inputs
-    assert [(a, b) for a, b, _ in iter_chunks(sources["store"])][:2] == [(0, 32), (32, 64)]
+    assert [(a, b) for a, b, _ in iter_blocks(sources["store"])][:2] == [(0, 32), (32, 64)]
     with pytest.raises(ValueError, match="positive"):
-        list(iter_chunks(sources["npz"], 0))
+        list(iter_blocks(sources["npz"], 0))
 
 
 def test_blocks_are_owned_by_the_caller(inputs):
@@ -375,7 +376,7 @@ def test_store_sink_through_write_store_matches_sink(tmp_path, inputs):
     write_store(tmp_path / "w.zarr", sources["pc2"], chunk_vertices=40)
     with open_sink(tmp_path / "s.zarr", F, V, anim.faces, chunk_vertices=40,
                    source=sources["pc2"].source) as sink:
-        for a, b, block in iter_chunks(sources["pc2"], 40):
+        for a, b, block in iter_blocks(sources["pc2"], 40):
             sink.write(a, b, block)
     for rel in ("vertices/c/0/0/0", "vertices/c/0/3/0", "faces/c/0/0", "zarr.json"):
         assert (tmp_path / "w.zarr" / rel).read_bytes() == (tmp_path / "s.zarr" / rel).read_bytes()

@@ -1,4 +1,4 @@
-"""Polygons cut into triangles (coddyac_batch.io.polygons), checked against a slow reference.
+"""Polygons cut into triangles (coddyac_batch.io.triangulate), checked against a slow reference.
 
 The reference works in the polygon's own 2D coordinates (the tests build each polygon in 2D and
 place it in 3D by a random rotation and offset): every triangle of a polygon lies inside it
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from coddyac_batch.io.polygons import reverse_winding, triangulate
+from coddyac_batch.io.triangulate import reverse_winding, triangulate
 
 # Barycentric points of a triangle tested for being inside the polygon: its centroid and points
 # near each corner and each edge (a triangle crossing a reflex corner has one of them outside).

@@ -16,7 +16,7 @@ from pxr import Gf, Sdf, Usd, UsdGeom, UsdUtils, Vt
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import StoreSource, USDSink, USDSource, open_sink, open_source, write_store
 from coddyac_batch.io.dispatch import sink_kind
-from coddyac_batch.io.polygons import reverse_winding, triangulate
+from coddyac_batch.io.triangulate import reverse_winding, triangulate
 from tests.io._io_helpers import bits_equal, input_error
 
 # Two quads sharing an edge and a triangle beside them (7 points, 4 + 4 + 3 corners).

@@ -3,7 +3,7 @@ target per frame on output.
 
 **Input** (:func:`read_gltf`, :class:`GltfSource`). A glTF file holds a rest mesh and animation
 curves, not frames; the reader evaluates one clip (an entry of ``animations``) into an in-memory
-:class:`~.animation.Animation`, in float64, rounded to float32 at the end:
+:class:`~coddyac_batch.io.animation.Animation`, in float64, rounded to float32 at the end:
 
 - node TRS animation through the node hierarchy (a node's ``matrix`` is used as it is; animating
   such a node is refused, as the specification forbids it);

@@ -18,7 +18,7 @@ import numpy as np
 
 from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.base import open_input
+from coddyac_batch.io.source import open_input
 
 #: Frames per second of a clip whose key times are not on a uniform grid, and of an output whose
 #: input's rate is unknown.

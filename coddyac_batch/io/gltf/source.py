@@ -9,7 +9,6 @@ import os
 import numpy as np
 
 from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.base import AnimationSource
 from coddyac_batch.io.gltf.document import GRID_TOLERANCE, Document, check_fps, is_int, item_label, load_document
 from coddyac_batch.io.gltf.sampler import Clip, clip_fps, read_clip, sample_times
 from coddyac_batch.io.gltf.skinning import (
@@ -23,6 +22,7 @@ from coddyac_batch.io.gltf.skinning import (
     node_name,
     read_instance,
 )
+from coddyac_batch.io.source import AnimationSource
 
 # --------------------------------------------------------------------------------------------
 # Choosing the clip and the meshes.

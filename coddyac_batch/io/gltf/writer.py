@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.errors import OutputExistsError
-from coddyac_batch.io.base import Sink, check_faces
 from coddyac_batch.io.gltf.document import (
     CHUNK_BIN,
     CHUNK_HEADER,
@@ -26,6 +25,7 @@ from coddyac_batch.io.gltf.document import (
     USHORT,
     check_fps,
 )
+from coddyac_batch.io.sink import Sink, check_faces
 from coddyac_batch.storage.atomic import _prepare, atomic_file
 
 # --------------------------------------------------------------------------------------------

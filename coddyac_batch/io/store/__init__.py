@@ -31,7 +31,7 @@ The parts: :mod:`.layout` (versions, header, chunk sizes, codecs), :mod:`.writer
 
 from __future__ import annotations
 
-from coddyac_batch.io.base import DEFAULT_CHUNK_VERTICES
+from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.io.store.layout import (
     DEFAULT_CHUNK_FRAMES,
     STORE_ATTRIBUTE,

@@ -11,9 +11,7 @@ import numpy as np
 
 from coddyac_batch.common.validate import one_line, validate_faces
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.base import (
-    VertexSource,
-)
+from coddyac_batch.io.source import VertexSource
 from coddyac_batch.io.store.layout import INT_FIELDS, STORE_ATTRIBUTE, STORE_VERSIONS
 from coddyac_batch.storage.remote import exists, is_url, storage_call
 
@@ -33,7 +31,7 @@ def _int_field(root: Path, header: dict, key: str) -> int:
 
 
 class StoreSource(VertexSource):
-    """A trajectory store as a :class:`~.base.VertexSource`.
+    """A trajectory store as a :class:`~coddyac_batch.io.source.VertexSource`.
 
     Reads store versions 1 and 2. Opening checks the header attribute (version, ``complete``),
     the arrays' shapes, dtypes and chunking, that every chunk of ``vertices`` is present, and

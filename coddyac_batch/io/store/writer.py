@@ -11,15 +11,8 @@ import numpy as np
 
 from coddyac_batch.common.validate import validate_faces
 from coddyac_batch.errors import OutputExistsError
-from coddyac_batch.io.base import (
-    DEFAULT_CHUNK_VERTICES,
-    Sink,
-    Staging,
-    VertexSource,
-    check_faces,
-    first_gap,
-    validate_block,
-)
+from coddyac_batch.io.sink import Sink, Staging, check_faces, first_gap
+from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, VertexSource, validate_block
 from coddyac_batch.io.store.layout import (
     FACE_CHUNK_ROWS,
     STORE_ATTRIBUTE,

@@ -20,7 +20,7 @@ where it was.
 
 Faces come from ``faceVertexCounts`` / ``faceVertexIndices`` (constant over time: a topology
 that changes is refused). Polygons of four corners or more are cut into triangles for coding by
-:func:`~.polygons.triangulate` (judged on the first frame's points), and kept in ``polygons``; a
+:func:`~coddyac_batch.io.triangulate.triangulate` (judged on the first frame's points), and kept in ``polygons``; a
 ``leftHanded`` mesh has its faces' winding reversed, so that ``faces`` and ``polygons`` are
 always right-handed (the metadata's ``orientation`` lets an output wind them back).
 ``holeIndices`` (faces not drawn) are kept in the metadata; primvars (normals, UVs) and UsdSkel
@@ -28,7 +28,7 @@ skinning are not read.
 
 Reading follows the rule of every source: a read returns only the frames asked for, calling
 ``points.Get`` once for each of them (one Get returns every point of a frame; the vertex range
-is a slice of it). A read of every frame of a vertex range (:meth:`~.base.VertexSource.read`)
+is a slice of it). A read of every frame of a vertex range (:meth:`~coddyac_batch.io.source.VertexSource.read`)
 therefore gets every frame: to keep a pass over the vertex blocks (the one ``write_store``
 makes of a short sequence) from getting every frame once for each block, the source keeps the
 frames it got for the blocks ahead, up to ``cache_bytes`` (:data:`DEFAULT_CACHE_BYTES`): a pass

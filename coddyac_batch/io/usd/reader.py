@@ -11,12 +11,8 @@ from typing import NamedTuple
 import numpy as np
 
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.base import (
-    DEFAULT_CHUNK_VERTICES,
-    VertexSource,
-    polygon_faces,
-)
-from coddyac_batch.io.polygons import reverse_winding
+from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, VertexSource, polygon_faces
+from coddyac_batch.io.triangulate import reverse_winding
 from coddyac_batch.io.usd.common import (
     DEFAULT_CACHE_BYTES,
     MAPPED_BYTES,
@@ -207,7 +203,7 @@ class _Tile(NamedTuple):
 
 
 class USDSource(VertexSource):
-    """One mesh of a USD file as a :class:`~.base.VertexSource` (see the module documentation).
+    """One mesh of a USD file as a :class:`~coddyac_batch.io.source.VertexSource` (see the module documentation).
 
     Parameters
     ----------
@@ -233,9 +229,9 @@ class USDSource(VertexSource):
         ``faceVertexCounts`` and ``faceVertexIndices`` as they came in when a face has 4 corners
         or more (None: every face is a triangle, and ``faces`` are they), right-handed like
         ``faces``: a ``leftHanded`` mesh's faces have their winding reversed from the first
-        corner (:func:`~.polygons.reverse_winding`), which an output told the orientation
+        corner (:func:`~coddyac_batch.io.triangulate.reverse_winding`), which an output told the orientation
         undoes. ``faces`` is their triangulation, face 0's ``sizes[0] - 2`` triangles first
-        (see :func:`~.base.polygon_faces`).
+        (see :func:`~coddyac_batch.io.source.polygon_faces`).
     metadata : dict
         JSON-ready facts an output needs to give the animation back as it came:
         ``format`` ("usd"), ``file`` (the file name), ``prim``, ``space``, ``frames``

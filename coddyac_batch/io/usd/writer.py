@@ -12,12 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.io.base import (
-    Sink,
-    check_faces,
-    check_polygons,
-)
-from coddyac_batch.io.polygons import reverse_winding
+from coddyac_batch.io.sink import Sink, check_faces, check_polygons
+from coddyac_batch.io.triangulate import reverse_winding
 from coddyac_batch.io.usd.common import (
     DEFAULT_PRIM,
     DEFAULT_SAVE_BYTES,
