@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from coddyac_batch.common import _memory
+from coddyac_batch.common import memory
 
 GLIBC = sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
 
@@ -40,8 +40,8 @@ def _growth(mode: str) -> float:
 
 
 def test_pinning_is_idempotent():
-    first = _memory.pin_mmap_threshold()
-    assert _memory.pin_mmap_threshold() == first
+    first = memory.pin_mmap_threshold()
+    assert memory.pin_mmap_threshold() == first
     assert first == GLIBC
 
 
