@@ -23,12 +23,17 @@ Outputs (:func:`open_sink`, written block by block; :func:`write_animation`, wri
   :meth:`~coddyac_batch.io.sink.Sink.close` (the input's polygons when given them), ``axis == "frames"``;
 - ``NAME.zarr`` (:class:`~.store.StoreWriter`): a trajectory store (docs/format/store.md),
   ``axis == "vertices"``;
-- ``NAME.glb`` (:class:`~.gltf.GltfSink`): frame 0 with one morph target per frame and a step
-  animation of their weights, gathered in memory, ``axis == "frames"``;
+- ``NAME.glb`` and ``NAME.gltf`` (:class:`~.gltf.GltfSink`): frame 0 with one morph target per
+  frame and a step animation of their weights, gathered in memory, ``axis == "frames"``; a
+  ``.gltf`` is JSON text with its buffer in ``NAME.bin`` beside it;
 - ``NAME.usd``, ``.usdc``, ``.usda``, ``.usdz`` (:class:`~.usd.USDSink`): the mesh with a time
   sample per frame (the input's polygons and timing when given them), ``axis == "frames"``;
-- any other path (:class:`~.frames.FramesSink`): a directory of OBJ (default) or PLY frame
-  files (the input's polygons when given them), ``axis == "frames"``.
+- a path without a suffix, one ending in a path separator, or an existing directory
+  (:class:`~.frames.FramesSink`): a directory of OBJ (default) or PLY frame files (the input's
+  polygons when given them), ``axis == "frames"``.
+
+Any other suffix is refused (:class:`OutputKindError`, naming the kinds written): ``out.abc``
+silently becoming a directory of OBJ frames named ``out.abc`` is never what was meant.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ import stat
 from pathlib import Path
 
 from coddyac_batch.common.validate import one_line
-from coddyac_batch.errors import InputError
+from coddyac_batch.errors import CoddyacError, InputError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.frames import FRAME_FORMATS, FramesSink, read_frames, write_frames
 from coddyac_batch.io.gltf import GLTF_SUFFIXES, GltfSink, read_gltf
@@ -52,6 +57,7 @@ from coddyac_batch.io.usd import USD_SUFFIXES, USDSink, USDSource
 from coddyac_batch.storage.remote import is_url
 
 __all__ = [
+    "OutputKindError",
     "input_kind",
     "open_sink",
     "open_source",
@@ -90,7 +96,25 @@ _OPTION_KINDS = {
 }
 
 _SUFFIX_KINDS = {".pc2": "pc2", ".mdd": "mdd", ".npz": "npz", ".zarr": "zarr", ".glb": "glb",
-                **{suffix: "usd" for suffix in USD_SUFFIXES}}
+                ".gltf": "gltf", **{suffix: "usd" for suffix in USD_SUFFIXES}}
+
+#: The outputs open_sink writes, as the message refusing another kind lists them.
+OUTPUT_KINDS = ("a .npz file, a .pc2 or .mdd point cache, a trajectory store (NAME.zarr), a .usd, "
+                ".usda, .usdc or .usdz file, a .glb or .gltf file, or a directory of .obj or .ply "
+                "frames (a path without a suffix)")
+
+# Why some kinds people ask for are not written, and what to write instead.
+_NOT_WRITTEN = {
+    ".abc": "Alembic is not written; write USD instead (NAME.usdc)",
+    ".fbx": "FBX is not written; write glTF (NAME.glb) or USD (NAME.usdc) instead",
+}
+
+
+class OutputKindError(CoddyacError, ValueError):
+    """An output path of a kind that is not written (the message names the kinds that are).
+
+    A :class:`~coddyac_batch.errors.CoddyacError`, so the command line reports it in one line
+    with exit status 2; a ValueError, as every other bad argument of :func:`open_sink`."""
 
 
 def stat_input(path) -> tuple[str, int]:
@@ -302,23 +326,31 @@ def write_animation(
 
 
 def sink_kind(path, fmt: str | None = None) -> str:
-    """The kind of output :func:`open_sink` writes at ``path``: pc2, mdd, npz, zarr, glb, usd,
-    obj or ply.
+    """The kind of output :func:`open_sink` writes at ``path``: pc2, mdd, npz, zarr, glb, gltf,
+    usd, obj or ply.
 
     Raises
     ------
+    OutputKindError
+        The path's suffix is not one of an output written (and the path neither ends in a
+        separator nor is an existing directory), or it ends in ``.obj`` / ``.ply`` (a single
+        mesh file cannot hold an animation).
     ValueError
-        ``fmt`` is unknown or contradicts the path's suffix, or the path ends in ``.obj`` /
-        ``.ply`` (a single mesh file cannot hold an animation).
+        ``fmt`` is unknown or contradicts the path's suffix.
     """
     name = os.fspath(path)
-    suffix = Path(name.rstrip("/\\") or name).suffix.lower()
+    stripped = name.rstrip("/\\") or name
+    suffix = Path(stripped).suffix.lower()
     by_path = _SUFFIX_KINDS.get(suffix, "frames")
     if by_path == "frames" and suffix[1:] in FRAME_FORMATS:
-        raise ValueError(
+        raise OutputKindError(
             f"{name}: a single {suffix} file cannot hold an animation; give a directory for the "
             f"frames (fmt={suffix[1:]!r})"
         )
+    meant_as_directory = stripped != name or os.path.isdir(name)
+    if by_path == "frames" and suffix and not meant_as_directory:
+        why = _NOT_WRITTEN.get(suffix, f"'{suffix}' is not an output kind")
+        raise OutputKindError(f"{name}: {why}; expected {OUTPUT_KINDS}")
     if fmt is None:
         return "obj" if by_path == "frames" else by_path
     kind = str(fmt).lower()
@@ -331,7 +363,7 @@ def sink_kind(path, fmt: str | None = None) -> str:
             raise ValueError(f"{name}: format {kind!r} needs a path ending in .{kind}")
         return kind
     raise ValueError(
-        f"unknown output format {fmt!r}, expected one of pc2, mdd, npz, zarr, glb, usd, obj, ply"
+        f"unknown output format {fmt!r}, expected one of pc2, mdd, npz, zarr, glb, gltf, usd, obj, ply"
     )
 
 
@@ -360,15 +392,15 @@ def open_sink(
     Parameters
     ----------
     path : str or path-like
-        ``.pc2``, ``.mdd``, ``.npz``, ``.zarr`` (a trajectory store), ``.glb`` (morph targets,
-        see :class:`~.gltf.GltfSink`), ``.usd`` / ``.usdc`` / ``.usda`` / ``.usdz`` (see
-        :class:`~.usd.USDSink`), or any other path: a directory of frame files. Missing parents
-        are created.
+        ``.pc2``, ``.mdd``, ``.npz``, ``.zarr`` (a trajectory store), ``.glb`` or ``.gltf``
+        (morph targets, see :class:`~.gltf.GltfSink`), ``.usd`` / ``.usdc`` / ``.usda`` /
+        ``.usdz`` (see :class:`~.usd.USDSink`), or a path without a suffix (or an existing
+        directory): a directory of frame files. Missing parents are created.
     n_frames, n_vertices : int
         Shape ``(F, V, 3)`` of the animation to write.
     faces : (T, 3) array_like of integers, or None
         Triangles; ignored (may be None) for point caches, which store none.
-    fmt : {None, "obj", "ply", "pc2", "mdd", "npz", "zarr", "glb", "usd"}
+    fmt : {None, "obj", "ply", "pc2", "mdd", "npz", "zarr", "glb", "gltf", "usd"}
         For a frame directory, ``"obj"`` (default) or ``"ply"``; other values must agree with
         the path.
     overwrite : bool
@@ -385,7 +417,7 @@ def open_sink(
         The blocks :meth:`~coddyac_batch.io.sink.Sink.write` is to take, where the kind can take either
         (:data:`EITHER_AXIS`: point caches); None: the kind's own (its sink's ``axis``).
     fps : float, optional
-        ``.glb`` outputs only: the frame rate of the animation (the input's, when known); default
+        glTF outputs only: the frame rate of the animation (the input's, when known); default
         30. USD outputs: the frame rate when ``metadata`` has none.
     polygons : (sizes, corners), optional
         USD, ``.npz`` and frame-directory outputs: the faces as the input had them (a source's
@@ -405,11 +437,13 @@ def open_sink(
     ------
     OutputExistsError
         ``path`` exists and ``overwrite`` is false (raised here, before anything is written).
+    OutputKindError
+        A path of a kind that is not written (see :func:`sink_kind`).
     ValueError
         Bad shape, faces, ``fmt``, ``chunk_vertices`` or ``chunk_frames``.
     """
     kind = sink_kind(path, fmt)
-    own_axis = {"npz": NpzSink, "zarr": StoreWriter, "glb": GltfSink,
+    own_axis = {"npz": NpzSink, "zarr": StoreWriter, "glb": GltfSink, "gltf": GltfSink,
                 "usd": USDSink}.get(kind, FramesSink).axis
     if axis not in (None, own_axis) and kind not in EITHER_AXIS:
         raise ValueError(f"{os.fspath(path)}: a {kind} output takes {own_axis} blocks, not {axis} blocks")
@@ -418,7 +452,7 @@ def open_sink(
         return writer(path, n_frames, n_vertices, overwrite=overwrite, axis=axis or "frames")
     if kind == "npz":
         return NpzSink(path, n_frames, n_vertices, faces, overwrite=overwrite, polygons=polygons)
-    if kind == "glb":
+    if kind in ("glb", "gltf"):
         return GltfSink(path, n_frames, n_vertices, faces, fps=fps, overwrite=overwrite)
     if kind == "usd":
         timing = dict(metadata or {})

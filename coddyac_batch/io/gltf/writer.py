@@ -1,16 +1,18 @@
 """The glTF writer: frame 0 with one morph target per frame and a ``STEP`` animation of their
-weights, as a ``.glb`` (:class:`GltfSink`).
+weights (:class:`GltfSink`), as a ``.glb`` (one file: the JSON and the binary buffer as its two
+chunks) or as a ``.gltf`` (the JSON text, its buffer in ``NAME.bin`` beside it, referenced by that
+relative URI). The two containers hold the same JSON but for the buffer's ``uri``, and the same
+buffer bytes.
 """
 
 from __future__ import annotations
 
 import json
-import os
+import urllib.parse
 from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io.gltf.document import (
     CHUNK_BIN,
     CHUNK_HEADER,
@@ -26,10 +28,7 @@ from coddyac_batch.io.gltf.document import (
     check_fps,
 )
 from coddyac_batch.io.sink import Sink, check_faces
-from coddyac_batch.storage.atomic import _prepare, atomic_file
-
-# --------------------------------------------------------------------------------------------
-# The writer.
+from coddyac_batch.storage.atomic import atomic_file, prepare_file
 
 
 def _glb_layout(n_frames: int, n_vertices: int, n_faces: int) -> dict:
@@ -46,7 +45,9 @@ def _glb_layout(n_frames: int, n_vertices: int, n_faces: int) -> dict:
     return layout
 
 
-def _glb_json(frames: np.ndarray, faces: np.ndarray, fps: float, layout: dict) -> dict:
+def _glb_json(frames: np.ndarray, faces: np.ndarray, fps: float, layout: dict,
+              uri: str | None = None) -> dict:
+    """The glTF JSON of the frames; ``uri`` is the buffer's file (None: a GLB's binary chunk)."""
     n_frames, n_vertices = frames.shape[:2]
     accessors = [
         {"bufferView": 0, "componentType": USHORT if layout["index_size"] == 2 else UINT,
@@ -95,14 +96,13 @@ def _glb_json(frames: np.ndarray, faces: np.ndarray, fps: float, layout: dict) -
         }],
         "accessors": accessors,
         "bufferViews": views,
-        "buffers": [{"byteLength": layout["length"]}],
+        "buffers": [{"byteLength": layout["length"], **({"uri": uri} if uri else {})}],
     }
 
 
 def _write_glb(fh, frames: np.ndarray, faces: np.ndarray, fps: float) -> None:
     """Write the GLB of frames (F, V, 3) float32 and faces to the binary file ``fh``."""
-    n_frames = frames.shape[0]
-    layout = _glb_layout(n_frames, frames.shape[1], len(faces))
+    layout = _glb_layout(frames.shape[0], frames.shape[1], len(faces))
     text = json.dumps(_glb_json(frames, faces, fps, layout), separators=(",", ":")).encode()
     text += b" " * (-len(text) % 4)
     total = GLB_HEADER.size + 2 * CHUNK_HEADER.size + len(text) + layout["length"]
@@ -112,6 +112,20 @@ def _write_glb(fh, frames: np.ndarray, faces: np.ndarray, fps: float) -> None:
     fh.write(CHUNK_HEADER.pack(len(text), CHUNK_JSON))
     fh.write(text)
     fh.write(CHUNK_HEADER.pack(layout["length"], CHUNK_BIN))
+    _write_buffer(fh, frames, faces, fps, layout)
+
+
+def _write_gltf(fh, bin_fh, uri: str, frames: np.ndarray, faces: np.ndarray, fps: float) -> None:
+    """Write the glTF JSON of the frames to ``fh`` and its buffer, the file ``uri``, to ``bin_fh``."""
+    layout = _glb_layout(frames.shape[0], frames.shape[1], len(faces))
+    fh.write(json.dumps(_glb_json(frames, faces, fps, layout, uri), separators=(",", ":")).encode())
+    _write_buffer(bin_fh, frames, faces, fps, layout)
+
+
+def _write_buffer(fh, frames: np.ndarray, faces: np.ndarray, fps: float, layout: dict) -> None:
+    """Write the binary buffer the JSON's accessors point into: indices, frame 0, the targets,
+    the key times and the weights, in the order of ``layout``."""
+    n_frames = frames.shape[0]
     index_type = "<u2" if layout["index_size"] == 2 else "<u4"
     _write_padded(fh, faces.astype(index_type).tobytes())
     fh.write(frames[0].astype("<f4").tobytes())
@@ -131,11 +145,14 @@ def _write_padded(fh, data: bytes) -> None:
 
 
 class GltfSink(Sink):
-    """A ``.glb`` output (see the module), gathered in memory and written at :meth:`close`.
+    """A ``.glb`` or ``.gltf`` output (see the module), gathered in memory and written at
+    :meth:`close`.
 
     Parameters
     ----------
     path : str or path-like
+        A path ending in ``.gltf`` gets the JSON text there and its buffer in the ``.bin`` file of
+        the same name beside it; any other path a GLB.
     n_frames, n_vertices : int
     faces : (T, 3) array_like of integers
     fps : float, optional
@@ -147,9 +164,9 @@ class GltfSink(Sink):
     Raises
     ------
     ValueError
-        Bad shape, faces or ``fps``, or an output beyond the 4 GiB a GLB can hold.
+        Bad shape, faces or ``fps``, or a GLB beyond the 4 GiB it can hold.
     OutputExistsError
-        ``path`` exists and ``overwrite`` is false.
+        ``path`` (or a ``.gltf``'s buffer file) exists and ``overwrite`` is false.
     """
 
     axis = "frames"
@@ -159,24 +176,36 @@ class GltfSink(Sink):
         super().__init__(path, n_frames, n_vertices)
         self.faces = check_faces(faces, self.n_vertices)
         self.fps = DEFAULT_FPS if fps is None else check_fps(fps)
+        target = Path(self.path)
+        #: The buffer file of a .gltf output; None for a GLB, whose buffer is its binary chunk.
+        self.buffer_path = target.with_suffix(".bin") if target.suffix.lower() == ".gltf" else None
         layout = _glb_layout(self.n_frames, self.n_vertices, len(self.faces))
         # The JSON (per-target min / max and accessors) is small beside the binary chunk; the
         # check errs on the side of refusing only outputs that certainly cannot fit.
-        if layout["length"] > GLB_LIMIT:
+        if self.buffer_path is None and layout["length"] > GLB_LIMIT:
             raise ValueError(f"{self.path}: {self.n_frames} frames of {self.n_vertices} vertices "
                              "as morph targets exceed the 4 GiB a GLB can hold")
         self._overwrite = bool(overwrite)
-        _prepare(Path(self.path), self._overwrite)  # OutputExistsError now, not at the end
-        if os.path.isdir(self.path):
-            raise OutputExistsError(f"{self.path}: output exists and is a directory, not a file")
+        # OutputExistsError now, not at the end.
+        for output in (target, self.buffer_path):
+            if output is not None:
+                prepare_file(output, self._overwrite)
         self._frames = np.zeros((self.n_frames, self.n_vertices, 3), dtype=np.float32)
 
     def _write(self, start, stop, block) -> None:
         self._frames[start:stop] = block
 
     def _finish(self) -> None:
-        with atomic_file(self.path, overwrite=self._overwrite) as fh:
-            _write_glb(fh, self._frames, self.faces, self.fps)
+        if self.buffer_path is None:
+            with atomic_file(self.path, overwrite=self._overwrite) as fh:
+                _write_glb(fh, self._frames, self.faces, self.fps)
+        else:
+            # Both files are built under temporary names; the buffer is renamed into place
+            # first (the inner block ends first), so a .gltf under its name always has its
+            # buffer beside it.
+            with atomic_file(self.path, overwrite=self._overwrite) as fh, \
+                    atomic_file(self.buffer_path, overwrite=self._overwrite) as bin_fh:
+                _write_gltf(fh, bin_fh, urllib.parse.quote(self.buffer_path.name), self._frames, self.faces, self.fps)
         self._frames = None
 
     def _discard(self) -> None:
