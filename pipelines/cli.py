@@ -171,10 +171,15 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="print the archive summary as JSON")
     _cluster_options(c)
 
-    d = sub.add_parser("decompress", help="decompress an archive to .npz or a frame directory")
+    d = sub.add_parser("decompress", help="decompress an archive to .npz, a point cache, a store, USD, "
+                                          "glTF or a frame directory")
     d.add_argument("archive")
-    d.add_argument("output", help="an .npz, .pc2 or .mdd file, a trajectory store (NAME.zarr), "
-                                  "or a directory of frames")
+    d.add_argument("output", help="the output, its kind from its suffix: .npz; a .pc2 or .mdd point "
+                                  "cache; a trajectory store NAME.zarr; .usd, .usda, .usdc or .usdz; "
+                                  ".glb, or .gltf (with its buffer in NAME.bin beside it); or a "
+                                  "directory of OBJ or PLY frames (a path without a suffix, or an "
+                                  "existing directory). Any other suffix is refused (.abc: Alembic "
+                                  "is not written, use .usdc)")
     d.add_argument("--format", choices=("obj", "ply"), default=None,
                    help="frame format when OUTPUT is a directory (default obj)")
     d.add_argument("--frames", type=_frame_range, default=None, metavar="A:B",
