@@ -17,7 +17,7 @@ import sys
 
 import numpy as np
 
-from coddyac_batch.connectivity.polygons import decode_polygons, encode_mesh_polygons
+from coddyac_batch.connectivity.polygon_stream import decode_polygons, encode_mesh_polygons
 from coddyac_batch.io.triangulate import triangulate
 from coddyac_batch.patches import code_connectivity
 from coddyac_batch.testing.polygons import mixed_grid, quad_grid, quad_sphere

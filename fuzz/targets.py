@@ -37,7 +37,7 @@ from coddyac_batch.codec import decoder, tasks
 from coddyac_batch.common.varint import MAX_VARINT, put_varint
 from coddyac_batch.connectivity._constants import MAX_ITEMS_PER_BYTE, N_INT_CTX, N_OPS
 from coddyac_batch.connectivity.codec import _header, _side_int_layout
-from coddyac_batch.connectivity.polygons import decode_polygons
+from coddyac_batch.connectivity.polygon_stream import decode_polygons
 from coddyac_batch.errors import CoddyacError
 from coddyac_batch.pca.storage import COLUMN_HEADER, decode_columns
 from coddyac_batch.readers import segment_views

@@ -60,7 +60,7 @@ from coddyac_batch.codec.tasks import (
     serial_map,
 )
 from coddyac_batch.common.validate import check_scale
-from coddyac_batch.connectivity.polygons import encode_mesh_polygons
+from coddyac_batch.connectivity.polygon_stream import encode_mesh_polygons
 from coddyac_batch.errors import InputError
 from coddyac_batch.io import Animation, AnimationSource, FrameWindow
 from coddyac_batch.patches import Partition, code_connectivity, mesh_patches, partition

@@ -1,4 +1,4 @@
-"""numba kernel of the polygon stream (private; the wrappers and the format: ``polygons.py``,
+"""numba kernel of the polygon stream (private; the wrappers and the format: ``polygon_stream.py``,
 ``docs/format/polygons.md``).
 
 One kernel, :func:`_code_polygons`, both encodes and decodes: the encoder runs the decoder's walk

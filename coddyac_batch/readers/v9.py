@@ -2,14 +2,14 @@
 segments decode as those of versions 7 and 8 do (a version-9 archive's pieces through the
 version-7 reader, a version-10 archive's segments as version-7 views); the 'polygons' stream
 glues the mesh's restored triangles back into the input's polygons
-(:func:`coddyac_batch.connectivity.polygons.decode_polygons`, docs/format/polygons.md)."""
+(:func:`coddyac_batch.connectivity.polygon_stream.decode_polygons`, docs/format/polygons.md)."""
 
 from __future__ import annotations
 
 import numpy as np
 
 from coddyac_batch.archive.format import LAYOUTS
-from coddyac_batch.connectivity.polygons import decode_polygons
+from coddyac_batch.connectivity.polygon_stream import decode_polygons
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.readers.v5 import restored_faces
 

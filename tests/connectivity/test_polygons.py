@@ -1,6 +1,6 @@
 """The polygon stream: round trips over the connectivity coder's restored triangles (exact
 polygons, each from its first corner in its orientation), the kernel against the slow twin in
-tests/naive/polygons.py, the explicit fallback, what it costs, and malformed streams (each a
+tests/naive/polygon_stream.py, the explicit fallback, what it costs, and malformed streams (each a
 CorruptArchiveError, never another exception)."""
 
 from __future__ import annotations
@@ -10,12 +10,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from coddyac_batch.connectivity import polygons as P
+from coddyac_batch.connectivity import polygon_stream as P
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.io.triangulate import triangulate
 from coddyac_batch.patches import code_connectivity
 from coddyac_batch.testing.polygons import mixed_grid, polygon_meshes, quad_grid, quad_sphere, with_defects
-from tests.naive import polygons as naive
+from tests.naive import polygon_stream as naive
 
 
 def _coded(points, sizes, corners):
