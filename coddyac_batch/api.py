@@ -8,8 +8,8 @@ import json
 from pathlib import Path
 
 from coddyac_batch.archive import read_archive, stored_bits
-from coddyac_batch.archive.format import header_cells, segment_header, version_field
-from coddyac_batch.archive.store import compact_source
+from coddyac_batch.archive.description import compact_description
+from coddyac_batch.archive.format import header_cells, layout_of, segment_header, version_field
 from coddyac_batch.errors import OutputExistsError
 
 
@@ -24,8 +24,8 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
     h = contents.header
     bits = stored_bits(archive, storage_options, contents)
     segments = _segments(h)
-    # The one segment's, or (format version 8) the first's: every segment's are in "segments".
-    first = segment_header(h, 0) if "segments" in h else h
+    # The one segment's, or (segmented versions) the first's: every segment's are in "segments".
+    first = segment_header(h, 0) if layout_of(h).has("segments") else h
     cells = header_cells(first)
     vertex_frames = max(h["vertices"] * h["frames"], 1)
     return {
@@ -59,14 +59,16 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "target": h.get("target"),
         # What a USD or glTF input said of itself (timing, file, prim, clip), uniform time lists
         # as {start, step, count}; None for the other inputs.
-        "source": None if contents.source is None else compact_source(contents.source),
+        "source": None if contents.description is None else compact_description(contents.description),
     }
 
 
 def _segments(h: dict) -> list[dict]:
-    """Each temporal segment's frames and coding (one of every frame before format version 8)."""
-    views = [segment_header(h, k) for k in range(len(h["segments"]))] if "segments" in h else [h]
-    firsts = [e["first"] for e in h["segments"]] if "segments" in h else [0]
+    """Each temporal segment's frames and coding (one of every frame in a version without them)."""
+    if layout_of(h).has("segments"):
+        views, firsts = [segment_header(h, k) for k in range(len(h["segments"]))], [e["first"] for e in h["segments"]]
+    else:
+        views, firsts = [h], [0]
     return [{"first": first, "frames": v["frames"], "patches": version_field(v, "patches", 1),
              "predictor": v["predictor"],
              "cells": [{"patches": c.patches, "basis_size": c.basis_size, "step": c.step} for c in header_cells(v)]}

@@ -90,7 +90,7 @@ def _connectivity_streams() -> tuple[bytes, ...]:
 def _blobs(contents) -> list[bytes]:
     """The patch blobs of a golden archive of version 2 on (version 2 keeps them in a stream)."""
     reader = readers.reader_for(contents.header["format_version"])
-    return [readers.read_source(source) for source in reader.sources(contents, "archive")]
+    return [readers.read_blob(stored) for stored in reader.blobs(contents, "archive")]
 
 
 def connectivity_seeds() -> list[bytes]:

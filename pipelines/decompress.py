@@ -82,7 +82,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         # The sinks of formats that hold polygons write the input's; the others its triangles.
         # Those that keep timing (USD, glTF) write the input's, of the frames decoded.
         polygons = decoder.polygons(contents)
-        metadata = metadata_of_frames(contents.source, start, stop)
+        metadata = metadata_of_frames(contents.description, start, stop)
         sink = open_sink(output, stop - start, h["vertices"], faces, fmt=fmt, overwrite=overwrite,
                          axis="vertices" if kind in EITHER_AXIS else None,
                          chunk_frames=tile_frames if kind == "zarr" else None, polygons=polygons,

@@ -1,26 +1,24 @@
-"""Frozen constants of the archive format (docs/FORMAT.md). Values here never change meaning;
-a new layout gets a new FORMAT_VERSION and the old ones stay readable."""
+"""Frozen constants of the archive format (docs/FORMAT.md), and the table of its versions
+(:data:`LAYOUTS`): what each version has, by feature. Values here never change meaning; a new
+layout gets a new version, and the old ones stay readable."""
 
 from dataclasses import dataclass
 
-FORMAT_VERSION = 7
-#: What writers write when the sequence has several temporal segments (one segment: version 7,
-#: whose bytes are the same as before segments existed).
-SEGMENTED_VERSION = 8
-#: What writers write for an input of polygons (faces of 4 or more corners): version 7 with the
-#: 'polygons' stream and header field, and version 8 with them (several temporal segments).
-#: An input of triangles only writes 7 or 8, byte for byte as before polygons existed.
-POLYGONS_VERSION = 9
-SEGMENTED_POLYGONS_VERSION = 10
+#: The version writers write for a sequence in one temporal segment of triangles only (and the
+#: version each segment of a segmented archive decodes as: :func:`segment_header`). Writers add
+#: the features "segments" and "polygons" to it where the input needs them
+#: (:func:`writer_version`: versions 8 to 10).
+BASE_VERSION = 7
 
 #: Key of the group attribute holding the archive header.
 HEADER_KEY = "coddyac"
 #: Key of the optional group attribute describing the input (FORMAT.md section 11): its timing
-#: and what was read from it. Informative: decoding never needs it.
-SOURCE_KEY = "coddyac_source"
-#: The source attribute's lists of frame times (io.base.TIME_LISTS), stored as {"start", "step",
+#: and what was read from it. Informative: decoding never needs it. The key's spelling is frozen
+#: (archives carry it); in Python it is the archive's *description* of its input.
+DESCRIPTION_KEY = "coddyac_source"
+#: The description's lists of frame times (io.base.TIME_LISTS), stored as {"start", "step",
 #: "count"} when uniform.
-SOURCE_TIME_LISTS = ("times", "time_codes")
+DESCRIPTION_TIME_LISTS = ("times", "time_codes")
 
 #: Byte streams concatenated, in this order, into the ``streams`` array. Every archive has its
 #: version's required streams (``LAYOUTS[v].streams``); "basis" and "mean" are streams only when
@@ -86,66 +84,122 @@ HEADER_FIELDS_V9 = dict(HEADER_FIELDS_V7, polygons=int)
 HEADER_FIELDS_V10 = dict(HEADER_FIELDS_V8, polygons=int)
 
 
+#: What a version may have, in the order versions added them (FORMAT.md's table of versions).
+FEATURES = {
+    "patches": "the vertices cut into patches coded on their own (version 2)",
+    "patch_rows": "each patch blob a row of the 'patches' array, written by its task (version 3)",
+    "recent_order": "vertex-order mode RECENT and CLERS context orders 3 to 6 (version 4)",
+    "partition": "the mesh coded once and its decoded faces cut into patches, whose blobs hold "
+                 "residuals only (version 5)",
+    "weighted_predictor": "the predictor 'weighted-parallelogram' (version 6)",
+    "cells": "runs of patches with a basis, a mean and a step of their own (version 7)",
+    "segments": "temporal segments, each coded as a version-7 archive of its frames (version 8)",
+    "polygons": "the input's polygons: header field and stream 'polygons' (versions 9 and 10)",
+}
+
+
 @dataclass(frozen=True)
 class Layout:
-    """What the store of one format version holds: the one place where the archive layer asks
-    which version it reads (the decoding of each version: :mod:`coddyac_batch.readers`).
+    """What the archives of one format version hold: the one place where the archive layer and
+    the readers learn what a version has (the decoding of each version: :mod:`coddyac_batch.readers`).
 
+    features : frozenset of names of :data:`FEATURES`
     header : the header's fields and their JSON types
     streams : the streams every archive of the version has
-    patch_blobs : where the patch blobs are: None (no patches), "stream" (the 'patches' stream,
-        cut by the 'patch_index') or "array" (row p of the 'patches' array)
     blob_streams : the streams of one patch blob, in order (FORMAT.md section 5)
-    predictors : the predictors its header may name (FORMAT.md section 6)
     """
 
+    features: frozenset
     header: dict
     streams: tuple
-    patch_blobs: str | None = None
     blob_streams: tuple = ()
-    predictors: tuple = ("parallelogram", "multi-parallelogram")
+
+    def has(self, feature: str) -> bool:
+        """Whether the version has ``feature`` (a name of :data:`FEATURES`: a misspelt one
+        raises KeyError rather than reading as absent)."""
+        if feature not in FEATURES:
+            raise KeyError(f"no format feature {feature!r} (known: {sorted(FEATURES)})")
+        return feature in self.features
+
+    @property
+    def predictors(self) -> tuple:
+        """The predictors its header may name (FORMAT.md section 6)."""
+        return PREDICTORS if self.has("weighted_predictor") else PREDICTORS[:2]
 
 
 _PATCHED = dict(HEADER_FIELDS, **HEADER_FIELDS_V2)
 #: Versions 3 and 4 differ only inside the vertex-order stream (mode RECENT from 4 on).
 _GLOBAL_ID_BLOBS = ("connectivity", "order", "ghost_flags", "residuals")
+_MESH_STREAMS = ("connectivity", "order", "patch_index")
 _POLYGON_STREAMS = ("connectivity", "order", "polygons", "patch_index")
+#: Each version's features are those of the one it extends, and what it added.
+_V2 = frozenset({"patches"})
+_V3 = _V2 | {"patch_rows"}
+_V4 = _V3 | {"recent_order"}
+_V5 = _V4 | {"partition"}
+_V6 = _V5 | {"weighted_predictor"}
+_V7 = _V6 | {"cells"}
 
+#: Format version -> its layout: THE table of versions.
 LAYOUTS = {
     # one traversal of the whole mesh
-    1: Layout(HEADER_FIELDS, ("connectivity", "order", "residuals")),
+    1: Layout(frozenset(), HEADER_FIELDS, ("connectivity", "order", "residuals")),
     # independently coded patches, their blobs back to back in one stream
-    2: Layout(_PATCHED, ("patch_index", "patches"), "stream",
-              ("owned", "ghosts", "connectivity", "order", "residuals")),
+    2: Layout(_V2, _PATCHED, ("patch_index", "patches"), ("owned", "ghosts", "connectivity", "order", "residuals")),
     # the same, each patch a row of the 'patches' array (written by its task)
-    3: Layout(_PATCHED, ("patch_index",), "array", _GLOBAL_ID_BLOBS),
-    4: Layout(_PATCHED, ("patch_index",), "array", _GLOBAL_ID_BLOBS),
+    3: Layout(_V3, _PATCHED, ("patch_index",), _GLOBAL_ID_BLOBS),
+    4: Layout(_V4, _PATCHED, ("patch_index",), _GLOBAL_ID_BLOBS),
     # the mesh coded whole; patch blobs hold residuals only
-    5: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",)),
+    5: Layout(_V5, _PATCHED, _MESH_STREAMS, ("residuals",)),
     # as version 5, and the predictor may weigh each vertex's parallelograms adaptively
-    6: Layout(_PATCHED, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
+    6: Layout(_V6, _PATCHED, _MESH_STREAMS, ("residuals",)),
     # as version 6, and every run of patches (a cell) may have a basis, a mean and a step of its own
-    7: Layout(HEADER_FIELDS_V7, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
+    7: Layout(_V7, HEADER_FIELDS_V7, _MESH_STREAMS, ("residuals",)),
     # as version 7 in runs of frames (segments), each cut and coded on its own over one mesh
-    8: Layout(HEADER_FIELDS_V8, ("connectivity", "order", "patch_index"), "array", ("residuals",), PREDICTORS),
+    8: Layout(_V7 | {"segments"}, HEADER_FIELDS_V8, _MESH_STREAMS, ("residuals",)),
     # as versions 7 and 8, and the polygons the triangles were cut from
-    9: Layout(HEADER_FIELDS_V9, _POLYGON_STREAMS, "array", ("residuals",), PREDICTORS),
-    10: Layout(HEADER_FIELDS_V10, _POLYGON_STREAMS, "array", ("residuals",), PREDICTORS),
+    9: Layout(_V7 | {"polygons"}, HEADER_FIELDS_V9, _POLYGON_STREAMS, ("residuals",)),
+    10: Layout(_V7 | {"segments", "polygons"}, HEADER_FIELDS_V10, _POLYGON_STREAMS, ("residuals",)),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)
+#: Features -> the version that has exactly them (no two versions have the same).
+_VERSION_OF = {layout.features: version for version, layout in LAYOUTS.items()}
 
 
-def writer_version(segmented: bool, polygons: bool) -> int:
-    """The version a writer gives an archive: with temporal segments or not, with polygons or not."""
-    if polygons:
-        return SEGMENTED_POLYGONS_VERSION if segmented else POLYGONS_VERSION
-    return SEGMENTED_VERSION if segmented else FORMAT_VERSION
+def layout(version: int) -> Layout:
+    """The layout of format version ``version`` (one of :data:`READABLE_VERSIONS`)."""
+    return LAYOUTS[version]
+
+
+def layout_of(header: dict) -> Layout:
+    """The layout of a header's version (a header the reader checked, or a writer's)."""
+    return LAYOUTS[header["format_version"]]
+
+
+def writer_version(segments: bool = False, polygons: bool = False) -> int:
+    """The version a writer gives an archive: :data:`BASE_VERSION` with the features
+    "segments" (several temporal segments) and "polygons" (an input of polygons) where wanted,
+    looked up in :data:`LAYOUTS`."""
+    wanted = {name for name, needed in (("segments", segments), ("polygons", polygons)) if needed}
+    return _VERSION_OF[LAYOUTS[BASE_VERSION].features | wanted]
+
+
+def contents_version(header: dict, streams) -> int:
+    """The version a writer gives an archive of ``header`` and ``streams`` (names): segmented
+    where the header lists segments, with polygons where the streams hold them."""
+    return writer_version("segments" in header, "polygons" in streams)
+
+
+#: What the writers write (:func:`writer_version`, FORMAT.md's table of versions).
+SEGMENTED_VERSION = writer_version(segments=True)
+POLYGONS_VERSION = writer_version(polygons=True)
+SEGMENTED_POLYGONS_VERSION = writer_version(segments=True, polygons=True)
 
 
 def version_field(header: dict, name: str, default):
     """The header's field ``name`` where its version has that field (so the reader checked it),
     else ``default``: a field the version lacks may be present, unchecked, and is never read."""
-    return header[name] if name in LAYOUTS[header["format_version"]].header else default
+    return header[name] if name in layout_of(header).header else default
 
 
 @dataclass(frozen=True)
@@ -164,8 +218,9 @@ class BasisCell:
 
 def header_cells(header: dict) -> list[BasisCell]:
     """The archive's cells: the header's list from version 7 on, else one cell of every patch
-    (the reader has checked the fields)."""
-    if "cells" not in LAYOUTS[header["format_version"]].header:
+    (the reader has checked the fields). A segmented header's cells are its segments':
+    ``header_cells(segment_header(header, k))``."""
+    if not layout_of(header).has("cells"):
         return [BasisCell(0, version_field(header, "patches", 1), header["basis_size"], header["step"])]
     cells, first = [], 0
     for patches, basis_size, step in header["cells"]:
@@ -175,16 +230,16 @@ def header_cells(header: dict) -> list[BasisCell]:
 
 
 def segment_stream(name: str, k: int) -> str:
-    """The name of segment k's stream ``name`` ("basis" or "mean") in a version-8 archive."""
+    """The name of segment k's stream ``name`` ("basis" or "mean") in a segmented archive."""
     return f"{name}.{k}"
 
 
 def segment_header(header: dict, k: int) -> dict:
-    """Segment k of a version-8 header as the version-7 header of an archive of its frames
-    alone (what its patches decode with; the reader has checked the fields)."""
+    """Segment k of a segmented header as the :data:`BASE_VERSION` header of an archive of its
+    frames alone (what its patches decode with; the reader has checked the fields)."""
     entry = header["segments"][k]
     view = {name: header[name] for name in ("profile", "vertices", "triangles", "basis_codec", "mean", "error")}
-    view.update(format_version=7, frames=entry["frames"], chunk_vertices=entry["chunk_vertices"],
+    view.update(format_version=BASE_VERSION, frames=entry["frames"], chunk_vertices=entry["chunk_vertices"],
                 patches=entry["patches"], predictor=entry["predictor"], cells=entry["cells"],
                 basis_size=max(cell[1] for cell in entry["cells"]))
     return view

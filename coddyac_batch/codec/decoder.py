@@ -11,7 +11,7 @@ import numpy as np
 
 from coddyac_batch import entropy
 from coddyac_batch.archive import ArchiveContents
-from coddyac_batch.archive.format import header_cells, version_field
+from coddyac_batch.archive.format import header_cells, layout_of, version_field
 from coddyac_batch.codec.segments import blend, covering, later_weights, pieces
 from coddyac_batch.codec.tasks import patch_task, patch_to_scratch_task, serial_map
 from coddyac_batch.errors import CorruptArchiveError, FormatError
@@ -68,10 +68,10 @@ def patch_jobs(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
     for it: every vertex is owned by a piece, whose residual stream codes N values a vertex, at
     most entropy.INTS_PER_BYTE a byte."""
     h, where = contents.header, _where(contents)
-    if "segments" in h:
+    if layout_of(h).has("segments"):
         raise ValueError(f"{where}: an archive of temporal segments decodes by its segments (segment_views)")
     reader = reader_for(h["format_version"])
-    blobs = reader.sources(contents, where)
+    blobs = reader.blobs(contents, where)
     stored = sum(map(stored_bytes, blobs))
     fewest = min(c.basis_size for c in header_cells(h))
     if h["vertices"] * fewest > entropy.INTS_PER_BYTE * stored:

@@ -15,7 +15,7 @@ import numpy as np
 
 from coddyac_batch import connectivity, entropy
 from coddyac_batch.archive.blob import pack_blob, unpack_blob
-from coddyac_batch.archive.format import FORMAT_VERSION
+from coddyac_batch.archive.format import BASE_VERSION
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.predict import (
     PredictionPlan,
@@ -145,7 +145,7 @@ def decode_patch(blob: bytes, faces: np.ndarray, owned: np.ndarray, n_basis: int
                  what: str) -> DecodedPatch:
     """Inverse of :meth:`PatchCoding.blob`, given the patch's faces and owned vertices from the
     partition of the decoded mesh (the returned faces are empty: the mesh is decoded whole)."""
-    f, streams = unpack_blob(blob, what, version=FORMAT_VERSION)
+    f, streams = unpack_blob(blob, what, version=BASE_VERSION)
     coding = patch_coding(faces, owned, predictor)
     if f["owned"] != len(coding.owned) or f["ghosts"] != coding.n_ghosts:
         raise CorruptArchiveError(f"{what}: the patch header names {f['owned']} owned and {f['ghosts']} "

@@ -1,22 +1,30 @@
 """The archive's readers, one module per format version, behind one table: the decoder asks
 :func:`reader_for` and never which version it reads. Old versions' modules are frozen (their
-writers are gone; the golden fixtures in tests/fixtures/vN keep them honest). A new version is a
-new module and one entry here (and one in :data:`coddyac_batch.archive.format.LAYOUTS`)."""
+writers are gone; the golden fixtures in tests/fixtures/vN keep them honest). Which module
+reads a version follows from its features (:data:`coddyac_batch.archive.format.LAYOUTS`): a new
+version is a new entry there, and a new module here where it decodes its pieces differently."""
 
 from __future__ import annotations
 
+from coddyac_batch.archive.format import LAYOUTS
 from coddyac_batch.readers import v1, v2, v3, v5, v7
-from coddyac_batch.readers.job import PatchJob, VersionReader, read_source, stored_bytes
+from coddyac_batch.readers.job import PatchJob, VersionReader, read_blob, stored_bytes
 from coddyac_batch.readers.v8 import segment_views, segments
 from coddyac_batch.readers.v9 import mesh_polygons
 
-#: Format version -> its reader (3 and 4 differ only inside the vertex-order stream, 5 and 6 only
-#: in the predictors a header may name, which the archive layer checks; 9 only in its polygons,
-#: which :func:`mesh_polygons` decodes).
-READERS = {1: v1.READER, 2: v2.READER, 3: v3.READER, 4: v3.READER, 5: v5.READER, 6: v5.READER,
-           7: v7.READER, 9: v7.READER}
-#: Versions read through their segments' views (:func:`segment_views`), each a version-7 archive.
-SEGMENTED_VERSIONS = (8, 10)
+#: The reader of a version's pieces: that of the first of these features it has, else version
+#: 1's. The features left out are read elsewhere: "recent_order" inside the connectivity decoder
+#: (versions 3 and 4 share a reader), "weighted_predictor" by the archive layer's header check
+#: (5 and 6), "polygons" by :func:`mesh_polygons` (7 and 9), "segments" by :func:`segment_views`.
+_READER_OF_FEATURE = (("cells", v7.READER), ("partition", v5.READER), ("patch_rows", v3.READER),
+                      ("patches", v2.READER))
+
+#: Format version -> its reader, for every version whose archives decode as they are.
+READERS = {version: next((reader for feature, reader in _READER_OF_FEATURE if layout.has(feature)), v1.READER)
+           for version, layout in LAYOUTS.items() if not layout.has("segments")}
+#: Versions read through their segments' views (:func:`segment_views`), each an archive of
+#: ``archive.format.BASE_VERSION``.
+SEGMENTED_VERSIONS = tuple(version for version, layout in LAYOUTS.items() if layout.has("segments"))
 
 
 def reader_for(version: int) -> VersionReader:
@@ -25,5 +33,5 @@ def reader_for(version: int) -> VersionReader:
     return READERS[version]
 
 
-__all__ = ["READERS", "SEGMENTED_VERSIONS", "PatchJob", "VersionReader", "mesh_polygons", "read_source", "reader_for",
+__all__ = ["READERS", "SEGMENTED_VERSIONS", "PatchJob", "VersionReader", "mesh_polygons", "read_blob", "reader_for",
            "segment_views", "segments", "stored_bytes"]

@@ -14,37 +14,37 @@ class PatchJob:
     picklable fields, so that a distributed scheduler can ship it).
 
     decode : ``decode(blob, *args) -> DecodedPatch``, a module-level function
-    source : the blob's bytes, or (ArchivePatches, p) for the worker to read row p itself
+    stored : the blob's bytes, or (ArchivePatches, p) for the worker to read row p itself
     args : what ``decode`` takes after the blob
     vertices : how many vertices the piece owns, when known before decoding (a scheduler's log)
     """
 
     decode: Callable
-    source: object
+    stored: object
     args: tuple
     vertices: int | None = None
 
     def blob(self) -> bytes:
-        return read_source(self.source)
+        return read_blob(self.stored)
 
     def run(self):
         """The decoded piece (a :class:`coddyac_batch.patches.DecodedPatch`)."""
         return self.decode(self.blob(), *self.args)
 
 
-def read_source(source) -> bytes:
-    """The blob of a :attr:`PatchJob.source`."""
-    if isinstance(source, bytes):
-        return source
-    patches, p = source
+def read_blob(stored) -> bytes:
+    """The blob of a :attr:`PatchJob.stored`."""
+    if isinstance(stored, bytes):
+        return stored
+    patches, p = stored
     return patches.read(p)
 
 
-def stored_bytes(source) -> int:
-    """The length of a :attr:`PatchJob.source`'s blob, without reading it."""
-    if isinstance(source, bytes):
-        return len(source)
-    patches, p = source
+def stored_bytes(stored) -> int:
+    """The length of a :attr:`PatchJob.stored`'s blob, without reading it."""
+    if isinstance(stored, bytes):
+        return len(stored)
+    patches, p = stored
     return patches.lengths[p]
 
 
@@ -52,13 +52,13 @@ def stored_bytes(source) -> int:
 class VersionReader:
     """How the decoder reads archives of one format version.
 
-    sources : ``sources(contents, where) -> list``: the blob of every piece (a
-        :attr:`PatchJob.source`), found without decoding anything, so that the header's counts
+    blobs : ``blobs(contents, where) -> list``: the blob of every piece (a
+        :attr:`PatchJob.stored`), found without decoding anything, so that the header's counts
         can be checked against the bytes before anything is allocated for them
-    jobs : ``jobs(contents, sources, where) -> (list of PatchJob, faces or None)``: the pieces
+    jobs : ``jobs(contents, blobs, where) -> (list of PatchJob, faces or None)``: the pieces
         to decode, and the mesh's faces where the archive codes the mesh whole (None: each piece
         gives its own faces)
     """
 
-    sources: Callable
+    blobs: Callable
     jobs: Callable

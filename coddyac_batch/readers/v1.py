@@ -26,7 +26,7 @@ def decode_mesh(residuals: bytes, connectivity_stream: bytes, order: bytes, n_ve
     return DecodedPatch(np.asarray(original_of_slot, np.int64), connectivity.restore_faces(decoded, d2o), quantized)
 
 
-def sources(contents, where: str) -> list:
+def stored_blobs(contents, where: str) -> list:
     return [contents.streams["residuals"]]
 
 
@@ -36,4 +36,4 @@ def jobs(contents, blobs: list, where: str):
     return [PatchJob(decode_mesh, blobs[0], args, h["vertices"])], None
 
 
-READER = VersionReader(sources, jobs)
+READER = VersionReader(stored_blobs, jobs)

@@ -48,7 +48,7 @@ def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, wha
     return DecodedPatch(owned[original_of_slot], faces, coefficients_from_residuals(residuals, plan))
 
 
-def sources(contents, where: str) -> list:
+def stored_blobs(contents, where: str) -> list:
     """Each patch's bytes, cut from the 'patches' stream by the 'patch_index'."""
     blob = contents.streams["patches"]
     spans = patch_spans(contents.streams["patch_index"], contents.header["patches"], len(blob), where)
@@ -61,4 +61,4 @@ def jobs(contents, blobs: list, where: str):
     return [PatchJob(decode_patch, blob, (*fields, f"{where}: patch {p}")) for p, blob in enumerate(blobs)], None
 
 
-READER = VersionReader(sources, jobs)
+READER = VersionReader(stored_blobs, jobs)

@@ -98,9 +98,9 @@ def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, wha
     return DecodedPatch(view.ids[~ghost], view.ids[view.faces], coefficients_from_residuals(residuals, plan))
 
 
-def array_sources(contents, where: str) -> list:
+def array_blobs(contents, where: str) -> list:
     """Each patch's blob, from the 'patches' array: (ArchivePatches, p), or the bytes of an
-    archive in memory (versions 3 to 5)."""
+    archive in memory (feature "patch_rows")."""
     patches = contents.patches
     if isinstance(patches, list):
         return patches
@@ -114,4 +114,4 @@ def jobs(contents, blobs: list, where: str):
             for p, blob in enumerate(blobs)], None
 
 
-READER = VersionReader(array_sources, jobs)
+READER = VersionReader(array_blobs, jobs)

@@ -11,7 +11,7 @@ from coddyac_batch import connectivity
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.patches import compact_faces, decode_patch, mesh_patches, partition
 from coddyac_batch.readers.job import PatchJob, VersionReader
-from coddyac_batch.readers.v3 import array_sources
+from coddyac_batch.readers.v3 import array_blobs
 
 
 def restored_faces(contents, where: str):
@@ -53,4 +53,4 @@ def jobs(contents, blobs: list, where: str):
             for p, blob in enumerate(blobs)], faces
 
 
-READER = VersionReader(array_sources, jobs)
+READER = VersionReader(array_blobs, jobs)

@@ -1,13 +1,15 @@
-"""Format version 7 (the current one): as version 6, and the patches fall in runs ("cells"),
-each with a basis, a mean and a step of its own (the header's ``cells``): a patch's blob holds
-the residuals of its cell's N coefficients a vertex."""
+"""Format version 7: as version 6, and the patches fall in runs ("cells"), each with a basis, a
+mean and a step of its own (the header's ``cells``): a patch's blob holds the residuals of its
+cell's N coefficients a vertex. Writers write it for a sequence of triangles in one temporal
+segment (``archive.format.BASE_VERSION``); version 9 reads through it too (its polygons apart),
+and so does each segment of versions 8 and 10."""
 
 from __future__ import annotations
 
 from coddyac_batch.archive.format import header_cells
 from coddyac_batch.patches import decode_patch
 from coddyac_batch.readers.job import PatchJob, VersionReader
-from coddyac_batch.readers.v3 import array_sources
+from coddyac_batch.readers.v3 import array_blobs
 from coddyac_batch.readers.v5 import mesh
 
 
@@ -20,4 +22,4 @@ def jobs(contents, blobs: list, where: str):
             for p, blob in enumerate(blobs)], faces
 
 
-READER = VersionReader(array_sources, jobs)
+READER = VersionReader(array_blobs, jobs)

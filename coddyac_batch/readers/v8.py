@@ -1,29 +1,30 @@
-"""Format version 8: temporal segments (FORMAT.md section 9). Each segment is, to its patches,
-a version-7 archive of its frames over the mesh coded once for all of them: :func:`segment_views`
-gives those archives (sharing the decoded mesh and its partitions), and everything that decodes
-a version-7 archive decodes a segment. The decoder stitches their frames together
-(:mod:`coddyac_batch.codec.segments`)."""
+"""Format versions 8 and 10 (feature "segments"): temporal segments (FORMAT.md section 9).
+Each segment is, to its patches, a version-7 archive of its frames over the mesh coded once for
+all of them: :func:`segment_views` gives those archives (sharing the decoded mesh and its
+partitions), and everything that decodes a version-7 archive decodes a segment. The decoder
+stitches their frames together (:mod:`coddyac_batch.codec.segments`)."""
+
 
 from __future__ import annotations
 
 from dataclasses import replace
 
-from coddyac_batch.archive.format import segment_header, segment_stream
+from coddyac_batch.archive.format import layout_of, segment_header, segment_stream
 from coddyac_batch.codec.segments import Segment
 
 
 def segments(header: dict) -> list[Segment]:
-    """The header's segments (one of every frame before version 8)."""
-    if "segments" not in header:
+    """The header's segments (one of every frame in a version without them)."""
+    if not layout_of(header).has("segments"):
         return [Segment(0, header["frames"])]
     return [Segment(e["first"], e["frames"]) for e in header["segments"]]
 
 
 def segment_views(contents) -> list:
     """Each segment of ``contents`` as the ArchiveContents of a version-7 archive of its frames
-    (the contents itself before version 8). The views share ``contents.derived``."""
+    (the contents itself in a version without segments). The views share ``contents.derived``."""
     header = contents.header
-    if "segments" not in header:
+    if not layout_of(header).has("segments"):
         return [contents]
     views, first_patch = [], 0
     for k in range(len(header["segments"])):

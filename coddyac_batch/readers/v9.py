@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coddyac_batch.archive.format import LAYOUTS
+from coddyac_batch.archive.format import layout_of
 from coddyac_batch.connectivity.polygon_stream import decode_polygons
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.readers.v5 import restored_faces
@@ -18,7 +18,7 @@ def mesh_polygons(contents, where: str) -> tuple[np.ndarray, np.ndarray] | None:
     """The input's polygons, (sizes (P,) int32, corners (sum(sizes),) int64), where the archive
     holds them (None for an archive of triangles); decoded once for every view sharing the mesh."""
     h = contents.header
-    if "polygons" not in LAYOUTS[h["format_version"]].streams:
+    if not layout_of(h).has("polygons"):
         return None
     if "polygons" not in contents.derived:
         faces = restored_faces(contents, where)

@@ -6,7 +6,7 @@ import shutil
 from pathlib import Path
 
 from coddyac_batch.archive.format import HEADER_KEY
-from coddyac_batch.archive.store import _header_checksum
+from coddyac_batch.archive.header import header_checksum
 
 
 def with_header(source: Path, tmp_path: Path, **fields) -> Path:
@@ -17,7 +17,7 @@ def with_header(source: Path, tmp_path: Path, **fields) -> Path:
     header = dict(meta["attributes"][HEADER_KEY])
     header.pop("checksum")
     header.update(fields)
-    header["checksum"] = _header_checksum(header)
+    header["checksum"] = header_checksum(header)
     meta["attributes"][HEADER_KEY] = header
     (root / "zarr.json").write_text(json.dumps(meta))
     return root

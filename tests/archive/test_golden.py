@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from coddyac_batch.archive import FORMAT_VERSION, read_archive
+from coddyac_batch.archive import BASE_VERSION, read_archive
 from coddyac_batch.codec import decoder
 from coddyac_batch.io import open_source
 from coddyac_batch.testing.compare import same_oriented_faces
@@ -18,7 +18,7 @@ from pipelines.decompress import decompress
 from tests.fixtures.regenerate import VERSION_CASES
 
 ROOT = Path(__file__).resolve().parents[1] / "fixtures"
-FIXTURES = ROOT / f"v{FORMAT_VERSION}"
+FIXTURES = ROOT / f"v{BASE_VERSION}"
 
 
 def _golden():

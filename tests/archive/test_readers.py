@@ -5,7 +5,7 @@ import ast
 from pathlib import Path
 
 from coddyac_batch.archive.format import (
-    FORMAT_VERSION,
+    BASE_VERSION,
     LAYOUTS,
     POLYGONS_VERSION,
     READABLE_VERSIONS,
@@ -20,7 +20,7 @@ FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 #: Where a version may be compared: the readers themselves, the header check of the archive
 #: layer, the stream features that appear from some version on, and io/ (the versions of the
 #: input formats, PC2 and trajectory stores, not of the archive).
-ALLOWED = {"readers", "archive/store.py", "connectivity/codec.py", "connectivity/vertex_order.py", "io"}
+ALLOWED = {"readers", "archive/header.py", "connectivity/codec.py", "connectivity/vertex_order.py", "io"}
 
 
 def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
@@ -29,7 +29,7 @@ def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
     assert not set(READERS) & set(SEGMENTED_VERSIONS)
     assert SEGMENTED_VERSIONS == (SEGMENTED_VERSION, SEGMENTED_POLYGONS_VERSION)
     # What writers write: the newest of each kind (triangles or polygons, segments or not).
-    assert max(v for v in READERS if v != POLYGONS_VERSION) == FORMAT_VERSION and max(READERS) == POLYGONS_VERSION
+    assert max(v for v in READERS if v != POLYGONS_VERSION) == BASE_VERSION and max(READERS) == POLYGONS_VERSION
     assert max(READABLE_VERSIONS) == SEGMENTED_POLYGONS_VERSION
     assert {int(p.name[1:]) for p in FIXTURES.glob("v*") if p.is_dir()} == set(READABLE_VERSIONS)
 

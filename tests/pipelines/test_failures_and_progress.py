@@ -46,12 +46,12 @@ def test_a_failure_while_coding_patches_leaves_no_archive(sample_npz, tmp_path, 
 
 
 def test_a_failure_while_writing_leaves_no_archive(sample_npz, tmp_path, monkeypatch):
-    from coddyac_batch.archive import store
+    from coddyac_batch.archive import writer
 
     def broken(*args, **kwargs):
         raise OSError(errno.ENOSPC, "disk full (injected)")
 
-    monkeypatch.setattr(store, "_array", broken)
+    monkeypatch.setattr(writer, "_array", broken)
     with pytest.raises(StorageError, match="disk full"):
         compress(sample_npz, tmp_path / "out.zarr", SETTINGS)
     # No archive and no temporary; the hidden work directory keeps the finished tasks.

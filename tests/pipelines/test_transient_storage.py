@@ -72,8 +72,8 @@ def fail_local(monkeypatch, method: str, key: str, error, times: int | None = No
 def fail_patch_file(monkeypatch, key: str, error, times: int | None = None) -> list:
     """Make the reads of a local archive's patch chunk file ``key`` raise ``error()`` (the first
     ``times``, or every one): local patch rows are read as files, not through the LocalStore."""
-    from coddyac_batch.archive import store
-    real, failures = store._chunk_file_bytes, []
+    from coddyac_batch.archive import chunks
+    real, failures = chunks._chunk_file_bytes, []
 
     def failing(path):
         if path.as_posix().endswith(key) and (times is None or len(failures) < times):
@@ -81,7 +81,7 @@ def fail_patch_file(monkeypatch, key: str, error, times: int | None = None) -> l
             raise error()
         return real(path)
 
-    monkeypatch.setattr(store, "_chunk_file_bytes", failing)
+    monkeypatch.setattr(chunks, "_chunk_file_bytes", failing)
     return failures
 
 

@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from coddyac_batch.archive import FORMAT_VERSION, ArchiveContents, read_archive, stored_bits, write_archive
+from coddyac_batch.archive import BASE_VERSION, ArchiveContents, read_archive, stored_bits, write_archive
 from coddyac_batch.errors import (
     CorruptArchiveError,
     FormatError,
@@ -33,7 +33,7 @@ def test_round_trip_and_sizes(tmp_path):
     assert back.streams == _contents().streams
     assert back.patches[0] == _contents().patches[0]
     assert np.array_equal(back.basis, _contents().basis)
-    assert back.header["format_version"] == FORMAT_VERSION == 7
+    assert back.header["format_version"] == BASE_VERSION == 7
     bits = stored_bits(path)
     total = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert bits["total"] == 8 * total
@@ -45,7 +45,7 @@ def test_round_trip_and_sizes(tmp_path):
     g = zarr.open_group(str(path), mode="r")
     assert set(g.array_keys()) == {"streams", "basis", "mean", "patches"}
     assert g["patches"][0, :len(_contents().patches[0])].tobytes() == _contents().patches[0]
-    assert g.attrs["coddyac"]["format_version"] == FORMAT_VERSION
+    assert g.attrs["coddyac"]["format_version"] == BASE_VERSION
 
 
 def test_existing_output_is_refused_and_no_temp_is_left(tmp_path):
@@ -187,18 +187,19 @@ def test_a_killed_writers_temporary_is_removed_by_the_next_write(tmp_path):
 
 def test_a_patch_blob_of_zero_bytes_is_stored(tmp_path):
     # zarr skips chunks equal to the fill value; the reader would call such a patch missing.
-    from coddyac_batch.archive.store import ArchiveBuilder, ArchivePatches, _chunk_keys
+    from coddyac_batch.archive import ArchiveBuilder, ArchivePatches
+    from coddyac_batch.archive.chunks import chunk_keys
     builder = ArchiveBuilder(tmp_path / "a.zarr")
     writer = builder.start(2)
     assert writer(0, bytes(7)) == 7 and writer(1, b"\x01\x00") == 2
-    assert {"0/0", "1/0"} <= _chunk_keys(str(tmp_path / "a.zarr"), None)
+    assert {"0/0", "1/0"} <= chunk_keys(str(tmp_path / "a.zarr"), None)
     assert ArchivePatches(str(tmp_path / "a.zarr"), None, [7, 2])[0] == bytes(7)
 
 
 def test_a_resumed_build_drops_the_partial_chunk_writes_a_killed_job_left(tmp_path):
     # zarr writes a local chunk to NAME.<hex>.partial, then renames it; a SIGKILL in between
     # leaves the temporary, which a resumed job's archive must not carry.
-    from coddyac_batch.archive.store import ArchiveBuilder
+    from coddyac_batch.archive import ArchiveBuilder
     root = tmp_path / "a.zarr"
     ArchiveBuilder(root).start(3)(0, b"\x01\x02")
     stray = root / "patches" / "c" / "1" / "0.0123abcd.partial"
