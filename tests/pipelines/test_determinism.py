@@ -10,20 +10,34 @@ import json
 import os
 import subprocess
 import sys
-import threading
+import textwrap
 from pathlib import Path
 
 import numpy as np
 import pytest
+import scipy.linalg
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from coddyac_batch.common.determinism import single_threaded_blas
+import coddyac_batch.pca._kernels as pca_kernels
+import coddyac_batch.pca.gram as gram_module
+import coddyac_batch.pca.projection as projection_module
+from coddyac_batch.common import determinism
 from coddyac_batch.pca import Projection, eigenbasis, gram_chunk, gram_finalize, reconstruct
 from coddyac_batch.testing.strategies import grid
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def _blas_threads() -> set:
     return {pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"}
+
+
+def _threads_of(package: str) -> int:
+    """The thread count BLAS has now in the library ``package`` (numpy, scipy) calls, read afresh;
+    the largest of every BLAS's where no library is that package's own."""
+    pools = [p for p in threadpool_info() if p["user_api"] == "blas"]
+    own = [p["num_threads"] for p in pools if f"{os.sep}{package}" in p["filepath"]]
+    return max(own or [p["num_threads"] for p in pools] or [1])
 
 
 def _under(threads, function, *args):
@@ -31,39 +45,184 @@ def _under(threads, function, *args):
         return function(*args)
 
 
-def test_pca_steps_give_the_same_bits_with_one_or_two_blas_threads():
+_real_matmul = np.matmul
+
+
+def _fake_matmul(a, b, out=None, **kwargs):
+    """np.matmul as BLAS does it, with a summation order that follows numpy's BLAS thread
+    count now: the inner dimension in one run with one thread, in two halves added after with two
+    (the last bits differ)."""
+    a, b = np.asarray(a), np.asarray(b)
+    threads, k = _threads_of("numpy"), a.shape[-1]
+    if threads == 1 or k < 2 or a.ndim != 2 or b.ndim != 2:
+        result = _real_matmul(a, b, **kwargs)
+    else:
+        h = k // 2
+        result = _real_matmul(a[:, :h], b[:h], **kwargs) + _real_matmul(a[:, h:], b[h:], **kwargs)
+    if out is None:
+        return result
+    out[...] = result
+    return out
+
+
+class _Trajectories(np.ndarray):
+    """A trajectory matrix whose ``@`` is :func:`_fake_matmul` (and every other operation numpy's)."""
+
+    def __array_ufunc__(self, ufunc, method, *inputs, **kwargs):
+        plain = [x.view(np.ndarray) if isinstance(x, _Trajectories) else x for x in inputs]
+        if "out" in kwargs:
+            kwargs["out"] = tuple(x.view(np.ndarray) if isinstance(x, _Trajectories) else x for x in kwargs["out"])
+        if ufunc is _real_matmul and method == "__call__":
+            out = kwargs.pop("out", (None,))[0]
+            return _fake_matmul(*plain, out=out, **kwargs)
+        return getattr(ufunc, method)(*plain, **kwargs)
+
+
+_real_eigh = scipy.linalg.eigh
+_real_trajectories = gram_module.trajectories
+
+
+def _fake_eigh(a, *args, **kwargs):
+    """scipy.linalg.eigh whose LAPACK path follows scipy's BLAS thread count now: the default
+    driver with one thread, divide and conquer with two (the last bits differ)."""
+    if _threads_of("scipy") == 1:
+        return _real_eigh(a, *args, **kwargs)
+    return _real_eigh(a, *args, **{**kwargs, "driver": "evd"})
+
+
+def _steps_under_one_and_two_threads(products: list) -> dict:
+    """Each PCA step of one chunk run under 1 and under 2 BLAS threads, from the same inputs;
+    for the reconstruction, its float64 products (``products``, filled by a spy), which float32
+    output would round alike."""
     rng = np.random.default_rng(0)
-    chunk = rng.normal(size=(50, 4096, 3))  # 150 rows: where two threads sum differently
-    gram = {t: _under(t, lambda: gram_chunk(chunk).gram) for t in (1, 2)}
-    assert np.array_equal(gram[1], gram[2])
+    chunk = rng.normal(size=(50, 4096, 3))
     g, mean = gram_finalize(gram_chunk(chunk), center=True)
-    vectors = {t: _under(t, lambda: eigenbasis(g).vectors) for t in (1, 2)}
-    assert np.array_equal(vectors[1], vectors[2])
-    basis = vectors[1][:, :40]
-    coefficients = {t: _under(t, lambda: Projection(basis, mean)(chunk)) for t in (1, 2)}
-    assert np.array_equal(coefficients[1], coefficients[2])
-    decoded = {t: _under(t, reconstruct, coefficients[1], basis, mean) for t in (1, 2)}
-    assert np.array_equal(decoded[1], decoded[2])
+    basis = eigenbasis(g).vectors[:, :40]
+    coefficients = Projection(basis, mean)(chunk)
+    steps = {"gram": lambda: gram_chunk(chunk).gram, "eigenvectors": lambda: eigenbasis(g).vectors,
+             "coefficients": lambda: Projection(basis, mean)(chunk),
+             "decoded": lambda: products.clear() or _products(reconstruct(coefficients, basis, mean), products)}
+    return {name: (_under(1, step), _under(2, step)) for name, step in steps.items()}
 
 
-def test_single_threaded_blas_holds_while_any_thread_is_inside_and_restores_after():
-    before = _blas_threads()
+def _products(decoded: np.ndarray, products: list) -> np.ndarray:
+    assert products, "the reconstruction's products were not seen"
+    return np.concatenate([decoded.ravel().astype(np.float64)] + [p.ravel() for p in products])
+
+
+def pca_bits() -> dict:
+    """Whether each PCA step gives the same bits under 1 and 2 BLAS threads, with the guard and
+    with the guard made a no-op, BLAS's sums replaced by ones whose order follows the thread count
+    BLAS has when they run (this machine's BLAS may sum the same way with one thread or two). Run
+    in a fresh process (the test below): OpenBLAS's thread settings are process-wide, and after
+    some other tests' threaded decodes this process's no longer follow threadpoolctl's limits."""
+    if _under(2, _threads_of, "numpy") != 2 or _under(2, _threads_of, "scipy") != 2:
+        return {"skip": f"BLAS does not run two threads here: {threadpool_info()}"}
+
+    def trajectories(vertices):
+        return _real_trajectories(vertices).view(_Trajectories)
+
+    seen = {}
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(gram_module, "trajectories", trajectories)
+        patch.setattr(projection_module, "trajectories", trajectories)
+        patch.setattr(np, "matmul", _fake_matmul)
+        patch.setattr(scipy.linalg, "eigh", _fake_eigh)
+        products, put = [], pca_kernels.put_trajectories
+        patch.setattr(pca_kernels, "put_trajectories",
+                      lambda product, *rest: products.append(product.copy()) or put(product, *rest))
+        for guard in ("guarded", "no-op"):
+            if guard == "no-op":  # BLAS keeps the caller's count
+                patch.setattr(determinism._SingleThreadedBlas, "__enter__", lambda self: self)
+                patch.setattr(determinism._SingleThreadedBlas, "__exit__", lambda self, *exc: False)
+            for name, (one, two) in _steps_under_one_and_two_threads(products).items():
+                seen[f"{name} {guard}"] = "same" if np.array_equal(one, two) else "differ"
+    return seen
+
+
+def test_pca_steps_give_the_same_bits_with_one_or_two_blas_threads():
+    """With the guard every step's bits are the same under 1 and 2 BLAS threads; with the guard
+    made a no-op, each differs (so the fake BLAS does follow the thread count, and the guard is
+    what holds it)."""
+    script = "import json, tests.pipelines.test_determinism as t; print(json.dumps(t.pca_bits()))"
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2"}
+    done = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout.splitlines()[-1])
+    if "skip" in seen:
+        pytest.skip(seen["skip"])
+    steps = ("gram", "eigenvectors", "coefficients", "decoded")
+    assert seen == {**{f"{s} guarded": "same" for s in steps}, **{f"{s} no-op": "differ" for s in steps}}
+
+
+_OVERLAPPING_GUARDS = textwrap.dedent("""
+    import json, threading
+    import numpy, scipy.linalg  # every BLAS the codec calls, loaded
+    from threadpoolctl import threadpool_info
+    from coddyac_batch.common.determinism import single_threaded_blas
+    def threads():
+        return sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"})
+    seen = {"before": threads()}
     inside, release = threading.Event(), threading.Event()
-
     def worker():
         with single_threaded_blas():
             inside.set()
             release.wait(10)
-
     thread = threading.Thread(target=worker)
     thread.start()
     inside.wait(10)
     with single_threaded_blas():
-        assert _blas_threads() == {1}
-    assert _blas_threads() == {1}  # the other thread is still inside
+        seen["both inside"] = threads()
+    seen["the other still inside"] = threads()
     release.set()
     thread.join()
-    assert _blas_threads() == before
+    seen["after"] = threads()
+    print(json.dumps(seen))
+""")
+
+
+def test_single_threaded_blas_holds_while_any_thread_is_inside_and_restores_after():
+    """In a fresh process of two BLAS threads: what ran before in this one (the guard keeps the
+    libraries of its first use; other tests' decodes) cannot decide, nor can an xdist worker."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2"}
+    done = subprocess.run([sys.executable, "-c", _OVERLAPPING_GUARDS], env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout)
+    if seen["before"] != [2]:
+        pytest.skip(f"BLAS does not run two threads here: {seen}")
+    assert seen == {"before": [2], "both inside": [1], "the other still inside": [1], "after": [2]}
+
+
+_LATE_BLAS = textwrap.dedent("""
+    import json, numpy as np
+    from threadpoolctl import threadpool_info
+    from coddyac_batch.common.determinism import single_threaded_blas
+    def threads():
+        return {p["filepath"]: p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}
+    with single_threaded_blas():
+        np.ones((4, 4)) @ np.ones((4, 4))
+    early = set(threads())
+    import scipy.linalg  # scipy's own BLAS, loaded after the guard's first use
+    late = {k: v for k, v in threads().items() if k not in early}
+    with single_threaded_blas():
+        inside = {k: v for k, v in threads().items() if k in late}
+    print(json.dumps({"late": late, "inside": inside}))
+""")
+
+
+@pytest.mark.xfail(strict=True, reason="library bug: single_threaded_blas keeps the ThreadpoolController of "
+                   "its first use (determinism.py), so a BLAS loaded later (scipy's, which eigh uses) is "
+                   "never held at one thread")
+def test_a_blas_loaded_after_the_first_guard_is_held_at_one_thread_too():
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    done = subprocess.run([sys.executable, "-c", _LATE_BLAS], env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout)
+    if not seen["late"] or 2 not in seen["late"].values():
+        pytest.skip(f"no BLAS of two threads loads after numpy's here: {seen}")
+    assert set(seen["inside"].values()) == {1}, seen
 
 
 def _wavy_grid(side: int, frames: int):
