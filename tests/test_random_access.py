@@ -10,6 +10,7 @@ from coddyac_batch.archive import read_archive
 from coddyac_batch.codec import decoder
 from coddyac_batch.errors import FormatError
 from pipelines.decompress import decompress
+from tests.fixtures.regenerate import CASES
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 #: One golden archive of each kind: several patches, several cells, an old version.
@@ -23,6 +24,18 @@ def golden(request, tmp_path):
     decompress(request.param, tmp_path / "all.npz")
     with np.load(tmp_path / "all.npz") as d:
         return request.param, d["vertices"]
+
+
+def _input(path: Path) -> np.ndarray:
+    """The frames the golden archive ``path`` was compressed from (tests/fixtures/regenerate.py)."""
+    return CASES[path.name.removesuffix(".zarr")][0]()[0]
+
+
+def assert_within_max_error(frames, original, anim) -> None:
+    """Each vertex of ``frames`` is within the archive's stored max error of the input's."""
+    bound = anim.header["error"]["max_error"]
+    distance = np.sqrt(((np.asarray(frames, np.float64) - original) ** 2).sum(axis=-1))
+    assert distance.max() <= bound * (1 + 1e-6), (distance.max(), bound)
 
 
 def test_the_fixtures_this_test_names_exist():
@@ -39,6 +52,12 @@ def test_every_frame_is_what_decompress_writes(golden):
     for i in range(len(anim)):
         assert np.array_equal(anim.frame(i), written[i])
     assert np.array_equal(anim.faces, decoder.decode(read_archive(path))[1])
+    # ... and those values are the input's, within the archive's max error, frame by frame.
+    original = _input(path)
+    assert anim.shape == original.shape
+    assert_within_max_error(anim[:], original, anim)
+    for i in range(len(anim)):
+        assert_within_max_error(anim.frame(i), original[i], anim)
 
 
 def test_indexing_is_numpys(golden):
@@ -48,8 +67,12 @@ def test_indexing_is_numpys(golden):
     keys = [0, -1, f - 1, slice(1, 3), slice(None, None, 2), slice(f, None), slice(-2, None), slice(None, None, -1),
             [2, 0, 2], np.array([[0, 1], [1, 0]]), (slice(0, 2), 0), (1, slice(0, 3), 2), (slice(None), [0, 1]),
             (Ellipsis,), (Ellipsis, 1), Ellipsis, (), (0, Ellipsis), ((2, 0), 1)]
+    original = _input(path)
     for key in keys:
         assert np.array_equal(anim[key], written[key]), key
+        # the same items of the input, within the max error (an (x, y, z) item: one coordinate)
+        got, want = np.asarray(anim[key], np.float64), original[key]
+        assert np.abs(got - want).max(initial=0) <= anim.header["error"]["max_error"] * (1 + 1e-6), key
 
 
 def test_frames_outside_the_animation_are_refused(golden):
@@ -71,6 +94,8 @@ def test_as_a_dask_array(golden, per_chunk):
     assert lazy.chunks[0][0] == (per_chunk or len(written))
     assert np.array_equal(lazy.compute(), written)
     assert np.array_equal(lazy[1:4, ::2].compute(), written[1:4, ::2])
+    anim, original = coddyac_batch.open_archive(path), _input(path)
+    assert_within_max_error(lazy[1:4, ::2].compute(), original[1:4, ::2], anim)
     # dask sums chunk by chunk: the same mean to rounding
     assert np.allclose(lazy.mean(axis=0).compute(), written.mean(axis=0), rtol=1e-6, atol=1e-6)
 
@@ -94,3 +119,4 @@ def test_frames_from_the_integers_when_a_float_copy_would_be_too_large(golden, m
     anim = coddyac_batch.open_archive(path)
     assert anim._segments[0].steps is not None
     assert np.array_equal(anim[:], written) and np.array_equal(anim.frame(1), written[1])
+    assert_within_max_error(anim[:], _input(path), anim)

@@ -173,6 +173,11 @@ def test_frames_decode_from_the_segments_holding_them(segmented, tmp_path, monke
     assert np.array_equal(anim[40:52], every[40:52])
     assert np.array_equal(anim.frame(89), every[89])
     assert np.array_equal(anim.to_dask(frames_per_chunk=7)[30:60].compute(), every[30:60])
+    # ... and those frames are the input's, within the archive's stored max error.
+    bound = anim.header["error"]["max_error"] * (1 + 1e-6)
+    for got, want in ((anim[40:52], vertices[40:52]), (anim.frame(89), vertices[89]),
+                      (anim.to_dask(frames_per_chunk=7)[30:60].compute(), vertices[30:60])):
+        assert np.sqrt(((got.astype(np.float64) - want) ** 2).sum(axis=-1)).max() <= bound
     # A seek to frames 40..51 decodes their segments (1 and 2 of 0..3), and no other.
     plan = [Segment(e["first"], e["frames"]) for e in contents.header["segments"]]
     decoded_frames = []
