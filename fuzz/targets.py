@@ -378,7 +378,7 @@ def fuzz_patch_blob(data: bytes) -> None:
     blob = reader.rest()
     with memory_bound(len(blob)):
         try:
-            patch = tasks.patch_task(replace(job, source=blob))
+            patch = tasks.patch_task(replace(job, stored=blob))
         except CoddyacError:
             return
         assert patch.quantized.shape == (len(patch.owned), n_basis)
