@@ -1,0 +1,82 @@
+"""The mesh pass of the encoder: the connectivity, the vertex order and (for an input of polygons)
+the polygon stream of the whole mesh, coded once for every temporal segment, and the levels of
+cells the rate policy weighs, cut from the faces as the decoder restores them.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from coddyac_batch import connectivity
+from coddyac_batch.codec.settings import PROFILES, Settings
+from coddyac_batch.connectivity.polygon_stream import encode_mesh_polygons
+from coddyac_batch.patches import code_connectivity
+from coddyac_batch.patches.cells import cell_levels, leaf_count
+from coddyac_batch.ratecontrol import policy
+from coddyac_batch.ratecontrol.sample import samples_every_patch
+
+
+@dataclass
+class CodedMesh:
+    """What every temporal segment of a sequence shares: the whole mesh's connectivity stream,
+    its faces as the decoder restores them, the vertex order's stream (a future: it is coded on
+    a thread while the passes read the input), the levels of cells weighed (their partitions and
+    rate samples, without rate controls), and the leaf cells pass 1 sums a Gram matrix for."""
+
+    connectivity: bytes
+    faces: np.ndarray
+    order: object
+    options: list
+    n_leaves: int
+    leaf_of: np.ndarray | None
+    mask: np.ndarray
+    #: The polygon stream and the polygon count (None, 0: an input of triangles).
+    polygons: bytes | None = None
+    n_polygons: int = 0
+
+    def streams(self) -> dict:
+        polygons = {} if self.polygons is None else {"polygons": self.polygons}
+        return {"connectivity": self.connectivity, "order": self.order.result(), **polygons}
+
+    def header_fields(self) -> dict:
+        """What the header says of the mesh: its triangles (and polygons)."""
+        polygons = {} if self.polygons is None else {"polygons": self.n_polygons}
+        return {"triangles": int(len(self.faces)), **polygons}
+
+
+def code_mesh(source, settings: Settings, frames: int, map_fn) -> CodedMesh:
+    """Code the mesh (its polygons too, where the source has them) and cut it (``frames``: the
+    longest segment's, which bounds the leaves' Gram matrices)."""
+    profile = PROFILES[settings.profile]
+    n_vertices, faces = source.n_vertices, np.asarray(source.faces, np.int64)
+    polygons = getattr(source, "polygons", None)
+    triangulation = faces if polygons is not None else None
+    leaves = leaf_count(n_vertices, frames, -(-n_vertices // settings.patch_vertices),
+                        profile.cell_bases and samples_every_patch(n_vertices), settings.max_cells)
+    # The mesh is coded whole; both sides cut the faces the decoder restores into patches. The
+    # cells depend on the vertex graph only (FORMAT.md section 5): they are cut from the input's
+    # faces on a thread while the connectivity is coded, then the restored faces are assigned to
+    # them. The vertex order is coded on that thread next, while the passes read the input:
+    # nothing needs its stream before the choice of N and q.
+    side = ThreadPoolExecutor(1, thread_name_prefix="coddyac-mesh")
+    try:
+        levels = side.submit(cell_levels, n_vertices, faces, settings.patch_vertices, leaves)
+        connectivity_stream, faces, decoded_to_original = code_connectivity(faces, n_vertices)
+        order_stream = side.submit(connectivity.encode_vertex_order, decoded_to_original, n_vertices)
+        decoded_to_original = None
+        levels = levels.result()
+    finally:
+        side.shutdown(wait=False)
+    polygon_stream = None
+    if polygons is not None:
+        polygon_stream = encode_mesh_polygons(triangulation, faces, n_vertices, *polygons, source.source).stream
+    options = policy.level_options(levels, n_vertices, faces, profile.predictor, map_fn)
+    n_leaves = levels[-1].cells
+    mask = np.logical_or.reduce([option.sample.mask for option in options])
+    return CodedMesh(connectivity_stream, faces, order_stream, options, n_leaves,
+                 levels[-1].bisection if n_leaves > 1 else None, mask, polygon_stream,
+                 0 if polygons is None else len(polygons[0]))
+
