@@ -45,11 +45,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-from coddyac_batch.archive.store import ArchivePatches
 
 from coddyac_batch import metrics
 from coddyac_batch.archive import ArchiveBuilder, ArchiveContents, read_archive
 from coddyac_batch.archive.blob import patch_index
+from coddyac_batch.archive.chunks import ArchivePatches
 from coddyac_batch.archive.format import segment_stream, writer_version
 from coddyac_batch.codec import decoder
 from coddyac_batch.codec.mesh import CodedMesh, code_mesh
@@ -202,7 +202,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
         result = _encode_one_segment(source, settings, map_fn, builder, mesh)
     # What a USD or glTF reader says of its input (timing, file, prim, clip): kept beside the
     # header, for decompress to write the same timing back and inspect to show.
-    result.contents.source = getattr(source, "metadata", None) or None
+    result.contents.description = getattr(source, "metadata", None) or None
     return result
 
 
