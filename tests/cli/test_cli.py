@@ -19,6 +19,67 @@ def run(*args, cwd=None):
     return proc
 
 
+def max_error(archive) -> float:
+    """The archive's stored max error (its header's error record, as ``inspect --json`` shows it)."""
+    proc = run("inspect", archive, "--json")
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)["max_error"]
+
+
+def assert_within(decoded, original, bound: float) -> None:
+    """Every decoded vertex within ``bound`` (Euclidean) of the input's, shapes equal."""
+    decoded, original = np.asarray(decoded, np.float64), np.asarray(original, np.float64)
+    assert decoded.shape == original.shape
+    distance = np.sqrt(((decoded - original) ** 2).sum(axis=-1)).max()
+    assert distance <= bound * (1 + 1e-6), (distance, bound)
+
+
+def triangle_set(faces) -> list:
+    """Triangles as a sorted list, each from its smallest corner in its orientation: the same
+    mesh whatever order the triangles are listed in."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    turn = (np.argmin(f, axis=1)[:, None] + np.arange(3)) % 3
+    return sorted(map(tuple, np.take_along_axis(f, turn, axis=1).tolist()))
+
+
+def read_obj(path) -> tuple:
+    """(vertices (V, 3), faces (T, 3) from 0) of an OBJ of ``v`` and ``f`` lines, parsed here."""
+    vertices, faces = [], []
+    for line in Path(path).read_text().splitlines():
+        words = line.split()
+        if words and words[0] == "v":
+            vertices.append([float(w) for w in words[1:4]])
+        elif words and words[0] == "f":
+            faces.append([int(w.split("/")[0]) - 1 for w in words[1:]])
+    return np.array(vertices), np.array(faces)
+
+
+def read_ply(path) -> tuple:
+    """(vertices, faces) of a binary little-endian PLY of float x y z and uchar-counted int
+    triangles, parsed here."""
+    data = Path(path).read_bytes()
+    end = data.index(b"end_header\n") + len(b"end_header\n")
+    header = data[:end].decode().splitlines()
+    assert "format binary_little_endian 1.0" in header and "property list uchar int vertex_indices" in header
+    counts = {w[1]: int(w[2]) for w in (line.split() for line in header) if w[0] == "element"}
+    assert header.count("property float x") == 1 and [h for h in header if h.startswith("property")][:3] == [
+        "property float x", "property float y", "property float z"]
+    vertices = np.frombuffer(data, "<f4", 3 * counts["vertex"], end).reshape(-1, 3)
+    rows = np.frombuffer(data, np.dtype([("n", "u1"), ("corners", "<i4", 3)]), counts["face"],
+                         end + vertices.nbytes)
+    assert (rows["n"] == 3).all() and end + vertices.nbytes + rows.nbytes == len(data)
+    return vertices, rows["corners"]
+
+
+def read_mdd(path) -> np.ndarray:
+    """The frames (F, V, 3) of an .mdd point cache, parsed here: big-endian frame and point
+    counts (>2i), F times (>f4), then F x V x 3 coordinates (>f4)."""
+    data = Path(path).read_bytes()
+    frames, points = np.frombuffer(data, ">i4", 2)
+    assert len(data) == 8 + 4 * frames + 12 * frames * points, (len(data), frames, points)
+    return np.frombuffer(data, ">f4", 3 * frames * points, 8 + 4 * frames).reshape(frames, points, 3)
+
+
 def assert_clean_error(proc, *fragments):
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -64,14 +125,20 @@ def test_decompress_npz_and_frame_directories(archive, sample_npz, tmp_path):
     out = tmp_path / "back.npz"
     proc = run("decompress", archive, out)
     assert proc.returncode == 0, proc.stderr
+    bound = max_error(archive)
     with np.load(out) as d:
-        assert d["vertices"].shape == v.shape
-        assert d["faces"].shape == f.shape
-    for fmt in ("obj", "ply"):
+        assert_within(d["vertices"], v, bound)
+        assert triangle_set(d["faces"]) == triangle_set(f)
+    for fmt, read in (("obj", read_obj), ("ply", read_ply)):
         frames = tmp_path / f"frames_{fmt}"
         proc = run("decompress", archive, frames, "--format", fmt)
         assert proc.returncode == 0, proc.stderr
-        assert len(list(frames.glob(f"*.{fmt}"))) == 16
+        files = sorted(frames.glob(f"*.{fmt}"))
+        assert len(files) == 16
+        for k, file in enumerate(files):  # frame k in the k-th file by name
+            vertices, faces = read(file)
+            assert_within(vertices, v[k], bound)
+            assert triangle_set(faces) == triangle_set(f), file.name
     # a directory of frames is a valid input too
     proc = run("compress", tmp_path / "frames_obj", tmp_path / "again.zarr")
     assert proc.returncode == 0, proc.stderr
@@ -168,11 +235,15 @@ def test_the_old_spelling_of_patch_vertices_still_works(sample_npz, tmp_path):
 
 
 def test_decompress_a_frame_range(archive, tmp_path):
-    out = tmp_path / "some.npz"
+    out, full = tmp_path / "some.npz", tmp_path / "all.npz"
     proc = run("decompress", archive, out, "--frames", "2:5")
     assert proc.returncode == 0, proc.stderr
-    with np.load(out) as d:
-        assert d["vertices"].shape[0] == 3
+    assert run("decompress", archive, full, "--quiet").returncode == 0
+    v, _ = sample_animation(16)
+    with np.load(out) as some, np.load(full) as every:
+        assert np.array_equal(some["vertices"], every["vertices"][2:5])
+        assert np.array_equal(some["faces"], every["faces"])
+        assert_within(some["vertices"], v[2:5], max_error(archive))
     assert_clean_error(run("decompress", archive, tmp_path / "bad.npz", "--frames", "5:99"), "frames 5:99")
     assert run("decompress", archive, tmp_path / "bad.npz", "--frames", "x").returncode == 2
 
@@ -193,7 +264,8 @@ def test_ingest_point_caches_and_inspect_the_store(sample_npz, tmp_path):
     assert run("compress", tmp_path / "anim.pc2", tmp_path / "b.zarr", "--faces", tmp_path / "mesh.ply").returncode == 0
     assert_clean_error(run("compress", tmp_path / "anim.pc2", tmp_path / "c.zarr"), "anim.pc2")
     out = tmp_path / "back.mdd"
-    assert run("decompress", tmp_path / "a.zarr", out).returncode == 0 and out.stat().st_size > 0
+    assert run("decompress", tmp_path / "a.zarr", out).returncode == 0
+    assert_within(read_mdd(out), v, max_error(tmp_path / "a.zarr"))
 
 
 def test_bit_and_error_targets_through_the_command(sample_npz, tmp_path):
@@ -258,10 +330,13 @@ def test_a_long_sequence_compresses_in_segments_through_the_command(tmp_path):
     assert info["format_version"] == 8 and [s["first"] for s in info["segments"]] == [0, 16]
     shown = run("inspect", archive)
     assert "segment 1" in shown.stdout and "frames 16-39" in shown.stdout, shown.stdout
-    out = tmp_path / "part.npz"
+    out, full = tmp_path / "part.npz", tmp_path / "all.npz"
     assert run("decompress", archive, out, "--frames", "10:30").returncode == 0
-    with np.load(out) as part:
-        assert part["vertices"].shape == (20, v.shape[1], 3)
+    assert run("decompress", archive, full, "--quiet").returncode == 0
+    with np.load(out) as part, np.load(full) as every:
+        assert np.array_equal(part["vertices"], every["vertices"][10:30])
+        assert_within(every["vertices"], v, max_error(archive))
+        assert_within(part["vertices"], v[10:30], max_error(archive))
     assert_clean_error(run("compress", source, tmp_path / "p.zarr", "--profile", "paper", "--segment-frames", "24"),
                        "long.npz", "--segment-frames 40")
     assert_clean_error(run("compress", source, tmp_path / "q.zarr", "--segment-frames", "5"), "segment frames")
