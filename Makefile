@@ -139,7 +139,7 @@ bench-long: $(BENCH_STAMP)
 # What restoring polygons costs (bits per polygon, generated meshes); rewrites the section
 # "Polygons" of BENCHMARKS.md.
 bench-polygons: $(BENCH_STAMP)
-	$(BIN)/python -m benchmarks.polygons $(ARGS)
+	$(BIN)/python -m benchmarks.polygon_cost $(ARGS)
 
 # `coddyac evaluate` (default sweep and peers) on every shared data set, three runs each (about
 # 40 minutes); rewrites the section "coddyac evaluate on every shared data set" of BENCHMARKS.md.
