@@ -35,6 +35,13 @@ def polygon_set(sizes, corners) -> list:
     return sorted(tuple(int(c) for c in corners[offsets[k]:offsets[k + 1]]) for k in range(len(sizes)))
 
 
+def triangle_set(faces) -> list:
+    """Triangles as a sorted list, each from its smallest corner in its orientation."""
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    turn = (np.argmin(f, axis=1)[:, None] + np.arange(3)) % 3
+    return sorted(map(tuple, np.take_along_axis(f, turn, axis=1).tolist()))
+
+
 @pytest.fixture(scope="module")
 def mixed(tmp_path_factory):
     rng = np.random.default_rng(9)
@@ -104,6 +111,12 @@ def test_ingest_takes_polygon_frames(mixed, tmp_path):
     assert proc.returncode == 0 and "Traceback" not in proc.stderr, proc.stderr
     assert f"{len(animation.faces)} triangles (a store holds triangles: the input's " \
         f"{len(animation.polygons[0])} polygons are not kept)" in proc.stdout
+    # The store (a plain zarr group, docs/format/store.md) holds the input's positions exactly and
+    # the triangles of its polygons.
+    import zarr
+    store = zarr.open_group(tmp_path / "s.zarr", mode="r")
+    assert np.array_equal(store["vertices"][:], animation.vertices)
+    assert triangle_set(store["faces"][:]) == triangle_set(animation.faces)
 
 
 @pytest.mark.parametrize("case, fragment", [("npz", "face 1 has 2 corners"),
