@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -40,10 +42,12 @@ def test_dispatch_round_trip(tmp_path, messy, name, fmt, kind):
         assert out.is_file()
     else:
         assert out.is_dir() and all(n.endswith("." + kind) for n in os.listdir(out))
+    assert os.listdir(tmp_path) == [name]  # written exactly where asked, nothing beside it
     if kind == "file" and out.suffix.lower() != ".npz":
-        return  # written exactly where asked, but read_animation only takes .npz files
+        # read_animation only takes .npz files: the same bytes under a .npz name
+        (tmp_path / "read").mkdir()
+        out = Path(shutil.copyfile(out, tmp_path / "read" / "copy.npz"))
     assert_same_animation(messy, read_animation(out))
-    assert os.listdir(tmp_path) == [name]
 
 
 def test_write_bad_format(tmp_path, messy):
