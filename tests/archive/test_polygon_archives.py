@@ -9,12 +9,15 @@ import numpy as np
 import pytest
 
 from coddyac_batch.archive import read_archive, write_archive
-from coddyac_batch.codec import decoder
+from coddyac_batch.codec import decoder, encoder
 from coddyac_batch.codec.random_access import open_archive
+from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import CorruptArchiveError, FormatError
+from coddyac_batch.io.triangulate import triangulate
 from coddyac_batch.testing.compare import archive_bytes
+from coddyac_batch.testing.polygons import quad_grid
 from tests.archive.header_edit import with_header
-from tests.fixtures.regenerate import CASES, SEGMENTED_CASES, regenerate
+from tests.fixtures.regenerate import CASES, POLYGON_CASES, SEGMENTED_CASES, SEGMENTED_POLYGON_CASES, regenerate
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 QUADS, MIXED, SEGMENTED = FIXTURES / "v9" / "quads.zarr", FIXTURES / "v9" / "mixed-patches.zarr", \
@@ -52,13 +55,39 @@ def test_triangle_inputs_write_the_bytes_they_wrote_before(tmp_path, version, ca
                 np.testing.assert_allclose(getattr(new, name), getattr(old, name), rtol=0, atol=1e-12)
 
 
-@pytest.mark.parametrize("path", [QUADS, MIXED, SEGMENTED], ids=lambda p: p.name)
-def test_open_archive_exposes_the_polygons(path):
+def polygon_set(sizes, corners) -> list:
+    """Each polygon's corners from its first, in its orientation, the polygons in any order."""
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    return sorted(tuple(int(c) for c in corners[offsets[k]:offsets[k + 1]]) for k in range(len(sizes)))
+
+
+@pytest.mark.parametrize("path, cases", [(QUADS, POLYGON_CASES), (MIXED, POLYGON_CASES),
+                                         (SEGMENTED, SEGMENTED_POLYGON_CASES)],
+                         ids=["quads", "mixed-patches", "quads-segments"])
+def test_open_archive_exposes_the_polygons(path, cases):
+    """The polygons of the input the golden archive was compressed from (regenerated here)."""
     opened = open_archive(path)
-    sizes, corners = decoder.polygons(read_archive(path))
-    assert np.array_equal(opened.polygons[0], sizes) and np.array_equal(opened.polygons[1], corners)
-    assert len(sizes) == opened.header["polygons"] and int(sizes.sum()) == len(opened.faces) + 2 * len(sizes)
+    sizes, corners = opened.polygons
+    _, _, (input_sizes, input_corners) = cases[path.name.removesuffix(".zarr")][0]()
+    assert polygon_set(sizes, corners) == polygon_set(input_sizes, input_corners)
+    assert len(sizes) == opened.header["polygons"] == len(input_sizes)
+    assert int(sizes.sum()) == len(opened.faces) + 2 * len(sizes)
     assert open_archive(FIXTURES / "v7" / "messy-default.zarr").polygons is None
+
+
+def test_open_archive_gives_back_a_quad_grids_quads(tmp_path):
+    """A 3 x 2 grid's six quads, known by construction: (x, y) is vertex 3 x + y, and quad (a, b)
+    is (3a + b, 3a + b + 3, 3a + b + 4, 3a + b + 1)."""
+    points, sizes, corners = quad_grid(3, 2)
+    known = [(0, 3, 4, 1), (1, 4, 5, 2), (3, 6, 7, 4), (4, 7, 8, 5), (6, 9, 10, 7), (7, 10, 11, 8)]
+    assert polygon_set(sizes, corners) == known  # the helper's quads are the ones written above
+    vertices = np.stack([points * (1 + 0.1 * k) + [0, 0, 0.05 * k] for k in range(5)]).astype(np.float32)
+    faces = triangulate(sizes, corners, vertices[0])[0]
+    path = write_archive(tmp_path / "grid.zarr",
+                         encoder.encode(vertices, faces, Settings(target_kg=1.0), (sizes, corners)).contents)
+    opened = open_archive(path)
+    assert polygon_set(*opened.polygons) == known
+    assert opened.header["polygons"] == 6
 
 
 @pytest.mark.parametrize("value", [0, -1, 10 ** 9])
