@@ -71,7 +71,15 @@ def test_the_peers_are_measured_the_same_way(evaluated, sample):
         unused = sample[1].shape[1] - len(np.unique(data["faces"]))
     assert all(p["dropped_vertices"] == unused for p in draco)
     (zstd,) = [p for p in results["points"] if p["method"] == "zstd"]
-    assert (zstd["kg"], zstd["max_error"], zstd["sted"]) == (0.0, 0.0, 0.0) and 8 < zstd["bpvf"] < 96
+    assert (zstd["kg"], zstd["max_error"], zstd["sted"]) == (0.0, 0.0, 0.0)
+    # The input's float32 coordinates through zstd at level 19, in one frame: computed here in one
+    # call (the streamed frame does not record the content size, so neither does this one).
+    import zstandard
+    frames, vertices = sample[1].shape[:2]
+    expected = len(zstandard.ZstdCompressor(level=19, write_content_size=False).compress(
+        np.ascontiguousarray(sample[1], dtype="<f4").tobytes()))
+    assert zstd["setting"] == "level 19" and zstd["bytes"] == expected
+    assert zstd["bpvf"] == pytest.approx(8 * expected / (vertices * frames), rel=1e-12)
     assert results["skipped"] == {}
 
 
