@@ -37,7 +37,8 @@ from coddyac_batch.connectivity._edgebreaker_decode_kernels import _eb_decode  #
 from coddyac_batch.connectivity._edgebreaker_encode_kernels import _eb_encode  # noqa: E402
 from coddyac_batch.connectivity._edgebreaker_offset_kernels import _derive_offsets  # noqa: E402
 from coddyac_batch.connectivity._manifold import build_closed_manifold  # noqa: E402
-from coddyac_batch.connectivity.codec import _parse_header, _side_int_layout  # noqa: E402
+from coddyac_batch.connectivity.codec import _parse_header  # noqa: E402
+from coddyac_batch.connectivity.traversal import _side_int_layout  # noqa: E402
 from coddyac_batch.entropy import decode_ints  # noqa: E402
 from coddyac_batch.testing import strategies as ms  # noqa: E402
 

@@ -14,13 +14,12 @@ Byte format: ``docs/format/connectivity.md`` (format version 1).
 
 from coddyac_batch.connectivity.codec import (
     ConnectivityEncoding,
-    DecodedConnectivity,
     clers_string,
     decode_connectivity,
     encode_connectivity,
     restore_faces,
-    traverse,
 )
+from coddyac_batch.connectivity.traversal import DecodedConnectivity, traverse
 from coddyac_batch.connectivity.vertex_order import decode_vertex_order, encode_vertex_order
 
 __all__ = [

@@ -16,7 +16,7 @@ from coddyac_batch.connectivity._manifold import (
     build_closed_manifold,
     split_extra_faces,
 )
-from coddyac_batch.connectivity.codec import _side_int_layout
+from coddyac_batch.connectivity.traversal import _side_int_layout
 from coddyac_batch.testing import strategies as ms
 from tests.naive import connectivity as R
 

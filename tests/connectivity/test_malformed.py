@@ -170,7 +170,8 @@ def test_vertex_order_garbage(data, prefix):
 def test_well_coded_but_inconsistent_symbols(data):
     """Entropy-valid sub-streams carrying random CLERS strings and ints reach the kernels."""
     from coddyac_batch.connectivity._constants import N_INT_CTX, N_OPS
-    from coddyac_batch.connectivity.codec import _header, _side_int_layout
+    from coddyac_batch.connectivity.codec import _header
+    from coddyac_batch.connectivity.traversal import _side_int_layout
     from coddyac_batch.entropy import encode_ints, encode_symbols
 
     ops = np.array(data.draw(st.lists(st.integers(0, N_OPS - 1), min_size=1, max_size=80)),
