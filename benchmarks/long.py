@@ -46,11 +46,11 @@ from pathlib import Path
 
 import numpy as np
 
+from coddyac_batch.archive.header import Segment
 from coddyac_batch.codec.segments import (
     DEFAULT_SEGMENT_FRAMES,
     SEGMENT_OVERLAP,
     SHORTEST_SEGMENT,
-    Segment,
     plan_segments,
 )
 from tools.long_sequence import DEFAULT_DRIFT, write_long_sequence

@@ -17,11 +17,11 @@ import numpy as np
 from coddyac_batch.archive import read_archive
 from coddyac_batch.archive.format import header_cells
 from coddyac_batch.codec import decoder
+from coddyac_batch.codec.readers import v5
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.entropy import encode_residual_matrix
 from coddyac_batch.patches import patch_coding
 from coddyac_batch.predict import residuals_from_coefficients
-from coddyac_batch.readers import v5
 from pipelines.compress import compress
 
 from .common import DATA

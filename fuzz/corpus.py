@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch import connectivity, entropy, readers
+from coddyac_batch import connectivity, entropy
 from coddyac_batch.archive.blob import unpack_blob
 from coddyac_batch.archive.format import header_cells
+from coddyac_batch.codec import readers
 from coddyac_batch.common.varint import get_varint
 from coddyac_batch.connectivity._constants import (
     N_INT_CTX,
@@ -27,7 +28,8 @@ from coddyac_batch.connectivity._constants import (
     ORDER_MODE_PREV,
     ORDER_MODE_PREV2,
 )
-from coddyac_batch.connectivity.codec import _header, _parse_header, _side_int_layout
+from coddyac_batch.connectivity.codec import _header, _parse_header
+from coddyac_batch.connectivity.traversal import _side_int_layout
 from coddyac_batch.connectivity.vertex_order import _encode_mode, _encode_recent
 from coddyac_batch.pca.storage import COLUMN_HEADER, MAX_CONTEXTS
 from coddyac_batch.testing import strategies as ms

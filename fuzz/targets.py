@@ -34,14 +34,15 @@ from coddyac_batch.archive import read_archive, stored_bits
 from coddyac_batch.archive.blob import patch_index, patch_lengths, unpack_blob
 from coddyac_batch.archive.format import HEADER_KEY, PATCH_CHUNK_BYTES, PATCH_ZSTD_LEVEL, header_cells
 from coddyac_batch.codec import decoder, tasks
+from coddyac_batch.codec.readers import segment_views
+from coddyac_batch.codec.readers.v5 import restored_faces
 from coddyac_batch.common.varint import MAX_VARINT, put_varint
 from coddyac_batch.connectivity._constants import MAX_ITEMS_PER_BYTE, N_INT_CTX, N_OPS
-from coddyac_batch.connectivity.codec import _header, _side_int_layout
+from coddyac_batch.connectivity.codec import _header
 from coddyac_batch.connectivity.polygon_stream import decode_polygons
+from coddyac_batch.connectivity.traversal import _side_int_layout
 from coddyac_batch.errors import CoddyacError
 from coddyac_batch.pca.storage import COLUMN_HEADER, decode_columns
-from coddyac_batch.readers import segment_views
-from coddyac_batch.readers.v5 import restored_faces
 
 __all__ = ["TARGETS", "MemoryBoundExceeded", "memory_bound", "params", "golden_archives"]
 
@@ -148,7 +149,7 @@ def golden_contents(path: Path):
 
 def golden_views():
     """(path, contents) of every golden archive, a segmented one (version 8) as the version-7
-    archive of each of its segments (:func:`coddyac_batch.readers.segment_views`)."""
+    archive of each of its segments (:func:`coddyac_batch.codec.readers.segment_views`)."""
     return [(path, view) for path in golden_archives() for view in segment_views(golden_contents(path))]
 
 

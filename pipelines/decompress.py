@@ -15,13 +15,13 @@ from pathlib import Path
 from coddyac_batch.api import refuse_existing
 from coddyac_batch.archive import read_archive
 from coddyac_batch.codec import decoder
+from coddyac_batch.codec.readers import segment_views, segments
 from coddyac_batch.codec.segments import covering
 from coddyac_batch.io import open_sink
 from coddyac_batch.io.dispatch import EITHER_AXIS, sink_kind
 from coddyac_batch.io.sink import WriteBehind, metadata_of_frames
 from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES
 from coddyac_batch.io.store import store_chunk_frames
-from coddyac_batch.readers import segment_views, segments
 from coddyac_batch.storage.atomic import scratch_directory
 from coddyac_batch.storage.scratch import CoefficientScratch
 

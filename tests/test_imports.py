@@ -112,6 +112,39 @@ def test_the_library_has_no_import_cycle():
     assert cycle is None, "import cycle: " + " -> ".join(cycle)
 
 
+#: The library's parts, lowest first (docs/ARCHITECTURE.md, "The package map"): each imports only
+#: parts of earlier rows; parts of one row import none of each other.
+LAYERS = (
+    ("errors",),
+    ("common",),
+    ("storage", "entropy"),
+    ("predict", "metrics", "connectivity", "pca", "io"),
+    ("archive",),
+    ("patches",),
+    ("codec",),
+    ("api", "evaluate", "testing"),
+    ("__init__",),
+)
+
+
+def _part(module: str) -> str:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else "__init__"
+
+
+def test_each_part_of_the_library_imports_only_lower_rows():
+    rank = {part: row for row, parts in enumerate(LAYERS) for part in parts}
+    graph = import_graph(ROOT / "coddyac_batch", "coddyac_batch")
+    unknown = sorted({_part(m) for m in graph} - set(rank))
+    assert not unknown, f"give {unknown} a row in LAYERS"
+    upward = sorted(
+        f"{module} imports {dep}"
+        for module, deps in graph.items() for dep in deps
+        if _part(dep) != _part(module) and rank[_part(dep)] >= rank[_part(module)]
+    )
+    assert not upward, "imports that do not go down a row: " + "; ".join(upward)
+
+
 def test_graph_resolution(tmp_path):
     # The rules of imported_modules on a made-up package: `from . import b` is b (a submodule),
     # `from . import VALUE` is the package, deferred and absolute imports count, outsiders do not.

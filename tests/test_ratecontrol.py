@@ -3,7 +3,13 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from coddyac_batch.ratecontrol import choose_basis_and_step, grid_index, grid_step, quantization_error, step_for_budget
+from coddyac_batch.codec.ratecontrol import (
+    choose_basis_and_step,
+    grid_index,
+    grid_step,
+    quantization_error,
+    step_for_budget,
+)
 
 
 @given(st.integers(0, 2**32 - 1), st.floats(1e-6, 10.0))

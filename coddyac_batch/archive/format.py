@@ -101,7 +101,7 @@ FEATURES = {
 @dataclass(frozen=True)
 class Layout:
     """What the archives of one format version hold: the one place where the archive layer and
-    the readers learn what a version has (the decoding of each version: :mod:`coddyac_batch.readers`).
+    the readers learn what a version has (the decoding of each version: :mod:`coddyac_batch.codec.readers`).
 
     features : frozenset of names of :data:`FEATURES`
     header : the header's fields and their JSON types

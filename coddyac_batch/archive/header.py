@@ -4,6 +4,7 @@ its fields read and checked against its version's layout."""
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import crc32c
@@ -19,8 +20,36 @@ from coddyac_batch.archive.format import (
     layout,
     segment_header,
 )
-from coddyac_batch.codec.segments import Segment, check_layout
 from coddyac_batch.errors import CorruptArchiveError, FormatError, UnsupportedVersionError
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Frames ``first .. first + frames - 1`` of the sequence."""
+
+    first: int
+    frames: int
+
+    @property
+    def stop(self) -> int:
+        return self.first + self.frames
+
+
+def check_layout(segments: list[Segment], n_frames: int) -> str | None:
+    """What is wrong with a list of segments read from an archive (None: nothing): they must
+    start at frame 0, end at the last frame, each start inside the previous one, after the
+    start of the one before that ends (no frame in three segments), and never share all of one."""
+    if not segments:
+        return "no segments"
+    if segments[0].first != 0 or segments[-1].stop != n_frames:
+        return f"they cover frames {segments[0].first}..{segments[-1].stop - 1}, not 0..{n_frames - 1}"
+    for k, (a, b) in enumerate(zip(segments, segments[1:])):
+        if not (a.first < b.first < a.stop < b.stop):
+            return (f"segment {k + 1} (frames {b.first}..{b.stop - 1}) does not start inside segment {k} "
+                    f"and end after it")
+        if k and segments[k - 1].stop > b.first:
+            return f"frame {b.first} lies in three segments"
+    return None
 
 
 def _canonical(obj) -> bytes:

@@ -1,5 +1,5 @@
 """The CoDDyaC decoder: the archive's pieces decoded (each version's reader says what they are:
-:mod:`coddyac_batch.readers`), their coefficients put in original vertex order, then
+:mod:`coddyac_batch.codec.readers`), their coefficients put in original vertex order, then
 trajectories = basis x coefficients (+ mean)."""
 
 from __future__ import annotations
@@ -12,13 +12,13 @@ import numpy as np
 from coddyac_batch import entropy
 from coddyac_batch.archive import ArchiveContents
 from coddyac_batch.archive.format import header_cells, layout_of, version_field
+from coddyac_batch.codec.readers import mesh_polygons, reader_for, segment_views, segments, stored_bytes
 from coddyac_batch.codec.segments import blend, covering, later_weights, pieces
 from coddyac_batch.codec.tasks import patch_task, patch_to_scratch_task, serial_map
 from coddyac_batch.errors import CorruptArchiveError, FormatError
 from coddyac_batch.patches import compact_faces
 from coddyac_batch.pca import reconstruct
 from coddyac_batch.pca.storage import decode_bases
-from coddyac_batch.readers import mesh_polygons, reader_for, segment_views, segments, stored_bytes
 
 
 def stored_bases(contents: ArchiveContents) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -61,7 +61,7 @@ def _where(contents: ArchiveContents) -> str:
 
 
 def patch_jobs(contents: ArchiveContents) -> tuple[list, np.ndarray | None]:
-    """The archive's pieces to decode (:class:`coddyac_batch.readers.PatchJob`, one task each),
+    """The archive's pieces to decode (:class:`coddyac_batch.codec.readers.PatchJob`, one task each),
     and the mesh's faces where the archive codes the mesh whole (None: the pieces give them).
 
     The header's vertex count is checked against the bytes first, before anything is allocated
@@ -215,7 +215,7 @@ class BlockedSegment:
     """A segment's coefficients decoded into a scratch (a CoefficientScratch) by vertex block of
     ``block``, with its bases and steps: its frames rebuilt one vertex block at a time
     (:meth:`state`), so that no process holds its (V, N) coefficients. ``view``: the segment as
-    an archive (:func:`coddyac_batch.readers.segment_views`, or a whole archive)."""
+    an archive (:func:`coddyac_batch.codec.readers.segment_views`, or a whole archive)."""
 
     def __init__(self, view: ArchiveContents, map_fn, scratch, block: int):
         self.view, self.scratch, self.block = view, scratch, block

@@ -27,7 +27,7 @@ over the mesh coded once; the frames segments share are then measured as the dec
 cross-fades them.
 This module keeps the order of the passes: the mesh is coded by :mod:`coddyac_batch.codec.mesh`, pass 3 is
 :mod:`coddyac_batch.codec.pass3`, and every choice of rate (the level, N, q, the budgets and their
-tightening) is :mod:`coddyac_batch.ratecontrol.policy`'s.
+tightening) is :mod:`coddyac_batch.codec.ratecontrol.policy`'s.
 What passes from task to task goes through scratches beside the archive
 (:mod:`coddyac_batch.storage.scratch`) and each patch task writes its own part of the archive, so
 no process holds anything the size of the mesh's trajectories or coefficients.
@@ -53,7 +53,11 @@ from coddyac_batch.archive.chunks import ArchivePatches
 from coddyac_batch.archive.format import segment_stream, writer_version
 from coddyac_batch.codec import decoder
 from coddyac_batch.codec.mesh import CodedMesh, code_mesh
-from coddyac_batch.codec.pass3 import Pass3
+from coddyac_batch.codec.pass3 import Pass3, meet_max_error
+from coddyac_batch.codec.ratecontrol import policy
+from coddyac_batch.codec.ratecontrol.cells import CellRates
+from coddyac_batch.codec.ratecontrol.policy import LevelOption
+from coddyac_batch.codec.readers import segment_views
 from coddyac_batch.codec.segments import frame_weights, plan_segments
 from coddyac_batch.codec.settings import PROFILES, Settings
 from coddyac_batch.codec.tasks import (
@@ -68,10 +72,6 @@ from coddyac_batch.errors import InputError
 from coddyac_batch.io import Animation, AnimationSource, FrameWindow
 from coddyac_batch.pca import gram_combine
 from coddyac_batch.pca.storage import join_bases
-from coddyac_batch.ratecontrol import policy
-from coddyac_batch.ratecontrol.cells import CellRates
-from coddyac_batch.ratecontrol.policy import LevelOption
-from coddyac_batch.readers import segment_views
 from coddyac_batch.storage.remote import remove_location
 from coddyac_batch.storage.scratch import CoefficientScratch, TrajectoryScratch
 
@@ -423,7 +423,7 @@ def _encode_segment(source, settings: Settings, map_fn, builder: ArchiveBuilder,
     passes = Pass3(source, spans, option, settings, map_fn, builder, scratch_root, attempts, weights)
     result = passes.run(choice, budget, kg_target)
     if settings.max_error is not None:
-        result = policy.meet_max_error(passes, choice, budget, scale, result, peak[0])
+        result = meet_max_error(passes, choice, budget, scale, result, peak[0])
     option.rates = rates = None
     writer = open_writer(parts.n_patches)
     cell_of_patch = np.repeat(np.arange(len(result.choice)), option.cell_patches)

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from coddyac_batch import connectivity
+from coddyac_batch.codec.ratecontrol import policy
+from coddyac_batch.codec.ratecontrol.sample import samples_every_patch
 from coddyac_batch.codec.settings import PROFILES, Settings
 from coddyac_batch.connectivity.polygon_stream import encode_mesh_polygons
 from coddyac_batch.patches import code_connectivity
 from coddyac_batch.patches.cells import cell_levels, leaf_count
-from coddyac_batch.ratecontrol import policy
-from coddyac_batch.ratecontrol.sample import samples_every_patch
 
 
 @dataclass

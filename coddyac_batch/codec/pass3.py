@@ -1,20 +1,23 @@
 """Pass 3 of the encoder, for one temporal segment: every cell's coefficients refitted to its
 stored basis, quantized and written to a scratch for the patch coding, and the error measured
-(the rate policy, :mod:`coddyac_batch.ratecontrol.policy`, decides whether to run it again).
+(the rate policy, :mod:`coddyac_batch.codec.ratecontrol.policy`, decides whether to run it again).
 """
 
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from coddyac_batch import metrics
 from coddyac_batch.archive import ArchiveBuilder
+from coddyac_batch.codec.ratecontrol import policy
+from coddyac_batch.codec.ratecontrol.policy import LevelOption, tightened_steps
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.codec.tasks import final_pass_to_scratch
-from coddyac_batch.ratecontrol.policy import LevelOption, tightened_steps
+from coddyac_batch.errors import InputError
 from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows
 
 
@@ -92,3 +95,29 @@ def frame_groups(weights: np.ndarray | None) -> tuple[list | None, list | None]:
     shared = [int(f) for f in np.flatnonzero(weights != 1.0)]
     return groups + [(f, f + 1) for f in shared], [1.0] + [float(weights[f]) for f in shared]
 
+
+def meet_max_error(passes: Pass3, choice: list, budget: float, scale: float, result: Pass3Result,
+                    peak: float) -> Pass3Result:
+    """Lower the error budget until no vertex is farther than ``settings.max_error`` from its
+    original, as pass 3 measures it (what the decoder rebuilds, to within float32 rounding: the
+    measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q of every
+    cell for the lower budget and runs pass 3 again. ``result`` is the first attempt's; returns
+    the one that meets the bound."""
+    settings, rates = passes.settings, passes.option.rates
+    bound = policy.max_error_bound(settings.max_error, peak)
+    for _ in range(policy.MAX_ERROR_ATTEMPTS):
+        if result.error["max_error"] <= bound:
+            rates.release(result.choice)
+            return result
+        # The largest distance shrinks more slowly than the total error: aim below the ratio.
+        budget *= min(0.5, (bound / result.error["max_error"]) ** 2)
+        choice = rates.search(budget, settings)[0]
+        result = passes.run(choice, budget, 100.0 * math.sqrt(budget / scale))
+    error = result.error
+    if error["max_error"] <= bound:
+        rates.release(result.choice)
+        return result
+    sizes = "/".join(str(n) for n, _ in result.choice)
+    raise InputError(f"max error {settings.max_error:g} not reached in {policy.MAX_ERROR_ATTEMPTS} attempts (the "
+                     f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={sizes}; a vertex whose motion "
+                     f"needs more than {policy.MAX_BASIS} basis vectors cannot be bounded closer)")

@@ -8,14 +8,16 @@ from one to the next: an animation whose segments were coded independently would
 at each border by the difference of two unrelated errors. In a shared frame with weight ``w`` of
 the later segment (rising linearly across the overlap), the output is
 ``float32((1 - w) a + w b)`` of the two segments' float32 frames, in float64 (FORMAT.md section
-9). Both sides take the segments, the weights and the covering from here.
+9). Both sides take the segments, the weights and the covering from here; what a segment is,
+and the rules of a layout read from an archive, are the archive layer's
+(:mod:`coddyac_batch.archive.header`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
+
+from coddyac_batch.archive.header import Segment
 
 #: Frames each pair of consecutive segments shares (their cross-fade).
 SEGMENT_OVERLAP = 8
@@ -30,18 +32,6 @@ DEFAULT_SEGMENT_FRAMES = 1024
 SHORTEST_SEGMENT = (5 * SEGMENT_OVERLAP + 3) // 2
 
 
-@dataclass(frozen=True)
-class Segment:
-    """Frames ``first .. first + frames - 1`` of the sequence."""
-
-    first: int
-    frames: int
-
-    @property
-    def stop(self) -> int:
-        return self.first + self.frames
-
-
 def plan_segments(n_frames: int, segment_frames: int, overlap: int = SEGMENT_OVERLAP) -> list[Segment]:
     """The segments of an ``n_frames`` sequence: one when it has at most ``segment_frames``
     frames; else the fewest segments of at most that many frames, consecutive ones sharing
@@ -54,23 +44,6 @@ def plan_segments(n_frames: int, segment_frames: int, overlap: int = SEGMENT_OVE
     firsts = [(k * (n_frames - overlap)) // count for k in range(count)]
     stops = [f + overlap for f in firsts[1:]] + [n_frames]
     return [Segment(a, b - a) for a, b in zip(firsts, stops)]
-
-
-def check_layout(segments: list[Segment], n_frames: int) -> str | None:
-    """What is wrong with a list of segments read from an archive (None: nothing): they must
-    start at frame 0, end at the last frame, each start inside the previous one, after the
-    start of the one before that ends (no frame in three segments), and never share all of one."""
-    if not segments:
-        return "no segments"
-    if segments[0].first != 0 or segments[-1].stop != n_frames:
-        return f"they cover frames {segments[0].first}..{segments[-1].stop - 1}, not 0..{n_frames - 1}"
-    for k, (a, b) in enumerate(zip(segments, segments[1:])):
-        if not (a.first < b.first < a.stop < b.stop):
-            return (f"segment {k + 1} (frames {b.first}..{b.stop - 1}) does not start inside segment {k} "
-                    f"and end after it")
-        if k and segments[k - 1].stop > b.first:
-            return f"frame {b.first} lies in three segments"
-    return None
 
 
 def later_weights(earlier: Segment, later: Segment) -> np.ndarray:

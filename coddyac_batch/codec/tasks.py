@@ -181,7 +181,7 @@ def serial_map(function, items, stage: str = "", vertices: int | None = None) ->
 # The decoder's tasks.
 
 def patch_task(job):
-    """Decode one piece of an archive (a :class:`coddyac_batch.readers.PatchJob`: its blob, or
+    """Decode one piece of an archive (a :class:`coddyac_batch.codec.readers.PatchJob`: its blob, or
     where the task reads it itself, and the function of its format version)."""
     return job.run()
 

@@ -12,7 +12,7 @@ from coddyac_batch.archive.format import (
     SEGMENTED_POLYGONS_VERSION,
     SEGMENTED_VERSION,
 )
-from coddyac_batch.readers import READERS, SEGMENTED_VERSIONS
+from coddyac_batch.codec.readers import READERS, SEGMENTED_VERSIONS
 
 PACKAGE = Path(__file__).resolve().parents[2] / "coddyac_batch"
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"

@@ -11,11 +11,11 @@ from hypothesis import strategies as st
 
 from coddyac_batch.archive import read_archive
 from coddyac_batch.codec import decoder
+from coddyac_batch.codec.readers import v3
 from coddyac_batch.codec.tasks import serial_map
 from coddyac_batch.errors import FormatError
 from coddyac_batch.patches import decode_patch, mesh_patches, patch_coding
 from coddyac_batch.patches.partition import partition
-from coddyac_batch.readers import v3
 from coddyac_batch.storage.scratch import CoefficientScratch
 from coddyac_batch.testing import strategies as s
 

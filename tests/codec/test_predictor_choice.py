@@ -6,10 +6,10 @@ import numpy as np
 from coddyac_batch.archive import read_archive
 from coddyac_batch.archive.format import header_cells
 from coddyac_batch.codec import decoder
+from coddyac_batch.codec.ratecontrol.sample import samples_every_patch
+from coddyac_batch.codec.readers import v5
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.patches import patch_coding
-from coddyac_batch.ratecontrol.sample import samples_every_patch
-from coddyac_batch.readers import v5
 from coddyac_batch.testing.sample import sample_animation
 from pipelines.compress import compress
 from tests.shared_data import load_dataset

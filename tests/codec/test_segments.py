@@ -9,12 +9,12 @@ import pytest
 
 from coddyac_batch import metrics, open_archive
 from coddyac_batch.archive import read_archive, write_archive
+from coddyac_batch.archive.header import Segment, check_layout
 from coddyac_batch.codec import decoder, encoder
+from coddyac_batch.codec.readers import segment_views
 from coddyac_batch.codec.segments import (
     SEGMENT_OVERLAP,
     SHORTEST_SEGMENT,
-    Segment,
-    check_layout,
     covering,
     frame_weights,
     pieces,
@@ -22,7 +22,6 @@ from coddyac_batch.codec.segments import (
 )
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import InputError
-from coddyac_batch.readers import segment_views
 from coddyac_batch.testing import strategies as s
 
 

@@ -51,9 +51,9 @@ def test_every_seed_decodes(target, monkeypatch):
 def test_a_v2_id_count_beyond_its_stream_is_refused_before_allocating():
     # Found in review: a context per declared id was built before the count was checked (a v2
     # blob's 'owned' count is bounded only by the header's vertex count).
+    from coddyac_batch.codec.readers import v2
     from coddyac_batch.common.varint import put_varint
     from coddyac_batch.errors import CorruptArchiveError
-    from coddyac_batch.readers import v2
     blob = bytearray()
     for value in (10 ** 11, 0, 2, 0, 0, 0, 0):  # owned, ghosts, then the five stream lengths
         put_varint(blob, value)

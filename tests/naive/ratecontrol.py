@@ -1,4 +1,4 @@
-"""The quantization error of a coefficient array in plain numpy (coddyac_batch.ratecontrol
+"""The quantization error of a coefficient array in plain numpy (coddyac_batch.codec.ratecontrol
 evaluates it with a numba kernel)."""
 
 import numpy as np

@@ -12,8 +12,8 @@ import math
 
 import numpy as np
 
+from coddyac_batch.codec.ratecontrol.sample import RateControl
 from coddyac_batch.codec.settings import Settings
-from coddyac_batch.ratecontrol.sample import RateControl
 
 #: A search for a bit budget narrows the error budget to within this factor (of e^x): 0.5%,
 #: so 0.25% in KG, finer than the step grid's 0.27% ratio.

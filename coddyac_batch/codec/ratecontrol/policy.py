@@ -10,21 +10,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numpy as np
 
+from coddyac_batch.codec.ratecontrol.cells import CellRates
+from coddyac_batch.codec.ratecontrol.sample import RateControl, RateSample
+from coddyac_batch.codec.ratecontrol.search import grid_index, grid_step
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import InputError
 from coddyac_batch.patches import Partition, mesh_patches, partition
 from coddyac_batch.patches.cells import CellLevel
 from coddyac_batch.pca.gram import centered_energy, weighted_energy
-from coddyac_batch.ratecontrol.cells import CellRates
-from coddyac_batch.ratecontrol.sample import RateControl, RateSample
-from coddyac_batch.ratecontrol.search import grid_index, grid_step
-
-if TYPE_CHECKING:
-    from coddyac_batch.codec.pass3 import Pass3, Pass3Result
 
 #: Most basis vectors considered when choosing N.
 MAX_BASIS = 256
@@ -204,33 +200,6 @@ def tightened_steps(rates: CellRates, choice: list, error: dict, target_kg: floa
     if excess <= 1.0 or rates.truncation_error(choice) >= budget:
         return None
     return [(n, grid_step(grid_index(q * 0.97 / excess))) for n, q in choice]
-
-
-def meet_max_error(passes: Pass3, choice: list, budget: float, scale: float, result: Pass3Result,
-                    peak: float) -> Pass3Result:
-    """Lower the error budget until no vertex is farther than ``settings.max_error`` from its
-    original, as pass 3 measures it (what the decoder rebuilds, to within float32 rounding: the
-    measure must leave MAX_ERROR_MARGIN of the bound). Each attempt chooses N and q of every
-    cell for the lower budget and runs pass 3 again. ``result`` is the first attempt's; returns
-    the one that meets the bound."""
-    settings, rates = passes.settings, passes.option.rates
-    bound = max_error_bound(settings.max_error, peak)
-    for _ in range(MAX_ERROR_ATTEMPTS):
-        if result.error["max_error"] <= bound:
-            rates.release(result.choice)
-            return result
-        # The largest distance shrinks more slowly than the total error: aim below the ratio.
-        budget *= min(0.5, (bound / result.error["max_error"]) ** 2)
-        choice = rates.search(budget, settings)[0]
-        result = passes.run(choice, budget, 100.0 * math.sqrt(budget / scale))
-    error = result.error
-    if error["max_error"] <= bound:
-        rates.release(result.choice)
-        return result
-    sizes = "/".join(str(n) for n, _ in result.choice)
-    raise InputError(f"max error {settings.max_error:g} not reached in {MAX_ERROR_ATTEMPTS} attempts (the "
-                     f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={sizes}; a vertex whose motion "
-                     f"needs more than {MAX_BASIS} basis vectors cannot be bounded closer)")
 
 
 def max_error_bound(max_error: float, peak: float) -> float:

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from coddyac_batch.archive.format import layout_of, segment_header, segment_stream
-from coddyac_batch.codec.segments import Segment
+from coddyac_batch.archive.header import Segment
 
 
 def segments(header: dict) -> list[Segment]:

@@ -13,10 +13,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from coddyac_batch.codec.ratecontrol.search import choose_basis_and_step, quantization_error
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.codec.tasks import coding_task, quantize
 from coddyac_batch.pca.storage import StoredBasis, store_basis
-from coddyac_batch.ratecontrol.search import choose_basis_and_step, quantization_error
 
 #: Patches coded to measure the rate while choosing N and q: about this many vertices. (50 000
 #: and 100 000 choose the same N and q on elephant_gallop x4 and x16; the smaller sample takes

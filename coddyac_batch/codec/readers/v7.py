@@ -7,10 +7,10 @@ and so does each segment of versions 8 and 10."""
 from __future__ import annotations
 
 from coddyac_batch.archive.format import header_cells
+from coddyac_batch.codec.readers.job import PatchJob, VersionReader
+from coddyac_batch.codec.readers.v3 import array_blobs
+from coddyac_batch.codec.readers.v5 import mesh
 from coddyac_batch.patches import decode_patch
-from coddyac_batch.readers.job import PatchJob, VersionReader
-from coddyac_batch.readers.v3 import array_blobs
-from coddyac_batch.readers.v5 import mesh
 
 
 def jobs(contents, blobs: list, where: str):

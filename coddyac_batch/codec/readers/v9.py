@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from coddyac_batch.archive.format import layout_of
+from coddyac_batch.codec.readers.v5 import restored_faces
 from coddyac_batch.connectivity.polygon_stream import decode_polygons
 from coddyac_batch.errors import CorruptArchiveError
-from coddyac_batch.readers.v5 import restored_faces
 
 
 def mesh_polygons(contents, where: str) -> tuple[np.ndarray, np.ndarray] | None:

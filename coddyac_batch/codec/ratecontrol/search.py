@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from coddyac_batch.ratecontrol._kernels import quantization_error_kernel
+from coddyac_batch.codec.ratecontrol._kernels import quantization_error_kernel
 
 
 def quantization_error(coefficients: np.ndarray, step: float) -> float:

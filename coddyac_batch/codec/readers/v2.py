@@ -9,11 +9,11 @@ import numpy as np
 
 from coddyac_batch import connectivity, entropy
 from coddyac_batch.archive.blob import patch_spans, unpack_blob
+from coddyac_batch.codec.readers._prediction import owned_prediction
+from coddyac_batch.codec.readers.job import PatchJob, VersionReader
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.patches import DecodedPatch
 from coddyac_batch.predict import coefficients_from_residuals
-from coddyac_batch.readers._prediction import owned_prediction
-from coddyac_batch.readers.job import PatchJob, VersionReader
 
 
 def _ids_from_stream(data: bytes, count: int, limit: int, what: str) -> np.ndarray:

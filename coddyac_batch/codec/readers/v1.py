@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from coddyac_batch import connectivity, entropy
+from coddyac_batch.codec.readers.job import PatchJob, VersionReader
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.patches import DecodedPatch
 from coddyac_batch.predict import coding_slots, coefficients_from_residuals, plan_for
-from coddyac_batch.readers.job import PatchJob, VersionReader
 
 
 def decode_mesh(residuals: bytes, connectivity_stream: bytes, order: bytes, n_vertices: int, n_basis: int,

@@ -8,10 +8,10 @@ from __future__ import annotations
 import numpy as np
 
 from coddyac_batch import connectivity
+from coddyac_batch.codec.readers.job import PatchJob, VersionReader
+from coddyac_batch.codec.readers.v3 import array_blobs
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.patches import compact_faces, decode_patch, mesh_patches, partition
-from coddyac_batch.readers.job import PatchJob, VersionReader
-from coddyac_batch.readers.v3 import array_blobs
 
 
 def restored_faces(contents, where: str):

@@ -7,10 +7,10 @@ version is a new entry there, and a new module here where it decodes its pieces 
 from __future__ import annotations
 
 from coddyac_batch.archive.format import LAYOUTS
-from coddyac_batch.readers import v1, v2, v3, v5, v7
-from coddyac_batch.readers.job import PatchJob, VersionReader, read_blob, stored_bytes
-from coddyac_batch.readers.v8 import segment_views, segments
-from coddyac_batch.readers.v9 import mesh_polygons
+from coddyac_batch.codec.readers import v1, v2, v3, v5, v7
+from coddyac_batch.codec.readers.job import PatchJob, VersionReader, read_blob, stored_bytes
+from coddyac_batch.codec.readers.v8 import segment_views, segments
+from coddyac_batch.codec.readers.v9 import mesh_polygons
 
 #: The reader of a version's pieces: that of the first of these features it has, else version
 #: 1's. The features left out are read elsewhere: "recent_order" inside the connectivity decoder
