@@ -15,6 +15,7 @@ setting saved and restored by each caller, which overlapping threads would undo 
 from __future__ import annotations
 
 import contextlib
+import sys
 import threading
 
 from threadpoolctl import ThreadpoolController
@@ -23,15 +24,27 @@ _lock = threading.Lock()
 _depth = 0
 _limit = None
 _controller = None
+#: len(sys.modules) when _controller listed the loaded BLAS libraries.
+_modules_seen = -1
+
+
+def _blas_controller() -> ThreadpoolController:
+    """A controller of every BLAS loaded now. A BLAS arrives with an extension module (scipy's
+    own OpenBLAS with scipy.linalg), so the libraries are listed again whenever a module was
+    imported since the last listing (about 2 ms), not at every entry."""
+    global _controller, _modules_seen
+    if _controller is None or len(sys.modules) != _modules_seen:
+        _controller = ThreadpoolController()
+        _modules_seen = len(sys.modules)
+    return _controller
 
 
 class _SingleThreadedBlas(contextlib.ContextDecorator):
     def __enter__(self):
-        global _depth, _limit, _controller
+        global _depth, _limit
         with _lock:
             if _depth == 0:
-                _controller = _controller or ThreadpoolController()
-                _limit = _controller.limit(limits=1, user_api="blas")
+                _limit = _blas_controller().limit(limits=1, user_api="blas")
             _depth += 1
         return self
 

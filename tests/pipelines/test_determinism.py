@@ -183,8 +183,9 @@ _OVERLAPPING_GUARDS = textwrap.dedent("""
 
 
 def test_single_threaded_blas_holds_while_any_thread_is_inside_and_restores_after():
-    """In a fresh process of two BLAS threads: what ran before in this one (the guard keeps the
-    libraries of its first use; other tests' decodes) cannot decide, nor can an xdist worker."""
+    """In a fresh process of two BLAS threads: what ran before in this one (other tests' decodes,
+    which leave OpenBLAS in a state where a worker thread's limit does not hold) cannot decide,
+    nor can an xdist worker."""
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2"}
     done = subprocess.run([sys.executable, "-c", _OVERLAPPING_GUARDS], env=env, capture_output=True, text=True,
                           timeout=120)
@@ -212,9 +213,6 @@ _LATE_BLAS = textwrap.dedent("""
 """)
 
 
-@pytest.mark.xfail(strict=True, reason="library bug: single_threaded_blas keeps the ThreadpoolController of "
-                   "its first use (determinism.py), so a BLAS loaded later (scipy's, which eigh uses) is "
-                   "never held at one thread")
 def test_a_blas_loaded_after_the_first_guard_is_held_at_one_thread_too():
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
     done = subprocess.run([sys.executable, "-c", _LATE_BLAS], env=env, capture_output=True, text=True, timeout=120)
