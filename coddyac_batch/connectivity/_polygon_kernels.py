@@ -11,8 +11,15 @@ attempt wrote.
 
 Triangle-edge ``e = 3 t + i`` of triangle ``t`` runs from ``faces[t, i]`` to
 ``faces[t, (i + 1) % 3]``; ``mates[e]`` is the triangle-edge running the other way, or -1.
-The kernel returns a status code, never raises.
+The kernel returns a status code, never raises. Its arrays travel in records (named tuples,
+which numba takes as arguments): the mesh, the encoder's input polygons and the sub-streams the
+callers build; the walk's state and one polygon's scratch the kernel allocates. The helpers
+taking records are inlined in numba's IR (``inline="always"``): a compiled call takes a
+reference to every array of each record it is given, a few dozen atomic counts per polygon
+that made the walk twice as slow.
 """
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -52,6 +59,130 @@ RANK_ESCAPE = 15
 PREDICTED_SIZE = 4
 
 
+class Mesh(NamedTuple):
+    """The restored triangles the walk runs over.
+
+    Attributes
+    ----------
+    faces : (T, 3) int32 or int64
+    mates : (3T,) int32 or int64
+        The triangle-edge running the other way of each, or -1 (``edge_mates``).
+    n_vertices : int
+    """
+
+    faces: np.ndarray
+    mates: np.ndarray
+    n_vertices: int
+
+
+class Truth(NamedTuple):
+    """The input's polygons, which the encoder's walk answers its questions from (the decoder
+    passes empty arrays).
+
+    Attributes
+    ----------
+    polygon_of_face : (T,) int64
+        The input polygon of every triangle.
+    offsets : (P + 1,) int64
+        Where each input polygon starts in ``corners``.
+    corners : (sum of sizes,) int64
+        The input polygons one after the other, each in its cyclic order.
+    triangles : (T,) int64
+        Each input polygon's triangles in increasing index, polygon after polygon.
+    triangle_offsets : (P + 1,) int64
+        Where each input polygon's triangles start in ``triangles``.
+    """
+
+    polygon_of_face: np.ndarray
+    offsets: np.ndarray
+    corners: np.ndarray
+    triangles: np.ndarray
+    triangle_offsets: np.ndarray
+
+
+class Streams(NamedTuple):
+    """The eight sub-streams (written by the encoder, read by the decoder) and the position in
+    each: ``pos[SIZES]`` in ``sizes``, ... (slots in field order).
+
+    Attributes
+    ----------
+    sizes, joins_predicted, joins, starts_predicted, starts : uint8 arrays
+        The symbol sub-streams.
+    size_ints, explicit, long_ranks : int64 arrays
+        The int sub-streams.
+    pos : (8,) int64
+        Where the next value of each sub-stream goes or comes from (its length once written).
+    """
+
+    sizes: np.ndarray
+    size_ints: np.ndarray
+    joins_predicted: np.ndarray
+    joins: np.ndarray
+    starts_predicted: np.ndarray
+    starts: np.ndarray
+    explicit: np.ndarray
+    long_ranks: np.ndarray
+    pos: np.ndarray
+
+
+class _Walk(NamedTuple):
+    """What the walk knows of the triangles and polygons so far (int32: vertex ids,
+    triangle-edges, 3T < 2**31 by the connectivity coder's bound, and polygon ids all fit, in
+    half the memory).
+
+    Attributes
+    ----------
+    assigned : (T,) int32
+        The polygon of each triangle, -1 while in none.
+    edge_position : (3T,) int32
+        For a triangle-edge on the boundary of a finished implicit polygon, its corner index k
+        there (the edge from corner k to k + 1); else -1.
+    polygon_size : (P,) int32
+        Corners of each finished polygon, 0 for one coded explicitly (it predicts nothing).
+    joined : (3T,) uint8
+        Whether the walk crossed each triangle-edge.
+    tail_edge : (V,) int32
+        Scratch of :func:`_boundary` (all -1 between polygons): the boundary edge from a vertex.
+    hub_count : (V,) int32
+        Scratch of :func:`_boundary` (all 0 between polygons): a vertex's triangles.
+    """
+
+    assigned: np.ndarray
+    edge_position: np.ndarray
+    polygon_size: np.ndarray
+    joined: np.ndarray
+    tail_edge: np.ndarray
+    hub_count: np.ndarray
+
+
+class _Polygon(NamedTuple):
+    """One polygon's scratch, each array as long as the largest polygon allows (the queue
+    three times: each triangle queues at most 3 edges).
+
+    Attributes
+    ----------
+    queue : int32
+        The triangle-edges queued for crossing.
+    members : int32
+        Its triangles.
+    cycle : int32
+        Its corners along the boundary from ``faces[t0, 0]``.
+    cycle_edges : int32
+        The triangle-edge from each corner of ``cycle`` to the next.
+    hub : bool
+        Whether each corner of ``cycle`` is in the most of its triangles.
+    ranked : int32
+        The cycle indices in the order start ranks count them.
+    """
+
+    queue: np.ndarray
+    members: np.ndarray
+    cycle: np.ndarray
+    cycle_edges: np.ndarray
+    hub: np.ndarray
+    ranked: np.ndarray
+
+
 @njit(cache=True)
 def _head(faces, e):
     t = e // 3
@@ -65,17 +196,17 @@ def _candidate(e, mates, assigned):
     return m >= 0 and assigned[m // 3] < 0
 
 
-@njit(cache=True)
-def _neighbour_position(e, p, mates, assigned, edge_position, polygon_size):
+@njit(cache=True, inline="always")
+def _neighbour_position(e, p, mates, walk):
     """Where the edge across ``e`` lies in a finished quad of another polygon than ``p`` (its
     corner index k: that quad's edge from corner k to k + 1), or -1."""
     m = mates[e]
     if m < 0:
         return -1
-    q = assigned[m // 3]
-    if q < 0 or q == p or polygon_size[q] != PREDICTED_SIZE:
+    q = walk.assigned[m // 3]
+    if q < 0 or q == p or walk.polygon_size[q] != PREDICTED_SIZE:
         return -1
-    return edge_position[m]
+    return walk.edge_position[m]
 
 
 @njit(cache=True)
@@ -105,12 +236,15 @@ def _write(stream, pos, slot, value):
     pos[slot] += 1
 
 
-@njit(cache=True)
-def _grow(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_size, joined, queue, members,
-          truth, target, joins_predicted, joins, pos):
-    """Gather the n - 2 triangles of polygon ``p`` from ``t0``, crossing one edge at a time.
+@njit(cache=True, inline="always")
+def _grow(encoding, p, t0, n, target, mates, walk, polygon, truth, streams):
+    """Gather the n - 2 triangles of polygon ``p`` from ``t0``, crossing one edge at a time
+    (the encoder answers from ``truth``: whether a triangle is in input polygon ``target``).
 
     Returns (status, member count, the t0 edge whose neighbour predicted the join, or -1)."""
+    assigned, joined = walk.assigned, walk.joined
+    queue, members = polygon.queue, polygon.members
+    joins_predicted, joins, pos = streams.joins_predicted, streams.joins, streams.pos
     assigned[t0] = p
     members[0] = t0
     count = 1
@@ -119,7 +253,7 @@ def _grow(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_siz
         # A quad grid written consistently puts the edge a neighbour quad has as its edge k at
         # edge k + 2 here; the fan from corner 0 then fixes the diagonal.
         for i in range(3):
-            k = _neighbour_position(3 * t0 + i, p, mates, assigned, edge_position, polygon_size)
+            k = _neighbour_position(3 * t0 + i, p, mates, walk)
             if k >= 0:
                 j = (k + 2) % 4
                 predicted = 3 * t0 + ((i + 2) % 3 if j % 2 == 0 else (i + 1) % 3)
@@ -145,7 +279,7 @@ def _grow(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_siz
         if assigned[tm] >= 0:  # reached another way since it was queued
             continue
         if encoding:
-            join = truth[tm] == target
+            join = truth.polygon_of_face[tm] == target
             if head < tail:
                 _write(joins_predicted if e == predicted else joins, pos,
                        JOINS_PREDICTED if e == predicted else JOINS, 1 if join else 0)
@@ -175,11 +309,13 @@ def _grow(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_siz
     return ST_OK, count, source
 
 
-@njit(cache=True)
-def _boundary(t0, n, count, faces, members, joined, tail_edge, hub_count, cycle, cycle_edges, hub):
+@njit(cache=True, inline="always")
+def _boundary(t0, n, count, faces, walk, polygon):
     """The boundary of the gathered triangles as one cycle from ``faces[t0, 0]``: ``cycle[c]``
     the corners, ``cycle_edges[c]`` the triangle-edge from corner c to c + 1, ``hub[c]`` whether
     corner c is in the most triangles. Returns a status (the scratch arrays left clean)."""
+    joined, tail_edge, hub_count = walk.joined, walk.tail_edge, walk.hub_count
+    members, cycle, cycle_edges, hub = polygon.members, polygon.cycle, polygon.cycle_edges, polygon.hub
     status = ST_OK
     # The n boundary edges: those the walk did not cross. Each corner must start exactly one.
     for k in range(count):
@@ -220,8 +356,8 @@ def _boundary(t0, n, count, faces, members, joined, tail_edge, hub_count, cycle,
     return status
 
 
-@njit(cache=True)
-def _predicted_start(p, n, source, mates, assigned, edge_position, polygon_size, cycle_edges):
+@njit(cache=True, inline="always")
+def _predicted_start(p, n, source, mates, walk, cycle_edges):
     """Where the polygon's first corner is expected in its cycle, from a neighbour quad (the
     one that predicted the join, else the first across its boundary), or -1."""
     if n != PREDICTED_SIZE:
@@ -230,7 +366,7 @@ def _predicted_start(p, n, source, mates, assigned, edge_position, polygon_size,
         e = cycle_edges[c]
         if source >= 0 and e != source:
             continue
-        k = _neighbour_position(e, p, mates, assigned, edge_position, polygon_size)
+        k = _neighbour_position(e, p, mates, walk)
         if k >= 0:
             return (c - (k + 2) % 4) % 4
     return -1
@@ -249,31 +385,32 @@ def _rank_corners(n, reference, hub, ranked):
                 r += 1
 
 
-@njit(cache=True)
-def _implicit(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_size, joined, queue, members,
-              tail_edge, hub_count, cycle, cycle_edges, hub, ranked, truth, target, true_corners, true_first,
-              joins_predicted, joins, starts_predicted, starts, long_ranks, pos):
-    """Polygon ``p`` of ``n`` corners rebuilt from its triangles: returns (status, member count,
-    the cycle index of its first corner)."""
-    status, count, source = _grow(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_size,
-                                  joined, queue, members, truth, target, joins_predicted, joins, pos)
+@njit(cache=True, inline="always")
+def _implicit(encoding, p, t0, n, target, mesh, walk, polygon, truth, streams):
+    """Polygon ``p`` of ``n`` corners rebuilt from its triangles (the encoder's input polygon
+    ``target``, -1 for the decoder): returns (status, member count, the cycle index of its first
+    corner)."""
+    status, count, source = _grow(encoding, p, t0, n, target, mesh.mates, walk, polygon, truth, streams)
     if status != ST_OK:
         return status, count, 0
-    status = _boundary(t0, n, count, faces, members, joined, tail_edge, hub_count, cycle, cycle_edges, hub)
+    status = _boundary(t0, n, count, mesh.faces, walk, polygon)
     if status != ST_OK:
         return status, count, 0
-    predicted = _predicted_start(p, n, source, mates, assigned, edge_position, polygon_size, cycle_edges)
-    _rank_corners(n, max(predicted, 0), hub, ranked)
-    ranks, slot = (starts_predicted, STARTS_PREDICTED) if predicted >= 0 else (starts, STARTS)
+    cycle, ranked = polygon.cycle, polygon.ranked
+    predicted = _predicted_start(p, n, source, mesh.mates, walk, polygon.cycle_edges)
+    _rank_corners(n, max(predicted, 0), polygon.hub, ranked)
+    long_ranks, pos = streams.long_ranks, streams.pos
+    ranks, slot = (streams.starts_predicted, STARTS_PREDICTED) if predicted >= 0 else (streams.starts, STARTS)
     if encoding:
+        true_first = truth.offsets[target]
         first = -1
         for c in range(n):
-            if cycle[c] == true_corners[true_first]:
+            if cycle[c] == truth.corners[true_first]:
                 first = c
         if first < 0:
             return ST_MISMATCH, count, 0
         for k in range(n):
-            if cycle[(first + k) % n] != true_corners[true_first + k]:
+            if cycle[(first + k) % n] != truth.corners[true_first + k]:
                 return ST_MISMATCH, count, 0
         rank = 0
         while ranked[rank] != first:
@@ -298,37 +435,27 @@ def _implicit(encoding, p, t0, n, faces, mates, assigned, edge_position, polygon
 
 
 @njit(cache=True)
-def _code_polygons(encoding, faces, mates, n_vertices, n_polygons, largest, truth, true_offsets, true_corners,
-                   true_triangles, true_triangle_offsets, sizes, size_ints, joins_predicted, joins,
-                   starts_predicted, starts, explicit, long_ranks, pos, out_sizes, out_corners):
+def _code_polygons(encoding, mesh, n_polygons, largest, truth, streams, out_sizes, out_corners):
     """Walk the restored triangles polygon by polygon (format: docs/format/polygons.md).
 
-    Encoding: ``truth`` (T,) the input polygon of every triangle, ``true_offsets`` /
-    ``true_corners`` the input polygons, ``true_triangles`` / ``true_triangle_offsets`` each
-    input polygon's triangles in increasing index; the sub-stream arrays are written from
-    ``pos`` on (``pos`` ends at their lengths). Decoding: the sub-stream arrays are read, and
-    ``out_sizes`` (P,) and ``out_corners`` (T + 2P,) written. ``largest``: the most corners of
+    Encoding: the walk answers from ``truth`` (:class:`Truth`) and writes ``streams``
+    (:class:`Streams`) from ``streams.pos`` on (``pos`` ends at their lengths). Decoding:
+    ``truth`` holds empty arrays, ``streams`` are read, and ``out_sizes`` (P,) and
+    ``out_corners`` (T + 2P,) written. ``mesh``: :class:`Mesh`. ``largest``: the most corners of
     a polygon, at least 3 (what the decoder's sizes say; the walk refuses a polygon of more).
 
     Returns (status, the polygon at fault).
     """
+    faces, n_vertices = mesh.faces, mesh.n_vertices
+    sizes, size_ints, explicit, pos = streams.sizes, streams.size_ints, streams.explicit, streams.pos
     n_faces = faces.shape[0]
-    # int32: vertex ids, triangle-edges (3T < 2**31: the connectivity coder's bound) and
-    # polygon ids all fit, in half the memory.
-    assigned = np.full(n_faces, -1, np.int32)
-    edge_position = np.full(3 * n_faces, -1, np.int32)
-    polygon_size = np.zeros(max(n_polygons, 1), np.int32)
-    joined = np.zeros(3 * n_faces, np.uint8)
-    tail_edge = np.full(n_vertices, -1, np.int32)
-    hub_count = np.zeros(n_vertices, np.int32)
-    # One polygon's: its triangles, the edges queued (each of its triangles queues at most 3),
-    # its cycle.
-    queue = np.empty(3 * largest, np.int32)
-    members = np.empty(largest, np.int32)
-    cycle = np.empty(largest, np.int32)
-    cycle_edges = np.empty(largest, np.int32)
-    hub = np.zeros(largest, np.bool_)
-    ranked = np.empty(largest, np.int32)
+    walk = _Walk(np.full(n_faces, -1, np.int32), np.full(3 * n_faces, -1, np.int32),
+                 np.zeros(max(n_polygons, 1), np.int32), np.zeros(3 * n_faces, np.uint8),
+                 np.full(n_vertices, -1, np.int32), np.zeros(n_vertices, np.int32))
+    assigned, edge_position, polygon_size, joined = walk.assigned, walk.edge_position, walk.polygon_size, walk.joined
+    polygon = _Polygon(np.empty(3 * largest, np.int32), np.empty(largest, np.int32), np.empty(largest, np.int32),
+                       np.empty(largest, np.int32), np.zeros(largest, np.bool_), np.empty(largest, np.int32))
+    members, cycle, cycle_edges = polygon.members, polygon.cycle, polygon.cycle_edges
     saved = np.empty(8, np.int64)
     free = n_faces  # triangles in no polygon yet
     first_free = 0
@@ -342,9 +469,9 @@ def _code_polygons(encoding, faces, mates, n_vertices, n_polygons, largest, trut
         t0 = first_free
         target, true_first = -1, 0
         if encoding:
-            target = truth[t0]
-            true_first = true_offsets[target]
-            n = true_offsets[target + 1] - true_first
+            target = truth.polygon_of_face[t0]
+            true_first = truth.offsets[target]
+            n = truth.offsets[target + 1] - true_first
             saved[:] = pos
             explicit_polygon = False
             _write(sizes, pos, SIZES, n - 2 if n < SIZE_SMALLEST_ESCAPED else SIZE_ESCAPE)
@@ -366,10 +493,7 @@ def _code_polygons(encoding, faces, mates, n_vertices, n_polygons, largest, trut
             if n - 2 > free or n > largest:
                 return ST_SIZE, p
         if not explicit_polygon:
-            status, count, first = _implicit(
-                encoding, p, t0, n, faces, mates, assigned, edge_position, polygon_size, joined, queue, members,
-                tail_edge, hub_count, cycle, cycle_edges, hub, ranked, truth, target, true_corners, true_first,
-                joins_predicted, joins, starts_predicted, starts, long_ranks, pos)
+            status, count, first = _implicit(encoding, p, t0, n, target, mesh, walk, polygon, truth, streams)
             if status == ST_OK:
                 for k in range(n):
                     edge_position[cycle_edges[(first + k) % n]] = k
@@ -390,14 +514,14 @@ def _code_polygons(encoding, faces, mates, n_vertices, n_polygons, largest, trut
             if encoding:
                 _write(sizes, pos, SIZES, SIZE_EXPLICIT)
                 _write(size_ints, pos, SIZE_INTS, n - 3)
-                mine = true_triangles[true_triangle_offsets[target]:true_triangle_offsets[target + 1]]
+                mine = truth.triangles[truth.triangle_offsets[target]:truth.triangle_offsets[target + 1]]
                 assigned[t0] = p
                 for k in range(1, n - 2):
                     _write(explicit, pos, EXPLICIT, mine[k] - mine[k - 1] - 1)
                     assigned[mine[k]] = p
                 for k in range(n):
-                    _write(explicit, pos, EXPLICIT, true_corners[true_first + k] - previous_corner)
-                    previous_corner = true_corners[true_first + k]
+                    _write(explicit, pos, EXPLICIT, truth.corners[true_first + k] - previous_corner)
+                    previous_corner = truth.corners[true_first + k]
             else:
                 assigned[t0] = p
                 t = t0

@@ -214,16 +214,16 @@ def polygon_symbols(faces, n_vertices: int, sizes, corners, polygon_of_face) -> 
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     by_polygon = np.argsort(truth, kind="stable")  # each polygon's triangles in increasing index
     triangle_offsets = np.concatenate([[0], np.cumsum(sizes - 2)])
-    arrays = [np.zeros(n_polygons, np.uint8), np.zeros(n_polygons, np.int64), np.zeros(n_polygons, np.uint8),
-              np.zeros(n_faces, np.uint8), np.zeros(n_polygons, np.uint8), np.zeros(n_polygons, np.uint8),
-              np.zeros(2 * n_faces + 2 * n_polygons, np.int64), np.zeros(n_polygons, np.int64)]
-    pos = np.zeros(8, np.int64)
-    status, at = K._code_polygons(True, faces, edge_mates(faces, n_vertices), int(n_vertices), n_polygons,
-                                  int(sizes.max()), truth, offsets, corners, by_polygon, triangle_offsets, *arrays,
-                                  pos, np.zeros(0, np.int64), np.zeros(0, np.int64))
+    streams = K.Streams(np.zeros(n_polygons, np.uint8), np.zeros(n_polygons, np.int64),
+                        np.zeros(n_polygons, np.uint8), np.zeros(n_faces, np.uint8), np.zeros(n_polygons, np.uint8),
+                        np.zeros(n_polygons, np.uint8), np.zeros(2 * n_faces + 2 * n_polygons, np.int64),
+                        np.zeros(n_polygons, np.int64), np.zeros(8, np.int64))
+    status, at = K._code_polygons(True, K.Mesh(faces, edge_mates(faces, n_vertices), int(n_vertices)), n_polygons,
+                                  int(sizes.max()), K.Truth(truth, offsets, corners, by_polygon, triangle_offsets),
+                                  streams, np.zeros(0, np.int64), np.zeros(0, np.int64))
     if status != K.ST_OK:  # pragma: no cover - every polygon has an explicit coding
         raise AssertionError(f"internal error in the polygon encoder (status {status} at polygon {at})")
-    return tuple(a[:n] for a, n in zip(arrays, pos))
+    return tuple(a[:n] for a, n in zip(streams[:-1], streams.pos))
 
 
 def pack_polygon_stream(n_polygons: int, sizes, size_ints, joins_predicted, joins, starts_predicted, starts,
@@ -378,9 +378,9 @@ def decode_polygons(stream, faces, n_vertices: int, what: str = "polygon stream"
     out_corners = np.zeros(n_faces + 2 * n_polygons, np.int64)
     read = np.zeros(8, np.int64)
     empty = np.zeros(0, np.int64)
-    status, at = K._code_polygons(False, faces, edge_mates(faces, n_vertices), int(n_vertices), n_polygons,
-                                  _largest(sizes_s, size_ints), empty, empty, empty, empty, empty, *arrays, read,
-                                  out_sizes, out_corners)
+    status, at = K._code_polygons(False, K.Mesh(faces, edge_mates(faces, n_vertices), int(n_vertices)), n_polygons,
+                                  _largest(sizes_s, size_ints), K.Truth(empty, empty, empty, empty, empty),
+                                  K.Streams(*arrays, read), out_sizes, out_corners)
     if status != K.ST_OK:
         raise CorruptArchiveError(f"{what}: {_MESSAGES.get(status, f'status {status}')} (polygon {at})")
     left = [len(a) - int(n) for a, n in zip(arrays, read)]
