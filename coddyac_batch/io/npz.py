@@ -27,7 +27,7 @@ from coddyac_batch.errors import InputError, OutputExistsError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.sink import Sink, check_faces, check_polygons
 from coddyac_batch.io.source import open_input, polygon_faces
-from coddyac_batch.storage.atomic import _prepare, atomic_file
+from coddyac_batch.storage.atomic import atomic_file, prepare_output
 
 __all__ = ["NpzSink", "read_npz", "write_npz"]
 
@@ -158,7 +158,7 @@ class NpzSink(Sink):
         self.faces = check_faces(faces, self.n_vertices)
         self.polygons = check_polygons(polygons, self.faces, self.n_vertices)
         self._overwrite = bool(overwrite)
-        _prepare(Path(self.path), self._overwrite)  # OutputExistsError now, not at the end
+        prepare_output(Path(self.path), self._overwrite)  # OutputExistsError now, not at the end
         if os.path.isdir(self.path):
             raise OutputExistsError(f"{self.path}: output exists and is a directory, not a file")
         self._vertices = np.zeros((self.n_frames, self.n_vertices, 3), dtype=np.float32)

@@ -19,10 +19,13 @@ from pathlib import Path
 
 from coddyac_batch.errors import OutputExistsError
 
-__all__ = ["atomic_file", "atomic_directory", "publish_directory", "scratch_directory", "remove_stale_temporaries"]
+__all__ = ["atomic_file", "atomic_directory", "make_temporary_directory", "prepare_file", "prepare_output",
+           "publish_directory", "publish_file", "remove_stale_temporaries", "scratch_directory"]
 
 
-def _prepare(path: Path, overwrite: bool) -> None:
+def prepare_output(path: Path, overwrite: bool) -> None:
+    """Refuse an existing ``path`` unless ``overwrite``; make its folder; clear temporaries a
+    killed writer of it left (:func:`remove_stale_temporaries`)."""
     if os.path.lexists(path) and not overwrite:
         raise OutputExistsError(f"{path}: output exists (pass overwrite=True to replace it)")
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -79,7 +82,9 @@ def _make_temporary_file(path: Path) -> tuple[int, Path]:
             continue
 
 
-def _make_temporary_directory(path: Path, suffix: str) -> Path:
+def make_temporary_directory(path: Path, suffix: str) -> Path:
+    """A new, empty directory beside ``path``, named after it and this process (the name
+    :func:`remove_stale_temporaries` recognises)."""
     # Not tempfile.mkdtemp, for the same reason (0o700).
     while True:
         tmp = _temporary_name(path, suffix)
@@ -136,7 +141,7 @@ def prepare_file(path: Path, overwrite: bool) -> None:
     OutputExistsError
         ``path`` exists and ``overwrite`` is false, or it is a directory.
     """
-    _prepare(path, overwrite)
+    prepare_output(path, overwrite)
     if os.path.isdir(path):
         raise OutputExistsError(f"{path}: output exists and is a directory, not a file")
 
@@ -167,8 +172,8 @@ def atomic_directory(path: str | os.PathLike, *, overwrite: bool = False) -> Ite
         ``path`` exists and ``overwrite`` is false (checked before anything is written).
     """
     path = Path(path)
-    _prepare(path, overwrite)
-    tmp = _make_temporary_directory(path, ".tmp")
+    prepare_output(path, overwrite)
+    tmp = make_temporary_directory(path, ".tmp")
     try:
         yield tmp
         publish_directory(tmp, path, overwrite=overwrite)
@@ -219,7 +224,7 @@ def scratch_directory(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(path)
-    tmp = _make_temporary_directory(path, ".tmp")
+    tmp = make_temporary_directory(path, ".tmp")
     try:
         yield tmp
     finally:

@@ -40,7 +40,7 @@ bpy = pytest.importorskip(
 
 #: The console script of the environment under test (the one bpy is installed in).
 COMMAND = Path(sys.executable).parent / "coddyac"
-README = Path(__file__).resolve().parents[2] / "README.md"
+FORMATS_DOC = Path(__file__).resolve().parents[2] / "docs" / "formats.md"
 FRAME_START, FRAME_END = 1, 48
 FRAMES = FRAME_END - FRAME_START + 1
 #: A cube's 6 faces after 4 levels of Catmull-Clark: 6 x 4^4 quads on 6 x 4^4 + 2 vertices.
@@ -52,8 +52,8 @@ VERTICES = QUADS + 2
 ROUNDING = 1e-5
 #: A line of Blender's own log or of an operator's report that says something went wrong.
 _PROBLEM = re.compile(r"\b(ERROR|WARNING|Error|Warning)\b")
-#: The README's Blender command line for Alembic input, and the Python expression it runs.
-_README_BLENDER_LINE = re.compile(r'`(blender -b[^`]*?--python-expr "([^"`]+)")`')
+#: docs/formats.md's Blender command line for Alembic input, and the Python expression it runs.
+_BLENDER_LINE = re.compile(r'(blender -b[^`\n]*?--python-expr "([^"`\n]+)")')
 
 #: What a USD file holds, read by Pixar's usd-core in a subprocess (argument: the file): the
 #: stage's timing and axes, the animated mesh's time samples, faces, and how far its authored
@@ -377,17 +377,17 @@ def test_import_problems_are_seen(tmp_path):
     assert import_usd(broken).messages, "Blender said nothing about a face naming point 9 of 4"
 
 
-# -- Alembic, converted to USD by the README's Blender line -------------------------------------
+# -- Alembic, converted to USD by the Blender line docs/formats.md gives ---------------------
 
 
-def test_alembic_through_the_readme_blender_line(tmp_path):
-    """coddyac reads no Alembic; the README tells users to convert it with a Blender command.
+def test_alembic_through_the_documented_blender_line(tmp_path):
+    """coddyac reads no Alembic; docs/formats.md tells users to convert it with a Blender command.
     That command's Python expression, run in a fresh Blender (the bpy module starts from the
     factory startup file, default cube included, as ``blender -b`` does), turns Blender's
     Alembic export of the scene into a USD that compresses, decompresses and imports back with
     the scene's polygons and points within the codec's error, over the 48 frames."""
-    found = _README_BLENDER_LINE.search(README.read_text(encoding="utf-8"))
-    assert found, f"{README.name} has no `blender -b ... --python-expr \"...\"` line for Alembic"
+    found = _BLENDER_LINE.search(FORMATS_DOC.read_text(encoding="utf-8"))
+    assert found, f"{FORMATS_DOC.name} has no `blender -b ... --python-expr \"...\"` line for Alembic"
     line, expression = found.groups()
     assert "in.abc" in expression and "out.usdc" in expression, line
     original = evaluate(build_scene())
@@ -404,7 +404,7 @@ def test_alembic_through_the_readme_blender_line(tmp_path):
     try:
         back, inspect = round_trip(tmp_path / "out.usdc", tmp_path, "back")
     except AssertionError as exc:
-        raise AssertionError(f"the output of the README's line ({line}): {exc}") from None
+        raise AssertionError(f"the output of the documented line ({line}): {exc}") from None
     imported = import_usd(back)
     assert imported.messages == []
     assert sorted(imported.polygons) == sorted(original.polygons)

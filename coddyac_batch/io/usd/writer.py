@@ -21,7 +21,7 @@ from coddyac_batch.io.usd.common import (
     USD_SUFFIXES,
     is_prim_path,
 )
-from coddyac_batch.storage.atomic import _make_temporary_directory, prepare_file, publish_file
+from coddyac_batch.storage.atomic import make_temporary_directory, prepare_file, publish_file
 
 
 def _output_times(metadata: dict, n_frames: int, path: str) -> tuple[list[float], float, float]:
@@ -154,7 +154,7 @@ class USDSink(Sink):
         self._save_bytes = max(1, int(save_bytes))
         self._unsaved = 0
         prepare_file(target, self._overwrite)  # OutputExistsError now, not at the end
-        self._staging = _make_temporary_directory(target, ".tmp")
+        self._staging = make_temporary_directory(target, ".tmp")
         try:
             self._work = self._staging / f"{target.stem}.usdc"
             self._build(metadata, topology, per_second, stage_fps)
