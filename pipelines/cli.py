@@ -149,11 +149,12 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--step", type=_positive_float, default=None, metavar="Q",
                    help="quantization step of the coefficient residuals, in coordinate units")
     c.add_argument("--profile", choices=("default", "paper"), default="default")
-    # --chunk-vertices was this option's first spelling (the header still calls it chunk_vertices).
-    c.add_argument("--patch-vertices", "--chunk-vertices", dest="patch_vertices", type=_positive_int,
+    c.add_argument("--patch-vertices", dest="patch_vertices", type=_positive_int,
                    default=defaults.patch_vertices, metavar="P",
-                   help=f"most vertices per independently coded patch (default {defaults.patch_vertices}; "
-                        "--chunk-vertices is the old spelling)")
+                   help=f"most vertices per independently coded patch (default {defaults.patch_vertices})")
+    # This option's first spelling: "chunk" now means a zarr chunk only (docs/ARCHITECTURE.md,
+    # glossary), so the old name is refused with the new one (the header keeps chunk_vertices).
+    c.add_argument("--chunk-vertices", dest="old_patch_vertices", help=argparse.SUPPRESS)
     c.add_argument("--max-cells", type=_positive_int, default=defaults.max_cells, metavar="K",
                    help=f"most regions of the mesh given a basis of their own, where they code smaller "
                         f"(default {defaults.max_cells}; 1: one basis)")
@@ -339,6 +340,9 @@ def _target_text(target: dict | None) -> str:
 
 def _run(args) -> int:
     if args.command == "compress":
+        if args.old_patch_vertices is not None:
+            return _fail("--chunk-vertices is now spelled --patch-vertices (the most vertices per coded patch)",
+                         EXIT_USAGE)
         try:
             settings = Settings(profile=args.profile, target_kg=args.target_kg, target_bpvf=args.target_bpvf,
                                 max_error=args.max_error, basis_size=args.basis, step=args.step,

@@ -224,14 +224,16 @@ def test_usage_errors_exit_2():
     assert run("compress", "a", "b", "--profile", "nope").returncode == 2
 
 
-def test_the_old_spelling_of_patch_vertices_still_works(sample_npz, tmp_path):
-    from coddyac_batch.testing.compare import archive_bytes
-    for flag in ("--patch-vertices", "--chunk-vertices"):
-        proc = run("compress", sample_npz, tmp_path / f"{flag}.zarr", flag, "300", "--quiet")
-        assert proc.returncode == 0, proc.stderr
-    assert archive_bytes(tmp_path / "--chunk-vertices.zarr") == archive_bytes(tmp_path / "--patch-vertices.zarr")
-    header = json.loads((tmp_path / "--patch-vertices.zarr" / "zarr.json").read_text())["attributes"]["coddyac"]
+def test_patch_vertices_sets_the_patches_and_the_old_spelling_names_the_new(sample_npz, tmp_path):
+    proc = run("compress", sample_npz, tmp_path / "a.zarr", "--patch-vertices", "300", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    header = json.loads((tmp_path / "a.zarr" / "zarr.json").read_text())["attributes"]["coddyac"]
     assert header["chunk_vertices"] == 300 and header["patches"] > 1
+    # "chunk" means a zarr chunk only: the option's first spelling is refused, naming the new one.
+    proc = run("compress", sample_npz, tmp_path / "b.zarr", "--chunk-vertices", "300")
+    assert proc.returncode == 2 and not (tmp_path / "b.zarr").exists()
+    assert proc.stderr.strip().splitlines() == [
+        "coddyac: error: --chunk-vertices is now spelled --patch-vertices (the most vertices per coded patch)"]
 
 
 def test_decompress_a_frame_range(archive, tmp_path):
