@@ -342,3 +342,16 @@ def test_a_long_sequence_compresses_in_segments_through_the_command(tmp_path):
     assert_clean_error(run("compress", source, tmp_path / "p.zarr", "--profile", "paper", "--segment-frames", "24"),
                        "long.npz", "--segment-frames 40")
     assert_clean_error(run("compress", source, tmp_path / "q.zarr", "--segment-frames", "5"), "segment frames")
+
+
+def test_version_and_help_name_what_the_tool_is_and_writes():
+    from importlib.metadata import version
+    proc = run("--version")
+    assert proc.returncode == 0 and proc.stdout.strip() == f"coddyac {version('coddyac-batch')}", proc
+    # Every output kind decompress writes is in its help, and in the top-level line about it.
+    decompress_help = " ".join(run("decompress", "--help").stdout.split())
+    top_help = " ".join(run("--help").stdout.split())
+    for kind in (".npz", ".pc2", ".mdd", ".zarr", ".usd", ".usdc", ".glb", ".gltf", "OBJ", "PLY"):
+        assert kind in decompress_help, kind
+    for kind in (".npz", "point cache", "store", "USD", "glTF", "frame directory"):
+        assert kind in top_help, kind
