@@ -2,7 +2,7 @@
 start (format: docs/format/polygons.md).
 
 A mesh of polygons is coded as triangles (each polygon cut into ``n - 2`` of them, fanned from its
-first corner where that is safe: :func:`coddyac_batch.io.polygons.triangulate`). The decoder has
+first corner where that is safe: :func:`coddyac_batch.io.triangulate.triangulate`). The decoder has
 the triangles back in its own order (:func:`restore_faces`); this stream lets it glue them into
 the input's polygons again, each with its corners in the input's cyclic order, starting at the
 input's first corner (the order of the polygons is the decoder's).
@@ -85,7 +85,7 @@ class PolygonEncoding:
 def polygon_of_triangle(sizes) -> np.ndarray:
     """(sum(sizes - 2),) int64: the polygon of every triangle of a triangulation that cuts polygon
     0 into its ``sizes[0] - 2`` triangles first, then polygon 1, ... (what
-    :func:`coddyac_batch.io.polygons.triangulate` gives)."""
+    :func:`coddyac_batch.io.triangulate.triangulate` gives)."""
     sizes = np.asarray(sizes, dtype=np.int64)
     return np.repeat(np.arange(len(sizes), dtype=np.int64), sizes - 2)
 
@@ -257,7 +257,7 @@ def encode_mesh_polygons(triangles, restored, n_vertices: int, sizes, corners,
                          source: str = "<memory>") -> PolygonEncoding:
     """:func:`encode_polygons` of a source's polygons (``sizes``, ``corners``) whose
     ``triangles`` (T, 3) cut polygon 0 into its ``sizes[0] - 2`` triangles first, then polygon 1,
-    ... (a reader's :func:`~coddyac_batch.io.polygons.triangulate`), over ``restored``, the same
+    ... (a reader's :func:`~coddyac_batch.io.triangulate.triangulate`), over ``restored``, the same
     triangles as the decoder restores them.
 
     Raises

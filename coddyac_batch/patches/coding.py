@@ -5,7 +5,7 @@ order once (:func:`code_connectivity`), and both sides cut the decoded mesh into
 order is the EdgeBreaker traversal of its own faces (:func:`patch_coding`, the same on both
 sides), so that it decodes without any other patch. The corners of its faces that another patch
 owns are its *ghosts*: prediction treats them like the dummy vertices that close holes,
-unavailable. (The patches of older format versions: coddyac_batch/readers.)"""
+unavailable. (The patches of older format versions: coddyac_batch/codec/readers.)"""
 
 from __future__ import annotations
 

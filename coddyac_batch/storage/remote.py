@@ -1,7 +1,7 @@
 """fsspec URLs (``file://``, ``s3://`` ...) for trajectory stores and archives.
 
 Local paths keep their atomic rename. A remote archive is written in place by the job's tasks
-(archive/store.py), its root ``zarr.json`` (the header) last; a remote trajectory store is
+(archive/writer.py), its root ``zarr.json`` (the header) last; a remote trajectory store is
 written locally first and then uploaded, every file but the group's ``zarr.json`` first. Either
 way an interrupted job never leaves something that looks complete.
 

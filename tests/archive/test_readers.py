@@ -20,7 +20,7 @@ FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 #: Where a version may be compared: the readers themselves, the header check of the archive
 #: layer, the stream features that appear from some version on, and io/ (the versions of the
 #: input formats, PC2 and trajectory stores, not of the archive).
-ALLOWED = {"readers", "archive/header.py", "connectivity/codec.py", "connectivity/vertex_order.py", "io"}
+ALLOWED = ("codec/readers/", "archive/header.py", "connectivity/codec.py", "connectivity/vertex_order.py", "io/")
 
 
 def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
@@ -44,9 +44,9 @@ def test_no_module_outside_the_readers_compares_format_versions():
     found = []
     for path in sorted(PACKAGE.rglob("*.py")):
         relative = path.relative_to(PACKAGE).as_posix()
-        if relative.split("/")[0] in ALLOWED or relative in ALLOWED:
+        if relative.startswith(ALLOWED):
             continue
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
             if isinstance(node, ast.Compare) and any(map(_names_a_version, [node.left, *node.comparators])):
                 found.append(f"{relative}:{node.lineno}")
-    assert not found, f"version branches outside coddyac_batch/readers: {found}"
+    assert not found, f"version branches outside coddyac_batch/codec/readers: {found}"
