@@ -72,6 +72,9 @@ inspect: $(STAMP)
 # The report's player is looked at in headless Chromium (tests/evaluate/test_report.py): Debian's
 # chromium is installed when it is missing and this machine can (root, apt-get); else those
 # tests skip, naming what is missing.
+# Over every core (pytest-xdist; TEST_WORKERS=0 runs in this process, e.g. for a debugger).
+TEST_WORKERS ?= auto
+
 test: $(STAMP)
 	@if ! (command -v chromium || command -v chromium-browser || command -v google-chrome) > /dev/null 2>&1 && \
 	  [ "$$(id -u)" = 0 ] && command -v apt-get > /dev/null 2>&1; then \
@@ -79,7 +82,7 @@ test: $(STAMP)
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium > /dev/null) || \
 	    echo "chromium could not be installed: the player tests will skip"; \
 	fi
-	$(BIN)/python -m pytest -q $(ARGS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal $(ARGS)
 
 # Tested against a real client (issue 15): Blender as a Python module (bpy, a 400 MB wheel, Python
 # 3.13 only) animates a quad mesh with modifiers, exports it to USD (and to Alembic, converted by
