@@ -16,7 +16,7 @@ import numpy as np
 
 from coddyac_batch.common.validate import validate_faces
 from coddyac_batch.errors import InputError
-from coddyac_batch.io.mesh import FRAME_FORMATS, read_mesh_file
+from coddyac_batch.io.mesh import FRAME_FORMATS, read_mesh_file, read_obj_connectivity
 from coddyac_batch.io.sink import Sink, Staging
 from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, VertexSource, open_input, polygon_faces
 from coddyac_batch.storage.atomic import atomic_file
@@ -140,9 +140,11 @@ def read_frame_major(
 def load_faces_mesh(mesh, n_points: int, cache: str) -> tuple[np.ndarray, tuple | None]:
     """The connectivity of a point cache, from a mesh file (``--faces MESH``).
 
-    The mesh is read like a frame file (:func:`~.mesh.read_mesh_file`: no vertex is merged,
-    dropped or reordered, polygons kept); only its faces are kept, and its vertex count must
-    equal the cache's point count. Polygons are cut into triangles by the mesh file's own shape
+    A plain OBJ file of triangles is read block by block for its faces and vertex count alone
+    (:func:`~.mesh.read_obj_connectivity`); any other file is read like a frame file
+    (:func:`~.mesh.read_mesh_file`: no vertex is merged, dropped or reordered, polygons kept).
+    Only the faces are kept, and the vertex count must equal the cache's point count. Polygons
+    are cut into triangles by the mesh file's own shape
     (:func:`~coddyac_batch.io.source.polygon_faces`).
 
     Parameters
@@ -175,12 +177,16 @@ def load_faces_mesh(mesh, n_points: int, cache: str) -> tuple[np.ndarray, tuple 
         )
     if not os.path.isfile(name):
         raise InputError(f"{name}: no such faces mesh file")
-    read = read_mesh_file(Path(name), suffix[1:])
-    if read.vertices.shape[0] != n_points:
+    plain = read_obj_connectivity(Path(name)) if suffix == ".obj" else None
+    read = None if plain is not None else read_mesh_file(Path(name), suffix[1:])
+    n_vertices = plain[0] if plain is not None else read.vertices.shape[0]
+    if n_vertices != n_points:
         raise InputError(
-            f"{name}: the faces mesh has {read.vertices.shape[0]} vertices but the point cache "
+            f"{name}: the faces mesh has {n_vertices} vertices but the point cache "
             f"{cache} has {n_points} points; they must be equal"
         )
+    if plain is not None:
+        return validate_faces(plain[1], n_points, name), None
     if read.polygons is not None:
         return polygon_faces(*read.polygons, read.vertices, name)
     return validate_faces(read.faces, n_points, name), None

@@ -30,10 +30,12 @@ import numpy as np
 from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
 
-__all__ = ["FRAME_FORMATS", "MeshFile", "load_mesh", "read_mesh_file"]
+__all__ = ["FRAME_FORMATS", "MeshFile", "load_mesh", "read_mesh_file", "read_obj_connectivity"]
 
 #: Frame file formats, by lower-case extension without the dot.
 FRAME_FORMATS = ("obj", "ply")
+#: Bytes of an OBJ file that :func:`read_obj_connectivity` reads at a time.
+OBJ_BLOCK_BYTES = 32 << 20
 
 
 def load_mesh(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
@@ -84,6 +86,46 @@ def load_mesh(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
     if isinstance(geometry, trimesh.PointCloud):
         return np.asarray(geometry.vertices), np.zeros((0, 3), dtype=np.int64)
     raise InputError(f"{path}: holds a {type(geometry).__name__}, not a triangle mesh")
+
+
+def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES) -> tuple[int, np.ndarray] | None:
+    """The vertex count and the triangles of a plain OBJ file, read block by block by a numba
+    scan (:mod:`._obj_kernels`) instead of trimesh, or None for any other OBJ file.
+
+    Plain: blank lines, comments, ``v`` lines (only counted), ``s`` lines and ``f`` lines of
+    three integer references (1-based, or negative), no ``/``. That is what a connectivity file
+    written for a point cache holds; on a 2M-vertex mesh trimesh took 8 times the memory of the
+    faces and most of the time of a compress's start. Anything else (texture coordinates or
+    normals, groups, polygons, an index of 0) returns None, and the caller reads the file with
+    :func:`read_mesh_file`, whose results on a plain file are these (a test holds them equal).
+
+    Returns
+    -------
+    n_vertices : int
+    faces : (T, 3) int64, not validated
+    """
+    from coddyac_batch.io._obj_kernels import ST_OK, scan_obj  # numba: only when a file is read
+
+    blocks, n_vertices, carry = [], 0, b""
+    try:
+        with open(path, "rb") as fh:
+            while True:
+                data = fh.read(block_bytes)
+                chunk = carry + data
+                cut = chunk.rfind(b"\n") + 1 if data else len(chunk)
+                whole, carry = chunk[:cut], chunk[cut:]
+                if whole:
+                    status, faces, n_vertices = scan_obj(np.frombuffer(whole, np.uint8), n_vertices)
+                    if status != ST_OK:
+                        return None
+                    blocks.append(faces)
+                if not data:
+                    break
+    except OSError:
+        return None  # the general reader names the error
+    if not blocks:
+        return n_vertices, np.zeros((0, 3), np.int64)
+    return n_vertices, np.concatenate(blocks, dtype=np.int64)
 
 
 #: PLY scalar types and their numpy codes.
