@@ -179,3 +179,13 @@ def test_the_command_line_starts_without_the_heavy_libraries():
     code = f"import sys, pipelines.cli; print(sorted(m for m in {heavy!r} if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def test_every_folder_of_the_library_is_a_package_that_a_wheel_carries():
+    # setuptools' find_packages (pyproject.toml) skips a folder without __init__.py: an editable
+    # install would still import it, a wheel would not hold it.
+    for directory in (ROOT / "coddyac_batch", ROOT / "pipelines"):
+        missing = sorted(str(d.relative_to(ROOT)) for d in directory.rglob("*")
+                         if d.is_dir() and d.name != "__pycache__" and any(d.glob("*.py"))
+                         and not (d / "__init__.py").exists())
+        assert not missing, f"folders without __init__.py: {missing}"
