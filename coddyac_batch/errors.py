@@ -17,6 +17,11 @@ class OutputExistsError(CoddyacError):
     """The output path exists and overwriting was not asked for."""
 
 
+class OutputKindError(CoddyacError, ValueError):
+    """An output path of a kind that is not written (the message names the kinds that are); a
+    ValueError too, as every other bad argument of ``io.open_sink``."""
+
+
 class FormatError(CoddyacError):
     """An archive does not follow docs/FORMAT.md (names the part at fault)."""
 

@@ -43,7 +43,7 @@ import stat
 from pathlib import Path
 
 from coddyac_batch.common.validate import one_line
-from coddyac_batch.errors import CoddyacError, InputError
+from coddyac_batch.errors import InputError, OutputKindError
 from coddyac_batch.io.animation import Animation
 from coddyac_batch.io.frames import FRAME_FORMATS, FramesSink, read_frames, write_frames
 from coddyac_batch.io.gltf import GLTF_SUFFIXES, GltfSink, read_gltf
@@ -108,13 +108,6 @@ _NOT_WRITTEN = {
     ".abc": "Alembic is not written; write USD instead (NAME.usdc)",
     ".fbx": "FBX is not written; write glTF (NAME.glb) or USD (NAME.usdc) instead",
 }
-
-
-class OutputKindError(CoddyacError, ValueError):
-    """An output path of a kind that is not written (the message names the kinds that are).
-
-    A :class:`~coddyac_batch.errors.CoddyacError`, so the command line reports it in one line
-    with exit status 2; a ValueError, as every other bad argument of :func:`open_sink`."""
 
 
 def stat_input(path) -> tuple[str, int]:
