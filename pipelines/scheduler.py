@@ -15,6 +15,7 @@ import sys
 import time
 
 import dask
+import dask.threaded
 from threadpoolctl import threadpool_limits
 
 from coddyac_batch.common.memory import pin_mmap_threshold
@@ -78,4 +79,6 @@ def dask_map(address: str | None = None, workers: int | None = None, quiet: bool
     # Each worker thread calls BLAS: left alone, every call would start a thread per core, and
     # the workers' threads would fight over the cores (measured: pass 3 25 % slower).
     with threadpool_limits(max(1, cores // workers), user_api="blas"):
-        yield _mapper("threads", reporter, local=True, num_workers=workers)
+        # The threaded scheduler itself, not its name: given the name, dask imports distributed
+        # (0.35 s) to look for a client first.
+        yield _mapper(dask.threaded.get, reporter, local=True, num_workers=workers)
