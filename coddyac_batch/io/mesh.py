@@ -94,8 +94,8 @@ def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES) -> tup
 
     Plain: blank lines, comments, ``v`` lines (only counted), ``s`` lines and ``f`` lines of
     three integer references (1-based, or negative), no ``/``. That is what a connectivity file
-    written for a point cache holds; on a 2M-vertex mesh trimesh took 8 times the memory of the
-    faces and most of the time of a compress's start. Anything else (texture coordinates or
+    written for a point cache holds; on one of 8.6M vertices trimesh took 4.4 GB and 53 s, this
+    scan 0.6 GB and 5 s (BENCHMARKS.md, "Scale"). Anything else (texture coordinates or
     normals, groups, polygons, an index of 0) returns None, and the caller reads the file with
     :func:`read_mesh_file`, whose results on a plain file are these (a test holds them equal).
 
