@@ -22,7 +22,8 @@ from threadpoolctl import ThreadpoolController
 
 _lock = threading.Lock()
 _depth = 0
-_limit = None
+#: (library controller, its thread count before the outermost entry) while any thread is inside.
+_saved: list = []
 _controller = None
 #: len(sys.modules) when _controller listed the loaded BLAS libraries.
 _modules_seen = -1
@@ -39,22 +40,35 @@ def _blas_controller() -> ThreadpoolController:
     return _controller
 
 
+def _set_threads(library, count: int) -> None:
+    # threadpoolctl (3.6 on) lets only the first Python thread that set an OpenBLAS (pthreads)
+    # limit set one again, and ignores every other thread's calls without a word: once the main
+    # thread had set a limit (the local pool's, or a guard entered there), a guard entered by a
+    # dask worker thread held nothing (a GEMM there ran on two threads). The guard is
+    # process-wide by design, so it sets the library's one count itself.
+    getattr(library, "_real_set_num_threads", library.set_num_threads)(count)
+
+
 class _SingleThreadedBlas(contextlib.ContextDecorator):
     def __enter__(self):
-        global _depth, _limit
+        global _depth
         with _lock:
             if _depth == 0:
-                _limit = _blas_controller().limit(limits=1, user_api="blas")
+                libraries = [lib for lib in _blas_controller().lib_controllers if lib.user_api == "blas"]
+                _saved[:] = [(lib, lib.get_num_threads()) for lib in libraries]
+                for lib in libraries:
+                    _set_threads(lib, 1)
             _depth += 1
         return self
 
     def __exit__(self, *exc):
-        global _depth, _limit
+        global _depth
         with _lock:
             _depth -= 1
             if _depth == 0:
-                _limit.restore_original_limits()
-                _limit = None
+                for lib, count in _saved:
+                    _set_threads(lib, count)
+                _saved.clear()
         return False
 
 

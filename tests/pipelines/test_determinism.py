@@ -223,6 +223,43 @@ def test_a_blas_loaded_after_the_first_guard_is_held_at_one_thread_too():
     assert set(seen["inside"].values()) == {1}, seen
 
 
+_GUARD_AFTER_A_MAIN_THREAD_LIMIT = textwrap.dedent("""
+    import json, threading, numpy as np
+    from threadpoolctl import ThreadpoolController, threadpool_info
+    from coddyac_batch.common.determinism import single_threaded_blas
+    def threads():
+        return sorted(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+    # A limit set and restored by the main thread (as a guard entered there does, by open_archive
+    # reading a frame), which makes it threadpoolctl's 'controlling thread' of OpenBLAS.
+    limit = ThreadpoolController().limit(limits=1, user_api="blas")
+    np.ones((64, 64)) @ np.ones((64, 64))
+    limit.restore_original_limits()
+    seen = {"before": threads()}
+    def worker():
+        with single_threaded_blas():
+            seen["worker inside"] = threads()
+    thread = threading.Thread(target=worker)
+    thread.start()
+    thread.join()
+    seen["after"] = threads()
+    print(json.dumps(seen))
+""")
+
+
+def test_a_worker_threads_guard_holds_after_the_main_thread_set_a_limit():
+    """threadpoolctl ignores OpenBLAS limits set by any thread but the first that set one; the
+    guard is process-wide and must hold in a dask worker thread all the same."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2"}
+    done = subprocess.run([sys.executable, "-c", _GUARD_AFTER_A_MAIN_THREAD_LIMIT], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    seen = json.loads(done.stdout)
+    if 2 not in seen["before"]:
+        pytest.skip(f"BLAS does not run two threads here: {seen}")
+    assert set(seen["worker inside"]) == {1}, seen
+    assert seen["after"] == seen["before"], seen
+
+
 def _wavy_grid(side: int, frames: int):
     """A side x side grid under a few travelling waves: many modes, every vertex moving."""
     faces, n = grid(side - 1, side - 1)
