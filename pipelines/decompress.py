@@ -61,7 +61,9 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         if by_vertex:
             # Patch tasks leave their coefficients in a scratch by output block: no process holds
             # the (V, N) coefficients (of any segment).
-            coded = {k: decoder.BlockedSegment(views[k], map_fn, CoefficientScratch(f"{tmp}/{k}"), block)
+            # A point cache holds no faces: an archive of standalone patches never gathers them.
+            coded = {k: decoder.BlockedSegment(views[k], map_fn, CoefficientScratch(f"{tmp}/{k}"), block,
+                                               faces=kind not in EITHER_AXIS)
                      for k in wanted}
             faces = coded[wanted[0]].faces
 
@@ -87,7 +89,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
                          axis="vertices" if kind in EITHER_AXIS else None,
                          chunk_frames=tile_frames if kind == "zarr" else None, polygons=polygons,
                          metadata=metadata, fps=(metadata or {}).get("fps"))
-        n_faces = len(faces)
+        n_faces = h["triangles"]
         written = getattr(sink, "polygons", None)
         n_polygons = None if written is None else len(written[0])
         del faces, polygons, written

@@ -95,6 +95,9 @@ FEATURES = {
     "cells": "runs of patches with a basis, a mean and a step of their own (version 7)",
     "segments": "temporal segments, each coded as a version-7 archive of its frames (version 8)",
     "polygons": "the input's polygons: header field and stream 'polygons' (versions 9 and 10)",
+    "patch_meshes": "no whole-mesh streams: each patch blob codes its own connectivity, the global ids "
+                    "of its vertices and its ghosts, as versions 3 and 4 did, with version 7's cells "
+                    "(version 11)",
 }
 
 
@@ -160,6 +163,9 @@ LAYOUTS = {
     # as versions 7 and 8, and the polygons the triangles were cut from
     9: Layout(_V7 | {"polygons"}, HEADER_FIELDS_V9, _POLYGON_STREAMS, ("residuals",)),
     10: Layout(_V7 | {"segments", "polygons"}, HEADER_FIELDS_V10, _POLYGON_STREAMS, ("residuals",)),
+    # as version 7 without the whole mesh: every patch blob codes its own mesh, as in versions 3
+    # and 4, so that neither side ever holds the whole mesh's faces
+    11: Layout((_V7 - {"partition"}) | {"patch_meshes"}, HEADER_FIELDS_V7, ("patch_index",), _GLOBAL_ID_BLOBS),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)
 #: Features -> the version that has exactly them (no two versions have the same).
@@ -176,24 +182,32 @@ def layout_of(header: dict) -> Layout:
     return LAYOUTS[header["format_version"]]
 
 
-def writer_version(segments: bool = False, polygons: bool = False) -> int:
+def writer_version(segments: bool = False, polygons: bool = False, patch_meshes: bool = False) -> int:
     """The version a writer gives an archive: :data:`BASE_VERSION` with the features
     "segments" (several temporal segments) and "polygons" (an input of polygons) where wanted,
-    looked up in :data:`LAYOUTS`."""
+    or, for "patch_meshes" (a mesh too large to code whole), version 11, looked up in
+    :data:`LAYOUTS`."""
     wanted = {name for name, needed in (("segments", segments), ("polygons", polygons)) if needed}
-    return _VERSION_OF[LAYOUTS[BASE_VERSION].features | wanted]
+    features = LAYOUTS[BASE_VERSION].features | wanted
+    if patch_meshes:
+        features = (features - {"partition"}) | {"patch_meshes"}
+    if features not in _VERSION_OF:
+        raise ValueError(f"no format version has the features {sorted(features)}")
+    return _VERSION_OF[features]
 
 
 def contents_version(header: dict, streams) -> int:
     """The version a writer gives an archive of ``header`` and ``streams`` (names): segmented
-    where the header lists segments, with polygons where the streams hold them."""
-    return writer_version("segments" in header, "polygons" in streams)
+    where the header lists segments, with polygons where the streams hold them, and with patch
+    meshes (version 11) where they hold no whole-mesh connectivity."""
+    return writer_version("segments" in header, "polygons" in streams, "connectivity" not in streams)
 
 
 #: What the writers write (:func:`writer_version`, FORMAT.md's table of versions).
 SEGMENTED_VERSION = writer_version(segments=True)
 POLYGONS_VERSION = writer_version(polygons=True)
 SEGMENTED_POLYGONS_VERSION = writer_version(segments=True, polygons=True)
+PATCH_MESHES_VERSION = writer_version(patch_meshes=True)
 
 
 def version_field(header: dict, name: str, default):

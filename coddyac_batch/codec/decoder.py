@@ -89,15 +89,21 @@ def job_cells(contents: ArchiveContents, jobs: list) -> np.ndarray:
     return of_job
 
 
-def _faces(contents: ArchiveContents, mesh_faces, patch_faces: list) -> np.ndarray:
-    """The mesh's faces: decoded whole, or the pieces' together (checked against the header)."""
+def _faces(contents: ArchiveContents, mesh_faces, patch_faces: list, keep: bool = True) -> np.ndarray | None:
+    """The mesh's faces: decoded whole, or the pieces' together (checked against the header).
+    ``keep`` False: the pieces gave their face counts only, and only the count is checked (an
+    output that holds no faces never has the whole mesh's in memory)."""
     if mesh_faces is not None:
         return mesh_faces
     n_vertices = contents.header["vertices"]
-    joined = np.concatenate([compact_faces(f, n_vertices) for f in patch_faces]) if patch_faces else \
-        np.zeros((0, 3), np.int64)
-    if len(joined) != contents.header["triangles"]:
-        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {len(joined)} triangles, "
+    if keep:
+        joined = np.concatenate([compact_faces(f, n_vertices) for f in patch_faces]) if patch_faces else \
+            np.zeros((0, 3), np.int64)
+        count = len(joined)
+    else:
+        joined, count = None, int(sum(patch_faces))
+    if count != contents.header["triangles"]:
+        raise CorruptArchiveError(f"{_where(contents)}: the connectivity gives {count} triangles, "
                                   f"header says {contents.header['triangles']}")
     return joined
 
@@ -153,18 +159,19 @@ def coefficients(contents: ArchiveContents, map_fn=serial_map) -> tuple[np.ndarr
     return out, _faces(contents, mesh_faces, faces), vertex_cells
 
 
-def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int):
+def decode_to_scratch(contents: ArchiveContents, map_fn, scratch, block: int, faces: bool = True):
     """Decode the archive's pieces into ``scratch`` (a CoefficientScratch), as
     :func:`block_coefficients` reads them back ``block`` vertices at a time, so that no process
-    holds the (V, N) coefficients. Returns (counts (pieces, blocks), itemsizes, faces)."""
+    holds the (V, N) coefficients. Returns (counts (pieces, blocks), itemsizes, faces); ``faces``
+    False: None for the faces where the pieces give them (an output without faces)."""
     n_vertices = contents.header["vertices"]
     n_blocks = -(-n_vertices // block)
     jobs, mesh_faces = patch_jobs(contents)
     of_job = job_cells(contents, jobs)
     width = contents.header["basis_size"]
-    items = [(scratch, p, block, n_blocks, int(of_job[p]), job, width) for p, job in enumerate(jobs)]
+    items = [(scratch, p, block, n_blocks, int(of_job[p]), job, width, faces) for p, job in enumerate(jobs)]
     results = map_fn(patch_to_scratch_task, items, stage="patch decoding", vertices=n_vertices)
-    faces = _faces(contents, mesh_faces, [f for _, _, f in results])
+    faces = _faces(contents, mesh_faces, [f for _, _, f in results], faces)
     counts = np.stack([c for c, _, _ in results])
     return counts, np.array([size for _, size, _ in results], dtype=np.int64), faces
 
@@ -215,11 +222,12 @@ class BlockedSegment:
     """A segment's coefficients decoded into a scratch (a CoefficientScratch) by vertex block of
     ``block``, with its bases and steps: its frames rebuilt one vertex block at a time
     (:meth:`state`), so that no process holds its (V, N) coefficients. ``view``: the segment as
-    an archive (:func:`coddyac_batch.codec.readers.segment_views`, or a whole archive)."""
+    an archive (:func:`coddyac_batch.codec.readers.segment_views`, or a whole archive); ``faces``
+    False: its faces are not gathered where its pieces give them (``faces`` is then None)."""
 
-    def __init__(self, view: ArchiveContents, map_fn, scratch, block: int):
+    def __init__(self, view: ArchiveContents, map_fn, scratch, block: int, faces: bool = True):
         self.view, self.scratch, self.block = view, scratch, block
-        self.counts, self.itemsizes, self.faces = decode_to_scratch(view, map_fn, scratch, block)
+        self.counts, self.itemsizes, self.faces = decode_to_scratch(view, map_fn, scratch, block, faces)
         self.bases, self.steps = stored_bases(view), cell_steps(view)
 
     def state(self, c: int) -> SegmentState:

@@ -52,7 +52,7 @@ from coddyac_batch.archive.blob import patch_index
 from coddyac_batch.archive.chunks import ArchivePatches
 from coddyac_batch.archive.format import segment_stream, writer_version
 from coddyac_batch.codec import decoder
-from coddyac_batch.codec.mesh import CodedMesh, code_mesh
+from coddyac_batch.codec.mesh import CodedMesh, code_mesh, code_patch_meshes, codes_patch_meshes
 from coddyac_batch.codec.pass3 import Pass3, meet_max_error
 from coddyac_batch.codec.ratecontrol import policy
 from coddyac_batch.codec.ratecontrol.cells import CellRates
@@ -195,7 +195,10 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
         raise InputError(f"{source.source}: {source.n_frames} frames are more than one segment of "
                          f"{settings.segment_frames}, and the {profile.name} profile keeps the paper's one basis: "
                          f"give --segment-frames {source.n_frames} or use the default profile")
-    mesh = code_mesh(source, settings, max(s.frames for s in plan), map_fn)
+    if codes_patch_meshes(source, settings, len(plan)):
+        mesh = code_patch_meshes(source, settings, map_fn, f"{builder.root}/scratch/mesh", builder.storage_options)
+    else:
+        mesh = code_mesh(source, settings, max(s.frames for s in plan), map_fn)
     if len(plan) > 1:
         result = _encode_segments(source, settings, map_fn, builder, mesh, plan, segments_at_once)
     else:
@@ -212,7 +215,7 @@ def _encode_one_segment(source, settings: Settings, map_fn, builder: ArchiveBuil
     coded = _encode_segment(source, settings, map_fn, builder, mesh, f"{builder.root}/scratch", builder.start)
     fields = _segment_fields(coded)
     header = {
-        "format_version": writer_version(False, mesh.polygons is not None),
+        "format_version": writer_version(False, mesh.polygons is not None, mesh.standalone is not None),
         "profile": profile.name,
         "frames": int(source.n_frames),
         "vertices": int(source.n_vertices),
@@ -402,7 +405,7 @@ def _encode_segment(source, settings: Settings, map_fn, builder: ArchiveBuilder,
         option.rates = _cell_rates(option, [next(decomposed) for _ in range(option.n_cells)], profile, settings,
                                    lowest, spans, kept, mask, samples, map_fn, n_vertices, rows)
     kept = leaf_grams = grams = decomposed = None
-    option, choice, budget = policy.choose_level(options, settings, mesh.streams(), budget, lowest, scale,
+    option, choice, budget = policy.choose_level(options, settings, mesh.nbytes(), budget, lowest, scale,
                                             n_vertices * frames, source.source, mesh_share)
     options = None
     if last:

@@ -12,11 +12,14 @@ import numpy as np
 
 from coddyac_batch import connectivity
 from coddyac_batch.codec.ratecontrol import policy
-from coddyac_batch.codec.ratecontrol.sample import samples_every_patch
+from coddyac_batch.codec.ratecontrol.policy import LevelOption
+from coddyac_batch.codec.ratecontrol.sample import RateSample, samples_every_patch
 from coddyac_batch.codec.settings import PROFILES, Settings
+from coddyac_batch.codec.tasks import patch_mesh_task
 from coddyac_batch.connectivity.polygon_stream import encode_mesh_polygons
-from coddyac_batch.patches import code_connectivity
-from coddyac_batch.patches.cells import cell_levels, leaf_count
+from coddyac_batch.patches import Partition, code_connectivity
+from coddyac_batch.patches.cells import CellLevel, cell_levels, leaf_count
+from coddyac_batch.patches.spatial import PatchMeshes, first_frame, split_mesh
 
 
 @dataclass
@@ -36,15 +39,54 @@ class CodedMesh:
     #: The polygon stream and the polygon count (None, 0: an input of triangles).
     polygons: bytes | None = None
     n_polygons: int = 0
+    #: Standalone patches (format version 11): the mesh is in the patch blobs, which hold
+    #: ``patch_mesh_bytes`` of it together, and there are no whole-mesh streams or faces.
+    standalone: PatchMeshes | None = None
+    patch_mesh_bytes: int = 0
 
     def streams(self) -> dict:
+        if self.standalone is not None:
+            return {}
         polygons = {} if self.polygons is None else {"polygons": self.polygons}
         return {"connectivity": self.connectivity, "order": self.order.result(), **polygons}
 
+    def nbytes(self) -> int:
+        """Bytes of the mesh in the archive (the streams, or the patch blobs' mesh parts)."""
+        return self.patch_mesh_bytes + sum(len(s) for s in self.streams().values())
+
     def header_fields(self) -> dict:
         """What the header says of the mesh: its triangles (and polygons)."""
+        if self.standalone is not None:
+            return {"triangles": int(self.standalone.n_triangles)}
         polygons = {} if self.polygons is None else {"polygons": self.n_polygons}
         return {"triangles": int(len(self.faces)), **polygons}
+
+
+def codes_patch_meshes(source, settings: Settings, segments: int) -> bool:
+    """Whether the mesh is coded as standalone patches (format version 11): from
+    ``Settings.patch_meshes_from`` vertices, for a sequence of triangles in one segment (the
+    others keep the whole-mesh versions, which code their mesh in fewer bits)."""
+    return (settings.patch_meshes_from is not None and source.n_vertices >= settings.patch_meshes_from
+            and getattr(source, "polygons", None) is None and segments == 1)
+
+
+def code_patch_meshes(source, settings: Settings, map_fn, scratch_root: str, storage_options) -> CodedMesh:
+    """The mesh cut out of core into standalone patches (:mod:`coddyac_batch.patches.spatial`),
+    each patch's mesh coded by a task of its own into the scratch; one level of cells (one basis),
+    rate-sampled like any other."""
+    profile = PROFILES[settings.profile]
+    n_vertices = source.n_vertices
+    n_patches = max(1, -(-n_vertices // settings.patch_vertices))
+    meshes = split_mesh(first_frame(source), source.faces, n_patches, scratch_root, storage_options)
+    patches = meshes.patches()
+    coded = map_fn(patch_mesh_task, patches, stage="patch meshes", vertices=n_vertices)
+    items = [(patch, None, profile.predictor) for patch in patches]
+    sample = RateSample.choose(items, n_patches, n_vertices, map_fn)
+    parts = Partition(meshes.owner, None, n_patches)
+    level = CellLevel(1, settings.patch_vertices, None)
+    option = LevelOption(level, parts, items, sample, np.zeros(n_vertices, dtype=np.int32), [n_patches])
+    return CodedMesh(None, None, None, [option], 1, None, sample.mask, standalone=meshes,
+                     patch_mesh_bytes=int(sum(nbytes for nbytes, _ in coded)))
 
 
 def code_mesh(source, settings: Settings, frames: int, map_fn) -> CodedMesh:

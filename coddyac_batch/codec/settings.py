@@ -41,6 +41,11 @@ PROFILES = {
 }
 
 
+#: Vertices from which the mesh is coded as standalone patches (format version 11): below, the
+#: whole mesh's connectivity fits in memory and codes in fewer bits (BENCHMARKS.md, "Scale").
+PATCH_MESHES_FROM = 1 << 21
+
+
 @dataclass(frozen=True)
 class Settings:
     """What the user asked for.
@@ -65,6 +70,9 @@ class Settings:
         weighs (``--max-cells``; 1: one basis, as before format version 7)
     segment_frames : int -- most frames of a temporal segment (``--segment-frames``): a longer
         sequence is cut into segments, each with a basis of its own (format version 8)
+    patch_meshes_from : int | None -- from this many vertices, a sequence of triangles in one
+        segment is coded as standalone patches (format version 11): each patch codes its own
+        mesh, and no process holds the whole mesh's faces (None: never)
     """
 
     profile: str = "default"
@@ -77,6 +85,7 @@ class Settings:
     patch_vertices: int = 65536
     max_cells: int = 16
     segment_frames: int = DEFAULT_SEGMENT_FRAMES
+    patch_meshes_from: int | None = PATCH_MESHES_FROM
 
     def __post_init__(self):
         if self.profile not in PROFILES:
@@ -96,6 +105,8 @@ class Settings:
             raise ValueError(f"basis size must be at least 1, got {self.basis_size}")
         if self.step is not None and not (self.step > 0):
             raise ValueError(f"step must be positive, got {self.step}")
+        if self.patch_meshes_from is not None and self.patch_meshes_from < 1:
+            raise ValueError(f"patch_meshes_from must be at least 1, got {self.patch_meshes_from}")
         if self.read_vertices < 1 or self.patch_vertices < 1 or self.max_cells < 1:
             raise ValueError("read_vertices, patch_vertices and max_cells must be at least 1")
         if self.segment_frames < SHORTEST_SEGMENT:

@@ -11,6 +11,8 @@ import numpy as np
 from coddyac_batch import metrics
 from coddyac_batch.errors import InputError
 from coddyac_batch.patches import patch_coding
+from coddyac_batch.patches.spatial import StandalonePatch
+from coddyac_batch.patches.standalone import patch_blob
 from coddyac_batch.pca import Projection, eigenbasis, gram_chunk, gram_combine, gram_finalize, reconstruct
 from coddyac_batch.storage.scratch import ScratchRows
 
@@ -145,8 +147,17 @@ def _compact(quantized: np.ndarray) -> np.ndarray:
 
 
 def coding_task(item):
+    """A patch's coding (its traversal and prediction plan); ``item`` is (faces, owned ids,
+    predictor), or (StandalonePatch, None, predictor) for a patch that codes its own mesh."""
     faces, owned, predictor = item
+    if isinstance(faces, StandalonePatch):
+        return faces.view(predictor).coding
     return patch_coding(faces, owned, predictor)
+
+
+def patch_mesh_task(patch: StandalonePatch) -> tuple[int, int]:
+    """Code a standalone patch's mesh part into its scratch: (its bytes, its owned vertices)."""
+    return patch.code_mesh()
 
 
 def blob_task(item):
@@ -159,8 +170,15 @@ def blob_task(item):
     p, faces, owned, predictor, quantized, n, writer = item
     if isinstance(quantized, ScratchRows):
         quantized = quantized.load()
-    coding = patch_coding(faces, owned, predictor)
-    blob = coding.blob(quantized[np.searchsorted(owned, coding.owned), :n])
+    if isinstance(faces, StandalonePatch):
+        # Its coding rebuilt from its coded mesh part, as the decoder rebuilds it.
+        mesh = faces.mesh()
+        view = faces.view(predictor, mesh)
+        rows = quantized[np.searchsorted(np.sort(view.owned), view.owned), :n]
+        blob = patch_blob(mesh, view.coding, rows)
+    else:
+        coding = patch_coding(faces, owned, predictor)
+        blob = coding.blob(quantized[np.searchsorted(owned, coding.owned), :n])
     return blob if writer is None else writer(p, blob)
 
 
@@ -189,9 +207,10 @@ def patch_task(job):
 def patch_to_scratch_task(item):
     """Decode one piece and write its coefficients to a scratch, rows ``[id, cell, q_0 .. q_N-1]``
     (zeros past the piece's own N, up to the header's) sorted by destination vertex block, then
-    id; returns (rows per block, bytes per value, faces). ``item`` is (scratch, piece number,
-    block size, blocks, the piece's cell, PatchJob, N)."""
-    scratch, p, block, n_blocks, cell, job, width = item
+    id; returns (rows per block, bytes per value, faces, or their count where the faces are not
+    wanted). ``item`` is (scratch, piece number, block size, blocks, the piece's cell, PatchJob,
+    N, whether the faces are wanted)."""
+    scratch, p, block, n_blocks, cell, job, width, want_faces = item
     patch = job.run()
     order = np.argsort(patch.owned, kind="stable")
     ids = patch.owned[order]
@@ -199,4 +218,4 @@ def patch_to_scratch_task(item):
     rows[:, 0], rows[:, 1] = ids, cell
     rows[:, 2:2 + patch.quantized.shape[1]] = patch.quantized[order]
     counts, size = scratch.write(p, ids // block, rows, n_blocks)
-    return counts, size, patch.faces
+    return counts, size, patch.faces if want_faces else len(patch.faces)

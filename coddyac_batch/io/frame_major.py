@@ -16,6 +16,7 @@ import numpy as np
 
 from coddyac_batch.common.validate import validate_faces
 from coddyac_batch.errors import InputError
+from coddyac_batch.io.faces_file import FacesFile, validate_face_blocks
 from coddyac_batch.io.mesh import FRAME_FORMATS, read_mesh_file, read_obj_connectivity
 from coddyac_batch.io.sink import Sink, Staging
 from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, VertexSource, open_input, polygon_faces
@@ -185,6 +186,8 @@ def load_faces_mesh(mesh, n_points: int, cache: str) -> tuple[np.ndarray, tuple 
             f"{name}: the faces mesh has {n_vertices} vertices but the point cache "
             f"{cache} has {n_points} points; they must be equal"
         )
+    if isinstance(plain, tuple) and isinstance(plain[1], FacesFile):
+        return validate_face_blocks(plain[1], n_points, name), None
     if plain is not None:
         return validate_faces(plain[1], n_points, name), None
     if read.polygons is not None:

@@ -29,6 +29,7 @@ import numpy as np
 
 from coddyac_batch.common.validate import one_line
 from coddyac_batch.errors import InputError
+from coddyac_batch.io.faces_file import FacesFile
 
 __all__ = ["FRAME_FORMATS", "MeshFile", "load_mesh", "read_mesh_file", "read_obj_connectivity"]
 
@@ -88,7 +89,13 @@ def load_mesh(path: Path, fmt: str) -> tuple[np.ndarray, np.ndarray]:
     raise InputError(f"{path}: holds a {type(geometry).__name__}, not a triangle mesh")
 
 
-def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES) -> tuple[int, np.ndarray] | None:
+#: A plain OBJ file of this many bytes or more has its faces spooled to disk as they are read
+#: (:class:`~.faces_file.FacesFile`): a point cache of millions of vertices never holds them all.
+SPOOL_FACES_BYTES = 256 << 20
+
+
+def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES,
+                          spool_bytes: int = SPOOL_FACES_BYTES) -> tuple[int, np.ndarray] | None:
     """The vertex count and the triangles of a plain OBJ file, read block by block by a numba
     scan (:mod:`._obj_kernels`) instead of trimesh, or None for any other OBJ file.
 
@@ -99,14 +106,47 @@ def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES) -> tup
     normals, groups, polygons, an index of 0) returns None, and the caller reads the file with
     :func:`read_mesh_file`, whose results on a plain file are these (a test holds them equal).
 
+    A file of ``spool_bytes`` or more has its faces spooled to a temporary file block by block
+    (a :class:`~.faces_file.FacesFile`), not held.
+
     Returns
     -------
     n_vertices : int
-    faces : (T, 3) int64, not validated
+    faces : (T, 3) int64 (or a FacesFile), not validated
     """
+    try:
+        spool = os.path.getsize(path) >= spool_bytes
+    except OSError:
+        return None
+    scanned = _scan_obj_blocks(path, block_bytes)
+    if spool:
+        counted = []
+        faces = FacesFile.spool(_counting(scanned, counted))
+        return None if not counted or counted[-1] is None else (counted[-1], faces)
+    blocks = list(scanned)
+    if not blocks or blocks[-1] is None:
+        return None
+    n_vertices = blocks.pop()
+    if not blocks:
+        return n_vertices, np.zeros((0, 3), np.int64)
+    return n_vertices, np.concatenate(blocks, dtype=np.int64)
+
+
+def _counting(scanned, counted: list):
+    """The face blocks of a scan, its last item (the vertex count, or None) kept in ``counted``."""
+    for item in scanned:
+        if item is None or isinstance(item, int):
+            counted.append(item)
+            return
+        yield item
+
+
+def _scan_obj_blocks(path: Path, block_bytes: int):
+    """The faces of every block of a plain OBJ file ((t, 3) int64), then its vertex count, or
+    None (and nothing more) for a file that is not plain or cannot be read."""
     from coddyac_batch.io._obj_kernels import ST_OK, scan_obj  # numba: only when a file is read
 
-    blocks, n_vertices, carry = [], 0, b""
+    n_vertices, carry = 0, b""
     try:
         with open(path, "rb") as fh:
             while True:
@@ -117,15 +157,15 @@ def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES) -> tup
                 if whole:
                     status, faces, n_vertices = scan_obj(np.frombuffer(whole, np.uint8), n_vertices)
                     if status != ST_OK:
-                        return None
-                    blocks.append(faces)
+                        yield None
+                        return
+                    yield faces
                 if not data:
                     break
     except OSError:
-        return None  # the general reader names the error
-    if not blocks:
-        return n_vertices, np.zeros((0, 3), np.int64)
-    return n_vertices, np.concatenate(blocks, dtype=np.int64)
+        yield None  # the general reader names the error
+        return
+    yield int(n_vertices)
 
 
 #: PLY scalar types and their numpy codes.

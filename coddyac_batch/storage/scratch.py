@@ -116,3 +116,25 @@ class ScratchRows:
 
     def load(self) -> np.ndarray:
         return self.scratch.read(self.p, self.counts, self.itemsizes, self.n_cols)
+
+
+class BlobScratch:
+    """One file of bytes a patch under ``root`` (a local directory or a URL prefix): what one
+    task codes for a later one (a standalone patch's mesh part). Picklable."""
+
+    def __init__(self, root, storage_options: dict | None = None):
+        self.files = CoefficientScratch(root, storage_options)
+
+    @property
+    def root(self) -> str:
+        return self.files.root
+
+    def write(self, p: int, data: bytes) -> None:
+        storage_call(functools.partial(self.files._write_file, p, data), self.root, f"writing scratch part {p}")
+
+    def read(self, p: int) -> bytes:
+        def read():
+            with self.files._open(p, "rb") as f:
+                return f.read()
+
+        return storage_call(read, self.root, f"scratch part {p}")

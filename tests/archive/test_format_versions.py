@@ -36,6 +36,7 @@ EXPECTED_FEATURES = {
     8: _V7 | {"segments"},
     9: _V7 | {"polygons"},
     10: _V7 | {"segments", "polygons"},
+    11: (_V7 - {"partition"}) | {"patch_meshes"},
 }
 
 
@@ -71,8 +72,17 @@ def test_writer_version_of_each_combination(segments, polygons, version):
     assert layout(version).features == layout(BASE_VERSION).features | wanted
 
 
+def test_standalone_patches_are_version_11_and_only_without_segments_or_polygons():
+    assert writer_version(patch_meshes=True) == 11
+    assert not layout(11).has("partition") and "connectivity" not in layout(11).streams
+    assert layout(11).blob_streams == layout(3).blob_streams
+    for segments, polygons in ((True, False), (False, True)):
+        with pytest.raises(ValueError, match="no format version"):
+            writer_version(segments, polygons, patch_meshes=True)
+
+
 @pytest.mark.parametrize("version, segments, polygons", [(7, False, False), (8, True, False), (9, False, True),
-                                                         (10, True, True)])
+                                                         (10, True, True), (11, False, False)])
 def test_the_golden_archives_have_their_versions_features(version, segments, polygons):
     archives = sorted((FIXTURES / f"v{version}").glob("*.zarr"))
     assert archives

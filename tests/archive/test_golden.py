@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from coddyac_batch.archive import BASE_VERSION, read_archive
+from coddyac_batch.archive.format import layout_of
 from coddyac_batch.codec import decoder
 from coddyac_batch.io import open_source
 from coddyac_batch.testing.compare import same_oriented_faces
@@ -60,7 +61,7 @@ def test_golden_archive_decodes_as_recorded(path):
     assert same_oriented_faces(faces, expected_faces)
     assert same_oriented_faces(faces, original_faces)
     polygons, recorded = decoder.polygons(contents), _expected_polygons(path)
-    assert (polygons is None) == (recorded is None) == (contents.header["format_version"] < 9)
+    assert (polygons is None) == (recorded is None) == (not layout_of(contents.header).has("polygons"))
     if polygons is not None:
         (sizes, corners), (original_sizes, original_corners) = recorded
         assert np.array_equal(polygons[0], sizes) and np.array_equal(polygons[1], corners)

@@ -7,6 +7,7 @@ from pathlib import Path
 from coddyac_batch.archive.format import (
     BASE_VERSION,
     LAYOUTS,
+    PATCH_MESHES_VERSION,
     POLYGONS_VERSION,
     READABLE_VERSIONS,
     SEGMENTED_POLYGONS_VERSION,
@@ -28,9 +29,11 @@ def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
     assert tuple(LAYOUTS) == READABLE_VERSIONS == tuple(sorted({*READERS, *SEGMENTED_VERSIONS}))
     assert not set(READERS) & set(SEGMENTED_VERSIONS)
     assert SEGMENTED_VERSIONS == (SEGMENTED_VERSION, SEGMENTED_POLYGONS_VERSION)
-    # What writers write: the newest of each kind (triangles or polygons, segments or not).
-    assert max(v for v in READERS if v != POLYGONS_VERSION) == BASE_VERSION and max(READERS) == POLYGONS_VERSION
-    assert max(READABLE_VERSIONS) == SEGMENTED_POLYGONS_VERSION
+    # What writers write: the newest of each kind (triangles or polygons, segments or not, the
+    # mesh coded whole or in standalone patches).
+    whole_mesh = [v for v in READERS if v not in (POLYGONS_VERSION, PATCH_MESHES_VERSION)]
+    assert max(whole_mesh) == BASE_VERSION and max(READERS) == PATCH_MESHES_VERSION
+    assert max(SEGMENTED_VERSIONS) == SEGMENTED_POLYGONS_VERSION
     assert {int(p.name[1:]) for p in FIXTURES.glob("v*") if p.is_dir()} == set(READABLE_VERSIONS)
 
 

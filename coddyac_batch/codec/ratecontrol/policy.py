@@ -161,7 +161,7 @@ class TooFewBits(InputError):
         self.least = least
 
 
-def choose_level(options: list[LevelOption], settings: Settings, mesh_streams: dict, budget: float, lowest: float,
+def choose_level(options: list[LevelOption], settings: Settings, mesh_bytes: int, budget: float, lowest: float,
                    scale: float, vertex_frames: int, where: str,
                    mesh_share: float = 1.0) -> tuple[LevelOption, list, float]:
     """The level of cells, its choice of (N, q) a cell and the error budget: for a bit target,
@@ -171,7 +171,7 @@ def choose_level(options: list[LevelOption], settings: Settings, mesh_streams: d
     if settings.target_bpvf is not None:
         least = math.inf
         for option in options:
-            fixed = fixed_bits(mesh_streams, option.parts.n_patches, mesh_share)
+            fixed = fixed_bits(mesh_bytes, option.parts.n_patches, mesh_share)
             room = (settings.target_bpvf * vertex_frames - fixed) / (1 + ZSTD_FRAMING)
             fewest = option.rates.search(scale, settings)[1]
             least = min(least, (fewest * (1 + ZSTD_FRAMING) + fixed) / vertex_frames)
@@ -212,11 +212,11 @@ def max_error_bound(max_error: float, peak: float) -> float:
     return max_error - margin
 
 
-def fixed_bits(mesh_streams: dict, n_patches: int, mesh_share: float = 1.0) -> float:
-    """Bits of an archive that no choice of N and q changes: the mesh's streams, and an estimate
+def fixed_bits(mesh_bytes: int, n_patches: int, mesh_share: float = 1.0) -> float:
+    """Bits of an archive that no choice of N and q changes: the mesh's ``mesh_bytes``, and an estimate
     of the metadata and of the patches' framing (a segment is charged ``mesh_share`` of what
     the archive holds once)."""
-    once = 8 * sum(len(s) for s in mesh_streams.values()) + METADATA_BITS
+    once = 8 * mesh_bytes + METADATA_BITS
     if mesh_share == 1.0:
         return once + PATCH_FRAMING_BITS * n_patches
     return mesh_share * once + SEGMENT_METADATA_BITS + PATCH_FRAMING_BITS * n_patches

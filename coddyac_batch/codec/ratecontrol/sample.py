@@ -64,8 +64,9 @@ class RateSample:
     @classmethod
     def choose(cls, patch_items, n_patches: int, n_vertices: int, map_fn) -> RateSample:
         sampled = [patch_items[p] for p in _rate_sample(n_patches, n_vertices)]
+        known = [owned for _, owned, _ in sampled]
         codings = map_fn(coding_task, sampled, stage="patch traversals (rate sample)",
-                         vertices=sum(len(owned) for _, owned, _ in sampled))
+                         vertices=None if any(o is None for o in known) else sum(map(len, known)))
         stride = max(1, -(-n_vertices // ERROR_SAMPLE_VERTICES))
         mask = np.zeros(n_vertices, dtype=bool)
         mask[::stride] = True

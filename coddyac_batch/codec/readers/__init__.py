@@ -7,7 +7,7 @@ version is a new entry there, and a new module here where it decodes its pieces 
 from __future__ import annotations
 
 from coddyac_batch.archive.format import LAYOUTS
-from coddyac_batch.codec.readers import v1, v2, v3, v5, v7
+from coddyac_batch.codec.readers import v1, v2, v3, v5, v7, v11
 from coddyac_batch.codec.readers.job import PatchJob, VersionReader, read_blob, stored_bytes
 from coddyac_batch.codec.readers.v8 import segment_views, segments
 from coddyac_batch.codec.readers.v9 import mesh_polygons
@@ -16,8 +16,8 @@ from coddyac_batch.codec.readers.v9 import mesh_polygons
 #: 1's. The features left out are read elsewhere: "recent_order" inside the connectivity decoder
 #: (versions 3 and 4 share a reader), "weighted_predictor" by the archive layer's header check
 #: (5 and 6), "polygons" by :func:`mesh_polygons` (7 and 9), "segments" by :func:`segment_views`.
-_READER_OF_FEATURE = (("cells", v7.READER), ("partition", v5.READER), ("patch_rows", v3.READER),
-                      ("patches", v2.READER))
+_READER_OF_FEATURE = (("patch_meshes", v11.READER), ("cells", v7.READER), ("partition", v5.READER),
+                      ("patch_rows", v3.READER), ("patches", v2.READER))
 
 #: Format version -> its reader, for every version whose archives decode as they are.
 READERS = {version: next((reader for feature, reader in _READER_OF_FEATURE if layout.has(feature)), v1.READER)

@@ -1,0 +1,171 @@
+"""The mesh cut into patches out of core, for format version 11: nothing the size of the mesh's
+faces is ever held.
+
+* **Cells** by spatial bisection of the first frame's positions (read by vertex blocks): the
+  vertices of a run of ``k`` cells are split across the longest side of their bounding box,
+  the first ``round(size * (k // 2) / k)`` along it (ties by id) to the left ``k // 2`` cells,
+  and so on down to one cell each (``_spatial_kernels.kd_cells``). The geodesic bisection of
+  :mod:`.partition` needs the vertex graph of the whole mesh; this needs 12 bytes a vertex of
+  positions, for the time of the cut.
+* **Faces** are read by blocks: each goes to the patch of the lowest cell among its corners
+  (as in :mod:`.partition`), and is written, with its block's others, to a scratch sorted by
+  patch, from which a patch's task reads its own.
+* **Owners**: a vertex is owned by the patch of its cell when that patch codes one of its faces
+  (or it has none), else by the lowest patch among its faces' (two passes of the face blocks;
+  the geodesic partition's "most of its faces" would need every vertex's faces at once).
+
+Unlike the geodesic partition, the decoder never runs this cut: every standalone patch names
+its own vertices (:mod:`.standalone`). It is deterministic all the same (archives do not depend
+on the scheduler).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from coddyac_batch.archive.format import PATCH_MESHES_VERSION
+from coddyac_batch.patches import _spatial_kernels as _k
+from coddyac_batch.patches.standalone import PatchMesh, PatchView, encode_patch_mesh, patch_view
+from coddyac_batch.storage.scratch import BlobScratch, CoefficientScratch, ScratchRows
+
+#: Faces read, assigned and written to the scratch at a time.
+FACE_BLOCK = 1 << 20
+#: Vertices whose first-frame positions are read at a time, and whose ids are written at a time.
+VERTEX_BLOCK = 1 << 20
+
+
+def face_blocks(faces, block: int = FACE_BLOCK):
+    """(first face, (t, 3) int block) of a faces array or of an object with ``blocks(block)``
+    (faces kept out of memory) in order."""
+    if hasattr(faces, "blocks"):
+        yield from faces.blocks(block)
+        return
+    for a in range(0, len(faces), block):
+        yield a, faces[a:a + block]
+
+
+def spatial_cells(positions: np.ndarray, n_cells: int) -> np.ndarray:
+    """The cell (V,) int32 of every vertex of ``positions`` ((V, 3) float32, finite)."""
+    positions = np.ascontiguousarray(positions, dtype=np.float32)
+    if len(positions) >= 2 ** 31 - 1:
+        raise ValueError(f"{len(positions)} vertices: at most 2**31 - 2 supported")
+    cell = np.empty(len(positions), dtype=np.int32)
+    _k.kd_cells(positions, max(1, int(n_cells)), np.empty(len(positions), dtype=np.int32), cell)
+    return cell
+
+
+def first_frame(source, block: int = VERTEX_BLOCK) -> np.ndarray:
+    """The (V, 3) float32 positions of the source's first frame, read by vertex blocks."""
+    out = np.empty((source.n_vertices, 3), dtype=np.float32)
+    for a in range(0, source.n_vertices, block):
+        b = min(source.n_vertices, a + block)
+        out[a:b] = source.read_frames(a, b, 0, 1)[0]
+    return out
+
+
+@dataclass(frozen=True)
+class StandalonePatch:
+    """One patch of a :class:`PatchMeshes`, as its tasks find it: its faces and owned ids in
+    the scratches (picklable: locations, offsets and counts), and where its coded mesh goes."""
+
+    p: int
+    faces: ScratchRows
+    owned: ScratchRows
+    parts: BlobScratch
+    n_vertices: int
+
+    @property
+    def what(self) -> str:
+        return f"patch {self.p}"
+
+    def owned_ids(self) -> np.ndarray:
+        """Its owned vertices' global ids, increasing."""
+        return self.owned.load()[:, 0]
+
+    def code_mesh(self) -> tuple[int, int]:
+        """Code its mesh part into the scratch; returns (its bytes, its owned vertices)."""
+        mesh = encode_patch_mesh(self.faces.load(), self.owned_ids(), self.n_vertices)
+        self.parts.write(self.p, mesh.pack())
+        return mesh.nbytes, mesh.n_owned
+
+    def mesh(self) -> PatchMesh:
+        return PatchMesh.unpack(self.parts.read(self.p))
+
+    def view(self, predictor: str, mesh: PatchMesh | None = None) -> PatchView:
+        """Its coding as the decoder rebuilds it from the coded mesh part."""
+        return patch_view(mesh or self.mesh(), self.n_vertices, predictor, self.what, PATCH_MESHES_VERSION)
+
+
+@dataclass
+class PatchMeshes:
+    """The mesh cut into standalone patches, its faces and owned ids in scratches.
+
+    owner : (V,) int32, the patch owning each vertex
+    n_patches, n_triangles : int
+    """
+
+    owner: np.ndarray
+    n_patches: int
+    n_triangles: int
+    faces_scratch: CoefficientScratch
+    faces_counts: np.ndarray
+    faces_sizes: np.ndarray
+    owned_scratch: CoefficientScratch
+    owned_counts: np.ndarray
+    owned_sizes: np.ndarray
+    parts: BlobScratch
+
+    def patch(self, p: int) -> StandalonePatch:
+        return StandalonePatch(p, ScratchRows(self.faces_scratch, p, self.faces_counts, self.faces_sizes, 3),
+                               ScratchRows(self.owned_scratch, p, self.owned_counts, self.owned_sizes, 1),
+                               self.parts, len(self.owner))
+
+    def patches(self) -> list[StandalonePatch]:
+        return [self.patch(p) for p in range(self.n_patches)]
+
+
+def split_mesh(positions: np.ndarray, faces, n_patches: int, scratch_root: str,
+               storage_options: dict | None = None) -> PatchMeshes:
+    """Cut a mesh into ``n_patches`` standalone patches (cells from ``positions``, the first
+    frame's, then let go of by the caller), writing their faces and owned ids under
+    ``scratch_root``.
+
+    Parameters
+    ----------
+    positions : (V, 3) float32
+    faces : (T, 3) int array, validated, or an object with ``blocks(block)`` and ``len``
+    n_patches : int >= 1
+    scratch_root : a local directory or a URL prefix the patch tasks can read
+    """
+    n_vertices = len(positions)
+    cell = spatial_cells(positions, n_patches)
+    del positions
+    has_own = np.zeros(n_vertices, dtype=np.uint8)
+    owner = np.full(n_vertices, n_patches, dtype=np.int32)
+    faces_scratch = CoefficientScratch(f"{scratch_root}/faces", storage_options)
+    counts, sizes, n_triangles = [], [], 0
+    for b, (_, block) in enumerate(face_blocks(faces)):
+        block = np.ascontiguousarray(block, dtype=np.int32 if n_vertices < 2 ** 31 else np.int64)
+        face_patch = np.empty(len(block), dtype=np.int32)
+        _k.assign_faces(block, cell, face_patch, has_own, owner)
+        count, size = faces_scratch.write(b, face_patch, block, n_patches)
+        counts.append(count)
+        sizes.append(size)
+        n_triangles += len(block)
+    _k.owners(cell, has_own, owner, n_patches)
+    del cell, has_own
+    owned_scratch = CoefficientScratch(f"{scratch_root}/owned", storage_options)
+    owned_counts, owned_sizes = [], []
+    for c, a in enumerate(range(0, n_vertices, VERTEX_BLOCK)):
+        b = min(n_vertices, a + VERTEX_BLOCK)
+        ids = np.arange(a, b, dtype=np.int32 if n_vertices < 2 ** 31 else np.int64)[:, None]
+        count, size = owned_scratch.write(c, owner[a:b], ids, n_patches)
+        owned_counts.append(count)
+        owned_sizes.append(size)
+    empty = np.zeros((0, n_patches), dtype=np.int64)
+    return PatchMeshes(owner, n_patches, n_triangles, faces_scratch,
+                       np.stack(counts) if counts else empty, np.array(sizes, dtype=np.int64),
+                       owned_scratch, np.stack(owned_counts) if owned_counts else empty,
+                       np.array(owned_sizes, dtype=np.int64), BlobScratch(f"{scratch_root}/parts", storage_options))
