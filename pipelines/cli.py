@@ -165,6 +165,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--read-vertices", type=_positive_int, default=defaults.read_vertices, metavar="R",
                    help=f"vertices each task reads at a time (default {defaults.read_vertices}; memory "
                         "grows with it)")
+    c.add_argument("--patch-meshes-from", type=_positive_int, default=defaults.patch_meshes_from, metavar="V",
+                   help=f"from this many vertices, code each patch's own mesh (format version 11) so that no "
+                        f"process holds the whole mesh (default {defaults.patch_meshes_from}; below it the whole "
+                        "mesh's connectivity codes in fewer bits)")
     c.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
     _input_options(c)
@@ -347,7 +351,8 @@ def _run(args) -> int:
             settings = Settings(profile=args.profile, target_kg=args.target_kg, target_bpvf=args.target_bpvf,
                                 max_error=args.max_error, basis_size=args.basis, step=args.step,
                                 patch_vertices=args.patch_vertices, read_vertices=args.read_vertices,
-                                max_cells=args.max_cells, segment_frames=args.segment_frames)
+                                max_cells=args.max_cells, segment_frames=args.segment_frames,
+                                patch_meshes_from=args.patch_meshes_from)
         except ValueError as exc:  # options that contradict each other
             return _fail(exc, EXIT_USAGE)
         from .compress import compress

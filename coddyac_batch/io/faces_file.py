@@ -71,8 +71,9 @@ class FacesFile:
             fh.seek(24 * start)
             return np.fromfile(fh, dtype=np.int64, count=3 * (stop - start)).reshape(-1, 3)
 
-    def blocks(self, block: int = READ_BLOCK_FACES):
-        """(first face, faces) of every block of ``block`` faces, in order."""
+    def blocks(self, block: int | None = None):
+        """(first face, faces) of every block of ``block`` faces (default READ_BLOCK_FACES), in order."""
+        block = block or READ_BLOCK_FACES
         for a in range(0, self.n_faces, block):
             yield a, self.read(a, a + block)
 

@@ -236,6 +236,36 @@ def test_patch_vertices_sets_the_patches_and_the_old_spelling_names_the_new(samp
         "coddyac: error: --chunk-vertices is now spelled --patch-vertices (the most vertices per coded patch)"]
 
 
+def test_standalone_patches_through_the_command(tmp_path):
+    """``--patch-meshes-from``: a point cache with an OBJ faces mesh coded as standalone patches
+    (format version 11), decoded to a point cache (which never gathers the faces) and to an
+    .npz (which does), both within the archive's error; a value below 1 is a usage error."""
+    from coddyac_batch.io import write_pc2
+    v, f = sample_animation(16)
+    write_pc2(tmp_path / "anim.pc2", v)
+    obj = "".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in v[0]) + "".join(f"f {a + 1} {b + 1} {c + 1}\n"
+                                                                             for a, b, c in f)
+    (tmp_path / "mesh.obj").write_text(obj)
+    archive = tmp_path / "a.zarr"
+    proc = run("compress", tmp_path / "anim.pc2", archive, "--faces", tmp_path / "mesh.obj", "--patch-vertices",
+               "300", "--patch-meshes-from", "1", "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    info = json.loads(run("inspect", archive, "--json").stdout)
+    assert info["format_version"] == 11 and info["patches"] == -(-v.shape[1] // 300)
+    proc = run("decompress", archive, tmp_path / "back.pc2")
+    assert proc.returncode == 0, proc.stderr
+    assert f"{len(f)} triangles" in proc.stdout + proc.stderr
+    from coddyac_batch.io import open_source
+    with open_source(tmp_path / "back.pc2", faces=f) as back:
+        assert_within(back.read(0, back.n_vertices), v, max_error(archive))
+    assert run("decompress", archive, tmp_path / "back.npz", "--quiet").returncode == 0
+    with np.load(tmp_path / "back.npz") as d:
+        assert triangle_set(d["faces"]) == triangle_set(f)
+        assert_within(d["vertices"], v, max_error(archive))
+    assert run("compress", tmp_path / "anim.pc2", tmp_path / "b.zarr", "--faces", tmp_path / "mesh.obj",
+               "--patch-meshes-from", "0").returncode == 2
+
+
 def test_decompress_a_frame_range(archive, tmp_path):
     out, full = tmp_path / "some.npz", tmp_path / "all.npz"
     proc = run("decompress", archive, out, "--frames", "2:5")

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 import coddyac_batch.io.frame_major as frame_major
 from coddyac_batch.errors import InputError
+from coddyac_batch.io.faces_file import FacesFile
 from coddyac_batch.io.mesh import load_mesh, read_obj_connectivity
 
 
@@ -124,3 +125,50 @@ def test_any_text_is_read_or_handed_on_never_a_crash(tmp_path_factory, text, blo
         # a line ends at "\n" only (a lone "\r" is inside a line, as for Python's binary reads)
         assert n_vertices == sum(1 for line in text.split("\n") if line.lstrip(" \t").startswith(("v ", "v\t")))
         assert faces.shape[1:] == (3,) and (faces >= 0).all()
+
+
+@settings(max_examples=30)
+@given(plain_meshes())
+def test_a_spooled_file_reads_the_same_faces(tmp_path_factory, mesh):
+    faces, n, style, block = mesh
+    path = tmp_path_factory.mktemp("obj") / "plain.obj"
+    path.write_bytes(_plain_obj(faces, n, style))
+    n_vertices, spooled = read_obj_connectivity(path, block, spool_bytes=0)
+    assert isinstance(spooled, FacesFile) and n_vertices == n and spooled.shape == (len(faces), 3)
+    np.testing.assert_array_equal(np.asarray(spooled), faces)
+    np.testing.assert_array_equal(np.concatenate([b for _, b in spooled.blocks(7)] or [faces]), faces)
+    np.testing.assert_array_equal(spooled[2:5], faces[2:5])
+
+
+def test_a_spooled_file_that_is_not_plain_goes_to_the_general_reader(tmp_path):
+    path = tmp_path / "quad.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 1 2 4 3\n")
+    assert read_obj_connectivity(path, spool_bytes=0) is None
+
+
+def test_a_spooled_faces_file_is_deleted_with_its_last_owner(tmp_path):
+    import gc
+    import os
+    import pickle
+
+    faces = FacesFile.spool([np.array([[0, 1, 2]]), np.array([[2, 1, 0]])])
+    path = faces.path
+    copy = pickle.loads(pickle.dumps(faces))  # what a worker receives: reads, never deletes
+    np.testing.assert_array_equal(np.asarray(copy), [[0, 1, 2], [2, 1, 0]])
+    del copy
+    gc.collect()
+    assert os.path.exists(path)
+    del faces
+    gc.collect()
+    assert not os.path.exists(path)
+
+
+def test_an_index_out_of_range_in_a_spooled_mesh_names_the_face(tmp_path, monkeypatch):
+    from coddyac_batch.io import faces_file
+
+    monkeypatch.setattr(faces_file, "READ_BLOCK_FACES", 2)
+    path = tmp_path / "bad.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * 4 + "f 1 2 9\n")
+    monkeypatch.setattr(frame_major, "read_obj_connectivity", lambda p: read_obj_connectivity(p, spool_bytes=0))
+    with pytest.raises(InputError, match=r"bad\.obj: face 4 refers to vertex 8 but the mesh has 3 vertices"):
+        frame_major.load_faces_mesh(path, 3, "cache.pc2")
