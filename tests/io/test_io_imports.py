@@ -21,7 +21,7 @@ IO_DIR = Path(__file__).resolve().parents[2] / "coddyac_batch" / "io"
 #: The layers of coddyac_batch.io, by module name (``__init__`` is the package itself; a format's
 #: parts are named ``FORMAT.PART`` and are in the format's layer). A module may import modules of
 #: its own layer or of a layer before it, except that a format imports no other format.
-BASE = {"animation", "source", "sink", "mesh", "_obj_kernels", "frame_major", "triangulate"}
+BASE = {"animation", "source", "sink", "mesh", "_obj_kernels", "frame_major", "triangulate", "faces_file"}
 FORMATS = {"npz", "frames", "pc2", "mdd", "store", "gltf", "usd"}
 DISPATCH = {"dispatch"}
 #: What other code imports: the package (nothing inside it may import it).
