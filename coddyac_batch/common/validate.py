@@ -186,7 +186,7 @@ def check_scale(peak: float, frame: int, vertex: int, axis: int, source: str) ->
                          "the codec takes; rescale the animation")
 
 
-def validate_faces(faces, n_vertices: int, source: str) -> np.ndarray:
+def validate_faces(faces, n_vertices: int, source: str, first_face: int = 0) -> np.ndarray:
     """Check the triangle list of an animation and return it as int64.
 
     Parameters
@@ -197,6 +197,8 @@ def validate_faces(faces, n_vertices: int, source: str) -> np.ndarray:
         Number of vertices ``V`` of the mesh; every index must lie in ``[0, V)``.
     source : str
         Name of the input (a path) used in messages.
+    first_face : int
+        The index of ``faces[0]`` in the input, for messages (a block of a larger faces list).
 
     Returns
     -------
@@ -240,10 +242,10 @@ def validate_faces(faces, n_vertices: int, source: str) -> np.ndarray:
         index = int(arr[t, c])
         if index < 0:
             raise InputError(
-                f"{source}: face {t} refers to vertex {index}: vertex indices must not be negative"
+                f"{source}: face {first_face + t} refers to vertex {index}: vertex indices must not be negative"
             )
         raise InputError(
-            f"{source}: face {t} refers to vertex {index} but the mesh has {n_vertices} vertices"
+            f"{source}: face {first_face + t} refers to vertex {index} but the mesh has {n_vertices} vertices"
         )
     return np.ascontiguousarray(arr, dtype=np.int64)
 

@@ -93,12 +93,5 @@ def validate_face_blocks(faces: FacesFile, n_vertices: int, source: str) -> Face
     if len(faces) == 0:
         validate_faces(np.zeros((0, 3), np.int64), n_vertices, source)
     for a, block in faces.blocks():
-        try:
-            validate_faces(block, n_vertices, source)
-        except Exception as exc:
-            message = str(exc)
-            if " face " in message:
-                local = int(message.split(" face ", 1)[1].split()[0])
-                message = message.replace(f" face {local} ", f" face {a + local} ", 1)
-            raise type(exc)(message) from None
+        validate_faces(block, n_vertices, source, first_face=a)
     return faces

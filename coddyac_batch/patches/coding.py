@@ -35,6 +35,15 @@ def owned_prediction(decoded, owned_rank: np.ndarray, n_owned: int, predictor: s
     return plan_for(predictor, decoded, slot_of_decoded, n_owned), original_of_slot
 
 
+def checked_owned_prediction(decoded, owned_rank: np.ndarray, n_owned: int, predictor: str, what: str):
+    """:func:`owned_prediction` of a patch read from an archive, whose ValueError (the decoded
+    order does not name each owned vertex once) means a corrupt patch."""
+    try:
+        return owned_prediction(decoded, owned_rank, n_owned, predictor)
+    except ValueError as exc:
+        raise CorruptArchiveError(f"{what}: {exc}") from None
+
+
 @dataclass
 class DecodedPatch:
     """A decoded patch (or piece of an old archive): owned ids (n_owned,), faces (t, 3) in global
@@ -101,7 +110,7 @@ class PatchCoding:
         return pack_blob(len(self.owned), self.n_ghosts, (self.residual_stream(quantized_owned),))
 
 
-def _local_ids(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def local_ids(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``np.unique(ids, return_inverse=True)`` for non-negative ids: marked in a table over
     their range rather than sorted (a patch's ids are a dense share of the mesh's: measured 3x
     faster than the sort on 32k-vertex patches)."""
@@ -130,15 +139,15 @@ def patch_coding(faces: np.ndarray, owned: np.ndarray, predictor: str) -> PatchC
     """
     owned = np.asarray(owned, dtype=np.int64)
     corners = np.asarray(faces, dtype=np.int64).ravel()
-    local_ids, local_of = _local_ids(np.concatenate([corners, owned]))
-    decoded, d2o = connectivity.traverse(local_of[:corners.size].reshape(-1, 3), len(local_ids))
-    is_owned = np.zeros(len(local_ids), dtype=bool)
+    ids, local_of = local_ids(np.concatenate([corners, owned]))
+    decoded, d2o = connectivity.traverse(local_of[:corners.size].reshape(-1, 3), len(ids))
+    is_owned = np.zeros(len(ids), dtype=bool)
     is_owned[local_of[corners.size:]] = True
     owned_index = np.cumsum(is_owned) - 1
     local = np.maximum(d2o, 0)
     owned_of_decoded = np.where((d2o >= 0) & is_owned[local], owned_index[local], -1)
     plan, original_of_slot = owned_prediction(decoded, owned_of_decoded, len(owned), predictor)
-    return PatchCoding(owned[original_of_slot], int(len(local_ids) - len(owned)), plan)
+    return PatchCoding(owned[original_of_slot], int(len(ids) - len(owned)), plan)
 
 
 def decode_patch(blob: bytes, faces: np.ndarray, owned: np.ndarray, n_basis: int, predictor: str,

@@ -27,6 +27,7 @@ import numpy as np
 
 from coddyac_batch.archive.format import PATCH_MESHES_VERSION
 from coddyac_batch.patches import _spatial_kernels as _k
+from coddyac_batch.patches.coding import compact_faces
 from coddyac_batch.patches.standalone import PatchMesh, PatchView, encode_patch_mesh, patch_view
 from coddyac_batch.storage.scratch import BlobScratch, CoefficientScratch, ScratchRows
 
@@ -147,7 +148,7 @@ def split_mesh(positions: np.ndarray, faces, n_patches: int, scratch_root: str,
     faces_scratch = CoefficientScratch(f"{scratch_root}/faces", storage_options)
     counts, sizes, n_triangles = [], [], 0
     for b, (_, block) in enumerate(face_blocks(faces)):
-        block = np.ascontiguousarray(block, dtype=np.int32 if n_vertices < 2 ** 31 else np.int64)
+        block = np.ascontiguousarray(compact_faces(np.asarray(block), n_vertices))
         face_patch = np.empty(len(block), dtype=np.int32)
         _k.assign_faces(block, cell, face_patch, has_own, owner)
         count, size = faces_scratch.write(b, face_patch, block, n_patches)

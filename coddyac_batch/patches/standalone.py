@@ -25,7 +25,7 @@ from coddyac_batch import connectivity, entropy
 from coddyac_batch.archive.blob import pack_blob, unpack_blob
 from coddyac_batch.common.varint import get_varint
 from coddyac_batch.errors import CorruptArchiveError
-from coddyac_batch.patches.coding import DecodedPatch, PatchCoding, owned_prediction
+from coddyac_batch.patches.coding import DecodedPatch, PatchCoding, checked_owned_prediction, local_ids
 from coddyac_batch.predict import coefficients_from_residuals
 
 #: Contexts of the ghost-flag stream: interior vertex, border vertex.
@@ -128,7 +128,7 @@ def encode_patch_mesh(faces: np.ndarray, owned: np.ndarray, n_vertices: int) -> 
     """
     owned = np.asarray(owned, dtype=np.int64)
     corners = np.asarray(faces, dtype=np.int64).ravel()
-    ids, local_of = np.unique(np.concatenate([corners, owned]), return_inverse=True)
+    ids, local_of = local_ids(np.concatenate([corners, owned]))
     conn = connectivity.encode_connectivity(local_of[:corners.size].reshape(-1, 3), len(ids))
     d2o = conn.decoded_to_original
     global_of_decoded = np.where(d2o >= 0, ids[np.maximum(d2o, 0)], -1)
@@ -166,10 +166,8 @@ def patch_view(mesh: PatchMesh, n_vertices: int, predictor: str, what: str, vers
     ghost = flags == 1
     if np.any((flags != 0) & ~ghost) or int(ghost.sum()) != mesh.n_ghosts:
         raise CorruptArchiveError(f"{what}: ghost flags do not match the patch header")
-    try:
-        plan, _ = owned_prediction(decoded, owned_rank(view.local_of_decoded, ghost), mesh.n_owned, predictor)
-    except ValueError as exc:
-        raise CorruptArchiveError(f"{what}: {exc}") from None
+    plan, _ = checked_owned_prediction(decoded, owned_rank(view.local_of_decoded, ghost), mesh.n_owned, predictor,
+                                       what)
     owned = view.ids[~ghost]
     return PatchView(owned, view.ids[view.faces], PatchCoding(owned, mesh.n_ghosts, plan))
 

@@ -199,8 +199,8 @@ def test_a_v5_archive_whose_patch_count_does_not_match_its_mesh_is_rejected():
 def test_a_patchs_local_ids_are_numpys_unique(ids, offset):
     """The table that numbers a patch's ids gives np.unique's ids and inverse, for ids near 0 or
     far from it (a patch of a large mesh's last vertices)."""
-    from coddyac_batch.patches.coding import _local_ids
+    from coddyac_batch.patches.coding import local_ids
     values = np.asarray(ids, dtype=np.int64) + offset
-    got_ids, got_inverse = _local_ids(values)
+    got_ids, got_inverse = local_ids(values)
     want_ids, want_inverse = np.unique(values, return_inverse=True)
     assert np.array_equal(got_ids, want_ids) and np.array_equal(got_inverse, want_inverse.ravel())

@@ -9,10 +9,10 @@ import numpy as np
 
 from coddyac_batch import connectivity, entropy
 from coddyac_batch.archive.blob import patch_spans, unpack_blob
-from coddyac_batch.codec.readers._prediction import owned_prediction
 from coddyac_batch.codec.readers.job import PatchJob, VersionReader
 from coddyac_batch.errors import CorruptArchiveError
 from coddyac_batch.patches import DecodedPatch
+from coddyac_batch.patches.coding import checked_owned_prediction
 from coddyac_batch.predict import coefficients_from_residuals
 
 
@@ -41,7 +41,8 @@ def decode_patch(blob: bytes, n_vertices: int, n_basis: int, predictor: str, wha
     n_owned, n_local = len(owned), len(owned) + len(ghosts)
     decoded = connectivity.decode_connectivity(streams["connectivity"], 2)
     d2o = connectivity.decode_vertex_order(streams["order"], decoded, n_local, format_version=2)
-    plan, original_of_slot = owned_prediction(decoded, np.where(d2o < n_owned, d2o, -1), n_owned, predictor, what)
+    plan, original_of_slot = checked_owned_prediction(decoded, np.where(d2o < n_owned, d2o, -1), n_owned, predictor,
+                                                      what)
     residuals = entropy.decode_residual_matrix(streams["residuals"], n_owned, n_basis)
     local_ids = np.concatenate([owned, ghosts])
     faces = local_ids[connectivity.restore_faces(decoded, d2o)]
