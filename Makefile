@@ -19,7 +19,7 @@ OUT     ?= $(DEFAULT_OUT)
 ARCHIVE ?= $(DEFAULT_OUT)
 DECODED ?= out/$(NAME)-decoded.npz
 
-.PHONY: install lint test test-blender compress decompress inspect bench bench-scale bench-vertices bench-long bench-evaluate bench-polygons golden fuzz clean
+.PHONY: install lint test test-blender compress decompress inspect bench bench-scale bench-vertices bench-long bench-millions bench-evaluate bench-polygons golden fuzz clean
 
 install: $(STAMP)
 
@@ -127,7 +127,14 @@ bench: $(BENCH_STAMP)
 # Scale: large Loop-subdivided sequences out of core (about 25 minutes), then long sequences
 # (bench-long; several GB of scratch in /tmp). ARGS go to the first; run either alone by its own
 # target.
-bench-scale: bench-vertices bench-long
+bench-scale: bench-vertices bench-long bench-millions
+
+# Memory that does not grow with the vertex count (issue 25): 0.17M to 16M vertices (elephant_gallop
+# Loop-subdivided and copied, 20 frames, 4.9 GB of PC2 + OBJ at 16M in a temporary folder), local
+# threads and a loopback two-worker cluster; rewrites "Millions of vertices" in BENCHMARKS.md.
+# About 20 minutes on 2 cores; MILLIONS_ARGS="--cases 1:1 1:6 --no-cluster" for a quick look.
+bench-millions: $(BENCH_STAMP)
+	$(BIN)/python -m benchmarks.millions $(MILLIONS_ARGS)
 
 bench-vertices: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.scale $(ARGS)

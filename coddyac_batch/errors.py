@@ -47,3 +47,9 @@ class StorageError(CoddyacError):
 
 class OutputBusyError(CoddyacError):
     """Another job is writing the same output (names its process and host)."""
+
+
+class WorkerMemoryError(CoddyacError):
+    """A dask cluster's workers cannot run the job: a worker's memory limit is below what one
+    task needs (names the task's size and the memory it needs), or every worker stayed paused
+    at its limit."""

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from coddyac_batch.api import inspect_archive, refuse_existing
 from coddyac_batch.archive import ArchiveBuilder
-from coddyac_batch.codec.encoder import encode_source
+from coddyac_batch.codec.encoder import encode_source, job_footprint
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import OutputExistsError
 from coddyac_batch.io import open_source
@@ -16,7 +16,7 @@ from coddyac_batch.storage.atomic import publish_directory, remove_stale_tempora
 from coddyac_batch.storage.remote import exists, is_url, local_form, remove_location
 
 from .resume import finish, input_fingerprint, job_lock, resumable, staging_directory, work_directory
-from .scheduler import cluster_address, dask_map
+from .scheduler import cluster_address, dask_map, require_fit
 
 
 def compress(source_path, archive, settings: Settings = Settings(), faces=None, overwrite: bool = False,
@@ -42,6 +42,7 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
         builder = ArchiveBuilder(archive, storage_options)
         with open_source(source_path, faces=faces, storage_options=storage_options, **(input_options or {})) \
                 as source, dask_map(address, workers, quiet) as map_fn:
+            require_fit(map_fn, job_footprint(source, settings))
             result = encode_source(source, settings, map_fn, builder, _segments_at_once(address))
         builder.finish(result.contents)
         return inspect_archive(archive, storage_options)
@@ -56,6 +57,7 @@ def compress(source_path, archive, settings: Settings = Settings(), faces=None, 
         builder = ArchiveBuilder(staging_directory(workdir, fingerprint, settings))
         with open_source(source_path, faces=faces, storage_options=storage_options, **(input_options or {})) \
                 as source, dask_map(address, workers, quiet) as map_fn:
+            require_fit(map_fn, job_footprint(source, settings))
             result = encode_source(source, settings, resumable(map_fn, fingerprint, workdir), builder,
                                    _segments_at_once(address))
         builder.finish(result.contents)

@@ -19,6 +19,9 @@ import dask.threaded
 from threadpoolctl import threadpool_limits
 
 from coddyac_batch.common.memory import pin_mmap_threshold
+from coddyac_batch.errors import WorkerMemoryError
+
+MB = 1 << 20
 
 ADDRESS_VARIABLE = "DASK_SCHEDULER_ADDRESS"
 
@@ -48,10 +51,75 @@ def _mapper(scheduler, reporter: Reporter, local: bool, **options):
         tasks = [dask.delayed(function, pure=False)(item) for item in items]
         start = time.perf_counter()
         with reporter.bar(local):
-            results = list(dask.compute(*tasks, scheduler=scheduler, **options))
+            if local:
+                results = list(dask.compute(*tasks, scheduler=scheduler, **options))
+            else:
+                results = _watched(scheduler, tasks, stage)
         reporter.done(stage, len(items), vertices, time.perf_counter() - start)
         return results
+    if not local:
+        map_fn.client = scheduler
     return map_fn
+
+
+#: How often a cluster stage looks at its workers while it waits, and how long every worker
+#: may stay paused (at its memory limit, taking no task) before the job gives up.
+WATCH_SECONDS = 5.0
+STALL_SECONDS = 120.0
+#: How often it looks whether its tasks are done.
+POLL_SECONDS = 0.05
+
+
+def _watched(client, tasks: list, stage: str) -> list:
+    """The results of ``tasks`` on ``client``'s cluster, in order; a WorkerMemoryError when every
+    worker stays paused for STALL_SECONDS (a paused worker waits for memory its own task holds:
+    without this, a job that cannot fit would wait for ever)."""
+    futures = client.compute(tasks)
+    paused_since, look = None, time.monotonic() + WATCH_SECONDS
+    try:
+        while not all(f.done() for f in futures):
+            if any(f.status == "error" for f in futures):
+                break  # gather raises the task's error
+            time.sleep(POLL_SECONDS)
+            if time.monotonic() < look:
+                continue
+            look = time.monotonic() + WATCH_SECONDS
+            workers = client.scheduler_info(n_workers=-1)["workers"].values()
+            if not (workers and all(w.get("status") == "paused" for w in workers)):
+                paused_since = None
+                continue
+            paused_since = paused_since or time.monotonic()
+            if time.monotonic() - paused_since >= STALL_SECONDS:
+                limit = min(int(w.get("memory_limit") or 0) for w in workers)
+                raise WorkerMemoryError(
+                    f"{stage or 'a stage'}: every worker ({len(workers)}) stayed paused at its memory "
+                    f"limit for {STALL_SECONDS:.0f} s (the smallest limit is {limit / MB:.0f} MB): use "
+                    f"workers with more memory, or smaller --patch-vertices / --read-vertices")
+        return client.gather(futures)
+    finally:
+        client.cancel([f for f in futures if not f.done()])
+
+
+def require_fit(map_fn, footprint) -> None:
+    """Refuse, before a job starts, a cluster whose smallest worker cannot hold ``footprint``
+    (a :class:`~coddyac_batch.codec.footprint.Footprint`) below the memory fraction at which
+    dask pauses it; nothing to check on a local pool."""
+    client = getattr(map_fn, "client", None)
+    if client is None:
+        return
+    workers = client.scheduler_info(n_workers=-1)["workers"].values()
+    limits = [int(w["memory_limit"]) for w in workers if w.get("memory_limit")]
+    if not limits:
+        return  # no worker has a limit (or none has joined yet: the job waits for them)
+    pause = dask.config.get("distributed.worker.memory.pause", 0.8) or \
+        dask.config.get("distributed.worker.memory.terminate", 0.95) or 1.0
+    usable = int(min(limits) * pause)
+    if footprint.bytes > usable:
+        raise WorkerMemoryError(
+            f"{footprint.what} needs about {footprint.bytes / MB:.0f} MB on a worker "
+            f"({footprint.task_bytes / MB:.0f} MB for the task, the rest a worker's own), but the smallest "
+            f"worker's memory limit is {min(limits) / MB:.0f} MB ({usable / MB:.0f} MB before dask pauses it): "
+            f"use workers with more memory, or smaller --patch-vertices / --read-vertices")
 
 
 def cluster_address(address: str | None = None) -> str | None:

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows
+from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows, row_starts
 
 
 @settings(max_examples=25, deadline=None)
@@ -24,7 +24,13 @@ def test_every_patch_reads_back_its_rows_in_increasing_id(n, chunk, n_patches, n
         counts = np.stack([c for c, _ in written])
         itemsizes = np.array([size for _, size in written])
         assert counts.sum() == n and set(itemsizes) == {values.dtype.itemsize}
+        starts = row_starts(counts)
         for p in range(n_patches):
             got = ScratchRows(scratch, p, counts, itemsizes, n_cols).load()
             assert got.shape == (np.count_nonzero(owner == p), n_cols)
             assert np.array_equal(got, values[owner == p])
+            # Given the starts of every patch, the same rows; pickled, only its own chunks' runs.
+            rows = ScratchRows(scratch, p, counts, itemsizes, n_cols, starts)
+            assert np.array_equal(rows.load(), got)
+            assert len(rows.chunks) == np.count_nonzero(counts[:, p])
+            assert np.array_equal(scratch.read(p, counts, itemsizes, n_cols), got)

@@ -19,7 +19,7 @@ from coddyac_batch.codec.tasks import patch_mesh_task
 from coddyac_batch.connectivity.polygon_stream import encode_mesh_polygons
 from coddyac_batch.patches import Partition, code_connectivity
 from coddyac_batch.patches.cells import CellLevel, cell_levels, leaf_count
-from coddyac_batch.patches.spatial import PatchMeshes, first_frame, split_mesh
+from coddyac_batch.patches.spatial import PatchMeshes, split_task
 
 
 @dataclass
@@ -77,7 +77,12 @@ def code_patch_meshes(source, settings: Settings, map_fn, scratch_root: str, sto
     profile = PROFILES[settings.profile]
     n_vertices = source.n_vertices
     n_patches = max(1, -(-n_vertices // settings.patch_vertices))
-    meshes = split_mesh(first_frame(source), source.faces, n_patches, scratch_root, storage_options)
+    # The cut runs where the faces are: on a worker when they are on disk (spooled), else here.
+    job = (source, n_patches, scratch_root, storage_options)
+    if hasattr(source.faces, "blocks"):
+        meshes, = map_fn(split_task, [job], stage="cut into patches", vertices=n_vertices)
+    else:
+        meshes = split_task(job)
     patches = meshes.patches()
     coded = map_fn(patch_mesh_task, patches, stage="patch meshes", vertices=n_vertices)
     items = [(patch, None, profile.predictor) for patch in patches]

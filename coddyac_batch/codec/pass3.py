@@ -18,7 +18,7 @@ from coddyac_batch.codec.ratecontrol.policy import LevelOption, tightened_steps
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.codec.tasks import final_pass_to_scratch
 from coddyac_batch.errors import InputError
-from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows
+from coddyac_batch.storage.scratch import CoefficientScratch, ScratchRows, row_starts
 
 
 @dataclass
@@ -66,8 +66,10 @@ class Pass3:
             itemsizes = np.array([r[1] for r in results], dtype=np.int64)
             width = max(n for n, _ in choice)
 
-            def rows_of(p, scratch=scratch, counts=counts, itemsizes=itemsizes, width=width):
-                return ScratchRows(scratch, p, counts, itemsizes, width)
+            starts = row_starts(counts)
+
+            def rows_of(p, scratch=scratch, counts=counts, itemsizes=itemsizes, width=width, starts=starts):
+                return ScratchRows(scratch, p, counts, itemsizes, width, starts)
             if self.groups is None:
                 partials = None
                 error = metrics.error_aggregate(metrics.error_combine(r[-1] for r in results))

@@ -135,6 +135,7 @@ def final_pass_to_scratch(source, item, bases, steps, scratch, n_patches, frame_
     span, owning patch of each of its vertices, cell of each or None); returns (rows per patch,
     bytes per value, error or errors by ``frame_groups``)."""
     chunk, span, owner, cells = item
+    owner = np.asarray(owner)  # a standalone cut's owners are read here, from its scratch
     quantized, error = final_pass(source, span, cells, bases, steps, frame_groups)
     return (*scratch.write(chunk, owner, quantized, n_patches), error)
 

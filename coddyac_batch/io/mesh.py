@@ -95,7 +95,7 @@ SPOOL_FACES_BYTES = 256 << 20
 
 
 def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES,
-                          spool_bytes: int = SPOOL_FACES_BYTES) -> tuple[int, np.ndarray] | None:
+                          spool_bytes: int | None = None) -> tuple[int, np.ndarray] | None:
     """The vertex count and the triangles of a plain OBJ file, read block by block by a numba
     scan (:mod:`._obj_kernels`) instead of trimesh, or None for any other OBJ file.
 
@@ -106,8 +106,8 @@ def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES,
     normals, groups, polygons, an index of 0) returns None, and the caller reads the file with
     :func:`read_mesh_file`, whose results on a plain file are these (a test holds them equal).
 
-    A file of ``spool_bytes`` or more has its faces spooled to a temporary file block by block
-    (a :class:`~.faces_file.FacesFile`), not held.
+    A file of ``spool_bytes`` (default :data:`SPOOL_FACES_BYTES`) or more has its faces spooled
+    to a temporary file block by block (a :class:`~.faces_file.FacesFile`), not held.
 
     Returns
     -------
@@ -115,7 +115,7 @@ def read_obj_connectivity(path: Path, block_bytes: int = OBJ_BLOCK_BYTES,
     faces : (T, 3) int64 (or a FacesFile), not validated
     """
     try:
-        spool = os.path.getsize(path) >= spool_bytes
+        spool = os.path.getsize(path) >= (SPOOL_FACES_BYTES if spool_bytes is None else spool_bytes)
     except OSError:
         return None
     scanned = _scan_obj_blocks(path, block_bytes)

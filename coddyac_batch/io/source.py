@@ -137,6 +137,27 @@ def _check_frames(first, last, n_frames: int) -> tuple[int, int]:
     return a, b
 
 
+class FacesLeftBehind:
+    """What a pickled source holds in place of its faces (or polygons): their count, for
+    ``n_faces`` and messages; any other use is a bug of the task that made it, named here."""
+
+    def __init__(self, source: str, field: str, count: int) -> None:
+        self.source, self.field, self.count = source, field, count
+
+    def __len__(self) -> int:
+        return self.count
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.count, 3
+
+    def _refuse(self, *args, **kwargs):
+        raise RuntimeError(f"{self.source}: the {self.field} stay with the driver; a task must "
+                           f"be given the faces it needs")
+
+    __getitem__ = __array__ = __iter__ = _refuse
+
+
 class VertexSource:
     """An animation read by vertex ranges (base class of every source).
 
@@ -250,6 +271,18 @@ class VertexSource:
 
     def close(self) -> None:
         """Release what the source holds (nothing for most kinds; reads reopen the input)."""
+
+    def __getstate__(self) -> dict:
+        # A pickled source goes to a task, which reads vertex ranges only: the whole mesh's
+        # faces stay with the driver, so that no task's input grows with the mesh (on a cluster,
+        # 130 MB of faces at 2.7M vertices went into every pass's graph and every worker).
+        # Faces kept on disk (a FacesFile) travel as their path: a task may read them by blocks.
+        state = dict(self.__dict__)
+        if "faces" in state and not hasattr(self.faces, "blocks"):
+            state["faces"] = FacesLeftBehind(self.source, "faces", self.n_faces)
+        if state.get("polygons") is not None:
+            state["polygons"] = FacesLeftBehind(self.source, "polygons", len(self.polygons[0]))
+        return state
 
     def __enter__(self):
         return self

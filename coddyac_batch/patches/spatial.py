@@ -21,6 +21,7 @@ on the scheduler).
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,8 @@ from coddyac_batch.archive.format import PATCH_MESHES_VERSION
 from coddyac_batch.patches import _spatial_kernels as _k
 from coddyac_batch.patches.coding import compact_faces
 from coddyac_batch.patches.standalone import PatchMesh, PatchView, encode_patch_mesh, patch_view
-from coddyac_batch.storage.scratch import BlobScratch, CoefficientScratch, ScratchRows
+from coddyac_batch.storage.remote import storage_call
+from coddyac_batch.storage.scratch import BlobScratch, CoefficientScratch, ScratchRows, row_starts
 
 #: Faces read, assigned and written to the scratch at a time.
 FACE_BLOCK = 1 << 20
@@ -103,11 +105,11 @@ class StandalonePatch:
 class PatchMeshes:
     """The mesh cut into standalone patches, its faces and owned ids in scratches.
 
-    owner : (V,) int32, the patch owning each vertex
+    owner : OwnerFile, the patch owning each vertex (in a scratch)
     n_patches, n_triangles : int
     """
 
-    owner: np.ndarray
+    owner: OwnerFile
     n_patches: int
     n_triangles: int
     faces_scratch: CoefficientScratch
@@ -118,20 +120,92 @@ class PatchMeshes:
     owned_sizes: np.ndarray
     parts: BlobScratch
 
-    def patch(self, p: int) -> StandalonePatch:
-        return StandalonePatch(p, ScratchRows(self.faces_scratch, p, self.faces_counts, self.faces_sizes, 3),
-                               ScratchRows(self.owned_scratch, p, self.owned_counts, self.owned_sizes, 1),
-                               self.parts, len(self.owner))
-
     def patches(self) -> list[StandalonePatch]:
-        return [self.patch(p) for p in range(self.n_patches)]
+        faces_starts, owned_starts = row_starts(self.faces_counts), row_starts(self.owned_counts)
+        return [StandalonePatch(p, ScratchRows(self.faces_scratch, p, self.faces_counts, self.faces_sizes, 3,
+                                               faces_starts),
+                                ScratchRows(self.owned_scratch, p, self.owned_counts, self.owned_sizes, 1,
+                                            owned_starts),
+                                self.parts, len(self.owner))
+                for p in range(self.n_patches)]
+
+
+class OwnerFile:
+    """The patch owning each vertex, (V,) int32, in a scratch by blocks of :data:`VERTEX_BLOCK`
+    vertices (the cut's task writes it; pass 3's tasks read their chunk's), so that no driver
+    holds it. Slices are lazy (an :class:`OwnerRange`): read by whoever turns them into an array.
+    Picklable: a location and a count."""
+
+    def __init__(self, scratch: CoefficientScratch, n_vertices: int):
+        self.scratch, self.n_vertices = scratch, int(n_vertices)
+
+    def write(self, owner: np.ndarray) -> None:
+        for c, a in enumerate(range(0, len(owner), VERTEX_BLOCK)):
+            data = np.ascontiguousarray(owner[a:a + VERTEX_BLOCK], dtype=np.int32).tobytes()
+            storage_call(functools.partial(self.scratch._write_file, c, data), self.scratch.root,
+                         f"writing scratch owner block {c}")
+
+    def read(self, start: int, stop: int) -> np.ndarray:
+        """The owners of the vertices ``start .. stop - 1``."""
+        start, stop = max(0, start), min(self.n_vertices, stop)
+        out = np.empty(max(0, stop - start), dtype=np.int32)
+        at = start
+        while at < stop:
+            c, offset = divmod(at, VERTEX_BLOCK)
+            count = min(stop - at, VERTEX_BLOCK - offset)
+            data = storage_call(functools.partial(self.scratch._read_span, c, 4 * offset, 4 * count),
+                                self.scratch.root, f"scratch owner block {c}")
+            out[at - start:at - start + count] = np.frombuffer(data, dtype=np.int32)
+            at += count
+        return out
+
+    def __len__(self) -> int:
+        return self.n_vertices
+
+    def __getitem__(self, key: slice) -> OwnerRange:
+        start, stop, step = key.indices(self.n_vertices)
+        if step != 1:
+            raise IndexError("an OwnerFile is sliced by ranges of vertices")
+        return OwnerRange(self, start, stop)
+
+    def __array__(self, dtype=None, copy=None):
+        return self.read(0, self.n_vertices) if dtype is None else self.read(0, self.n_vertices).astype(dtype)
+
+
+@dataclass(frozen=True)
+class OwnerRange:
+    """The owners of the vertices ``start .. stop - 1`` of an :class:`OwnerFile`, read when made an array."""
+
+    owners: OwnerFile
+    start: int
+    stop: int
+
+    def __len__(self) -> int:
+        return self.stop - self.start
+
+    def __array__(self, dtype=None, copy=None):
+        block = self.owners.read(self.start, self.stop)
+        return block if dtype is None else block.astype(dtype)
+
+
+def split_task(job) -> PatchMeshes:
+    """The cut of a source's mesh, as a task: ``job`` is (source, n_patches, scratch_root,
+    storage_options). On a cluster it runs on a worker, which reads the first frame by blocks
+    and the faces from their file (a source's spooled faces travel as their path)."""
+    source, n_patches, scratch_root, storage_options = job
+    cell = spatial_cells_of(source, n_patches)
+    return split_faces(cell, source.faces, n_patches, scratch_root, storage_options)
+
+
+def spatial_cells_of(source, n_cells: int) -> np.ndarray:
+    """The cells of a source's first frame (its positions let go of on return)."""
+    return spatial_cells(first_frame(source), n_cells)
 
 
 def split_mesh(positions: np.ndarray, faces, n_patches: int, scratch_root: str,
                storage_options: dict | None = None) -> PatchMeshes:
     """Cut a mesh into ``n_patches`` standalone patches (cells from ``positions``, the first
-    frame's, then let go of by the caller), writing their faces and owned ids under
-    ``scratch_root``.
+    frame's), writing their faces, owned ids and owners under ``scratch_root``.
 
     Parameters
     ----------
@@ -140,9 +214,13 @@ def split_mesh(positions: np.ndarray, faces, n_patches: int, scratch_root: str,
     n_patches : int >= 1
     scratch_root : a local directory or a URL prefix the patch tasks can read
     """
-    n_vertices = len(positions)
-    cell = spatial_cells(positions, n_patches)
-    del positions
+    return split_faces(spatial_cells(positions, n_patches), faces, n_patches, scratch_root, storage_options)
+
+
+def split_faces(cell: np.ndarray, faces, n_patches: int, scratch_root: str,
+                storage_options: dict | None = None) -> PatchMeshes:
+    """:func:`split_mesh` from the vertices' cells."""
+    n_vertices = len(cell)
     has_own = np.zeros(n_vertices, dtype=np.uint8)
     owner = np.full(n_vertices, n_patches, dtype=np.int32)
     faces_scratch = CoefficientScratch(f"{scratch_root}/faces", storage_options)
@@ -165,8 +243,10 @@ def split_mesh(positions: np.ndarray, faces, n_patches: int, scratch_root: str,
         count, size = owned_scratch.write(c, owner[a:b], ids, n_patches)
         owned_counts.append(count)
         owned_sizes.append(size)
+    owners = OwnerFile(CoefficientScratch(f"{scratch_root}/owner", storage_options), n_vertices)
+    owners.write(owner)
     empty = np.zeros((0, n_patches), dtype=np.int64)
-    return PatchMeshes(owner, n_patches, n_triangles, faces_scratch,
+    return PatchMeshes(owners, n_patches, n_triangles, faces_scratch,
                        np.stack(counts) if counts else empty, np.array(sizes, dtype=np.int64),
                        owned_scratch, np.stack(owned_counts) if owned_counts else empty,
                        np.array(owned_sizes, dtype=np.int64), BlobScratch(f"{scratch_root}/parts", storage_options))

@@ -93,29 +93,45 @@ class CoefficientScratch:
     def read(self, p: int, counts: np.ndarray, itemsizes: np.ndarray, n_cols: int) -> np.ndarray:
         """Patch ``p``'s (rows, n_cols) int64 coefficients in increasing vertex id; ``counts`` is
         (chunks, > p) and ``itemsizes`` (chunks,), what :meth:`write` returned for every chunk."""
-        out = np.empty((int(counts[:, p].sum()), n_cols), dtype=np.int64)
+        return ScratchRows(self, p, counts[:, :p + 1], itemsizes, n_cols).load()
+
+    def read_runs(self, chunks: np.ndarray, first: np.ndarray, rows: np.ndarray, itemsizes: np.ndarray,
+                  n_cols: int) -> np.ndarray:
+        """The rows ``first[i] .. first[i] + rows[i] - 1`` of each chunk ``chunks[i]`` (its
+        values ``itemsizes[i]`` bytes each), one after the other, as (sum(rows), n_cols) int64."""
+        out = np.empty((int(rows.sum()), n_cols), dtype=np.int64)
         at = 0
-        for chunk in np.flatnonzero(counts[:, p]):
-            size, count = int(itemsizes[chunk]), int(counts[chunk, p])
-            span = (int(counts[chunk, :p].sum()) * n_cols * size, count * n_cols * size)
-            data = storage_call(functools.partial(self._read_span, int(chunk), *span), self.root,
-                                f"scratch chunk {chunk}")
+        for chunk, start, count, size in zip(chunks.tolist(), first.tolist(), rows.tolist(), itemsizes.tolist()):
+            span = (start * n_cols * size, count * n_cols * size)
+            data = storage_call(functools.partial(self._read_span, chunk, *span), self.root, f"scratch chunk {chunk}")
             out[at:at + count] = np.frombuffer(data, dtype=np.dtype(f"i{size}")).reshape(count, n_cols)
             at += count
         return out
 
 
+def row_starts(counts: np.ndarray) -> np.ndarray:
+    """Where each patch's rows start in each chunk's file, (chunks, patches), from the rows each
+    patch got there (what :meth:`CoefficientScratch.write` returned for every chunk)."""
+    return np.cumsum(counts, axis=1) - counts
+
+
 class ScratchRows:
-    """One patch's rows in a :class:`CoefficientScratch`, loaded by the task that codes it."""
+    """One patch's rows in a :class:`CoefficientScratch`, loaded by the task that codes it: for
+    each chunk holding some, where they start and how many (so that what a task is sent grows
+    with the chunks its patch touches, not with the mesh's chunks times its patches)."""
 
     def __init__(self, scratch: CoefficientScratch, p: int, counts: np.ndarray, itemsizes: np.ndarray,
-                 n_cols: int):
-        self.scratch, self.p, self.n_cols = scratch, p, n_cols
-        self.counts = counts[:, :p + 1]  # the columns the offsets need
-        self.itemsizes = itemsizes
+                 n_cols: int, starts: np.ndarray | None = None):
+        """``counts``: (chunks, > p), ``itemsizes``: (chunks,), what :meth:`CoefficientScratch.write`
+        returned for every chunk; ``starts``: their :func:`row_starts`, when already known."""
+        starts = row_starts(counts[:, :p + 1]) if starts is None else starts
+        self.scratch, self.n_cols = scratch, n_cols
+        self.chunks = np.flatnonzero(counts[:, p])
+        self.first, self.rows = starts[self.chunks, p], counts[self.chunks, p]
+        self.itemsizes = itemsizes[self.chunks]
 
     def load(self) -> np.ndarray:
-        return self.scratch.read(self.p, self.counts, self.itemsizes, self.n_cols)
+        return self.scratch.read_runs(self.chunks, self.first, self.rows, self.itemsizes, self.n_cols)
 
 
 class BlobScratch:

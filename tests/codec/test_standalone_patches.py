@@ -14,7 +14,9 @@ from coddyac_batch.codec import decoder, encoder
 from coddyac_batch.codec.settings import Settings
 from coddyac_batch.errors import CorruptArchiveError, FormatError
 from coddyac_batch.patches import _spatial_kernels as kernels
-from coddyac_batch.patches.spatial import spatial_cells, split_mesh
+from coddyac_batch.patches import spatial
+from coddyac_batch.patches.spatial import OwnerFile, spatial_cells, split_mesh
+from coddyac_batch.storage.scratch import CoefficientScratch
 from coddyac_batch.patches.standalone import decode_patch
 from coddyac_batch.testing.compare import same_oriented_faces
 from coddyac_batch.testing.strategies import meshes
@@ -92,11 +94,26 @@ def test_split_mesh_matches_the_reference(tmp_path_factory, mesh, n_patches, see
     face_patch, owner = owners_reference(cell, faces, n_patches)
     assert np.array_equal(meshes_.owner, owner)
     assert meshes_.n_triangles == len(faces)
-    for p in range(n_patches):
-        patch = meshes_.patch(p)
+    for p, patch in enumerate(meshes_.patches()):
         # Each patch reads back its faces in their order, and its owned ids increasing.
         assert np.array_equal(patch.faces.load(), faces[face_patch == p])
         assert np.array_equal(patch.owned_ids(), np.flatnonzero(owner == p))
+
+
+@settings(max_examples=30, deadline=None)
+@given(n=st.integers(0, 60), block=st.integers(1, 9), start=st.integers(0, 70), length=st.integers(0, 70))
+def test_owners_read_back_by_any_range_across_blocks(tmp_path_factory, n, block, start, length):
+    owner = np.random.default_rng(n * 100 + block).integers(0, 5, n).astype(np.int32)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(spatial, "VERTEX_BLOCK", block)
+        owners = OwnerFile(CoefficientScratch(str(tmp_path_factory.mktemp("owner"))), n)
+        owners.write(owner)
+        assert np.array_equal(np.asarray(owners), owner) and len(owners) == n
+        part = owners[start:start + length]  # lazy: read when made an array, as by a pass-3 task
+        assert len(part) == len(owner[start:start + length])
+        assert np.array_equal(np.asarray(part), owner[start:start + length])
+        with pytest.raises(IndexError):
+            owners[::2]
 
 
 def test_kernel_assignment_counts_each_corner(tmp_path):

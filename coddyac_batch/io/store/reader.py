@@ -185,7 +185,7 @@ class StoreSource(VertexSource):
 
     def __getstate__(self) -> dict:
         # zarr arrays hold an event-loop-bound store; reopen lazily after unpickling.
-        state = dict(self.__dict__)
+        state = super().__getstate__()
         state["_vertices"] = None
         return state
 

@@ -416,7 +416,7 @@ class USDSource(VertexSource):
 
     def __getstate__(self) -> dict:
         # A stage cannot be pickled; a worker opens the file again on its first read.
-        state = dict(self.__dict__)
+        state = super().__getstate__()
         state["_held"] = None
         state["_tile"] = None
         return state
