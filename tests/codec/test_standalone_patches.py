@@ -16,8 +16,8 @@ from coddyac_batch.errors import CorruptArchiveError, FormatError
 from coddyac_batch.patches import _spatial_kernels as kernels
 from coddyac_batch.patches import spatial
 from coddyac_batch.patches.spatial import OwnerFile, spatial_cells, split_mesh
-from coddyac_batch.storage.scratch import CoefficientScratch
 from coddyac_batch.patches.standalone import decode_patch
+from coddyac_batch.storage.scratch import CoefficientScratch
 from coddyac_batch.testing.compare import same_oriented_faces
 from coddyac_batch.testing.strategies import meshes
 from tests.fixtures.regenerate import _messy_mesh, _subdivided_mesh
