@@ -89,7 +89,7 @@ def inspect_store(path) -> dict:
 
 def inspect_path(path, storage_options: dict | None = None) -> dict:
     """:func:`inspect_store` for a trajectory store, else :func:`inspect_archive`."""
-    from coddyac_batch.io.store import STORE_ATTRIBUTE
+    from coddyac_batch.io.store.layout import STORE_ATTRIBUTE
     from coddyac_batch.storage.remote import is_url
     if is_url(path):
         return inspect_archive(path, storage_options)

@@ -11,8 +11,6 @@ import json
 import sys
 from pathlib import Path
 
-from coddyac_batch import __version__
-
 # Only light modules here: `--help` and a mistyped option must not wait for zarr and numba (the
 # commands import what they run).
 from coddyac_batch.codec.segments import SEGMENT_OVERLAP
@@ -33,6 +31,16 @@ EXIT_STATUSES = """exit status:
   3    the storage failed: an I/O error, a timeout, a lost connection, a server error or a
        refused access, after a few retries; rerun later (compress resumes what it finished)
   130  interrupted"""
+
+
+class _Version(argparse.Action):
+    """``--version``: the installed version, looked up only when asked for (startup time)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        import coddyac_batch
+
+        print(f"coddyac {coddyac_batch.__version__}")
+        parser.exit()
 
 
 def _positive_float(text: str) -> float:
@@ -128,7 +136,7 @@ def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="coddyac", description=(
         "Compress animated triangle meshes (one connectivity, many frames) with CoDDyaC."),
         epilog=EXIT_STATUSES, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--version", action="version", version=f"coddyac {__version__}")
+    parser.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True)
 
     defaults = Settings()

@@ -7,10 +7,8 @@ from pathlib import Path
 
 import crc32c
 import numpy as np
-import zarr
-from numcodecs import Zstd
-from zarr.codecs import BytesCodec, Crc32cCodec, ZstdCodec
 
+from coddyac_batch.archive.local import LocalArray
 from coddyac_batch.errors import CorruptArchiveError, IncompleteArchiveError
 from coddyac_batch.storage.remote import filesystem, is_url, sizes, storage_call, url_options
 
@@ -52,9 +50,16 @@ class ArchivePatches:
         # Opening parses the array's metadata: once, not once a patch (archives of many cells
         # have a patch a cell).
         if self._array is None:
-            path, options = zarr_location(self.root, self.storage_options)
-            self._array = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
-            self._direct = None if is_url(self.root) else _DirectChunks.of(Path(self.root) / "patches", self._array)
+            local = None if is_url(self.root) else LocalArray.of(Path(self.root) / "patches")
+            direct = None if local is None else _DirectChunks.of(local)
+            if direct is not None:  # the writer's layout, read as files: zarr is not imported
+                self._array, self._direct = local, direct
+            else:
+                import zarr
+
+                path, options = zarr_location(self.root, self.storage_options)
+                self._array = zarr.open_array(f"{path}/patches", mode="r", storage_options=options)
+                self._direct = None
         return self._array
 
     def read(self, p: int, limit: int | None = None) -> bytes:
@@ -82,23 +87,23 @@ class _DirectChunks:
     reads (zarr-python PR 3885), more than decoding a whole small patch, and an archive of
     cells reads a chunk a cell. Arrays of any other codecs are read through zarr."""
 
-    def __init__(self, base: Path, array, width: int):
-        self.base, self.array, self.width = base, array, width
+    def __init__(self, array: LocalArray):
+        from numcodecs import Zstd
+
+        self.array, self.width = array, array.chunks[1]
         self.zstd = Zstd()
 
     @classmethod
-    def of(cls, base: Path, array) -> _DirectChunks | None:
-        kinds = [type(codec) for codec in array.metadata.codecs]
-        if array.dtype != np.uint8 or kinds != [BytesCodec, ZstdCodec, Crc32cCodec]:
+    def of(cls, array: LocalArray) -> _DirectChunks | None:
+        if array.dtype != np.uint8 or array.codec_names != ["bytes", "zstd", "crc32c"] or array.ndim != 2:
             return None
-        return cls(base, array, array.chunks[1])
+        return cls(array)
 
     def read(self, p: int, length: int, what: str) -> bytes:
         parts = []
         for j in range(-(-length // self.width)):
-            key = self.array.metadata.encode_chunk_key((p, j))
             try:
-                stored = _chunk_file_bytes(self.base / key)
+                stored = _chunk_file_bytes(self.array.chunk_path((p, j)))
             except FileNotFoundError:
                 raise IncompleteArchiveError(f"{what} is missing (array 'patches' chunk {p}/{j})") from None
             payload, checksum = stored[:-4], stored[-4:]

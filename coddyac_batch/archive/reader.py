@@ -12,7 +12,6 @@ import functools
 from pathlib import Path
 
 import numpy as np
-import zarr
 
 from coddyac_batch.archive.blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
 from coddyac_batch.archive.chunks import CRC_BYTES, ArchivePatches, chunk_bytes, chunk_keys, corruption
@@ -20,6 +19,7 @@ from coddyac_batch.archive.contents import ArchiveContents
 from coddyac_batch.archive.description import read_description
 from coddyac_batch.archive.format import STREAM_NAMES, layout, layout_of, segment_stream
 from coddyac_batch.archive.header import read_header
+from coddyac_batch.archive.local import open_local_group
 from coddyac_batch.errors import CorruptArchiveError, FormatError, IncompleteArchiveError
 from coddyac_batch.storage.remote import exists, is_url, sizes, storage_call, url_options
 
@@ -31,6 +31,13 @@ def _open_group(path, storage_options=None):
     if not (exists(metadata, storage_options) if is_url(path) else
             storage_call((path / "zarr.json").is_file, metadata, "looking it up")):
         raise FormatError(f"{path}: not a coddyac archive (no zarr.json)")
+    if not is_url(path):
+        # A local archive of the writer's layout is read as files (no zarr import: issue 26).
+        local = storage_call(functools.partial(open_local_group, path), metadata, "zarr.json")
+        if local is not None:
+            return local
+    import zarr
+
     # zarr raises several types for unreadable metadata: all of them mean bad bytes.
     return storage_call(functools.partial(zarr.open_group, str(path), mode="r",
                                           storage_options=url_options(path, storage_options)),

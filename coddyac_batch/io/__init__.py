@@ -34,29 +34,60 @@ The modules, in the order they import each other (no module imports one after it
 
 from __future__ import annotations
 
-from coddyac_batch.io.animation import Animation
-from coddyac_batch.io.dispatch import open_sink, open_source, read_animation, write_animation
-from coddyac_batch.io.frames import (
-    FRAME_FORMATS,
-    FramesSink,
-    list_frame_files,
-    read_frames,
-    write_frames,
-)
-from coddyac_batch.io.gltf import GltfSink, GltfSource, read_gltf
-from coddyac_batch.io.mdd import MDDInfo, MDDSource, MDDWriter, read_mdd_header, write_mdd
-from coddyac_batch.io.npz import NpzSink, read_npz, write_npz
-from coddyac_batch.io.pc2 import PC2Info, PC2Source, PC2Writer, read_pc2_header, write_pc2
-from coddyac_batch.io.sink import Sink
-from coddyac_batch.io.source import DEFAULT_CHUNK_VERTICES, AnimationSource, FrameWindow, VertexSource, iter_blocks
-from coddyac_batch.io.store import (
-    DEFAULT_CHUNK_FRAMES,
-    StoreSource,
-    StoreWriter,
-    store_chunk_frames,
-    write_store,
-)
-from coddyac_batch.io.usd import USDSink, USDSource
+import importlib
+
+#: Each name this package exports, and the module it comes from: imported on first use, so that
+#: a command that reads no animation (inspect, --help) does not import every format (issue 26).
+_EXPORTS = {
+    "Animation": "animation",
+    "open_sink": "dispatch",
+    "open_source": "dispatch",
+    "read_animation": "dispatch",
+    "write_animation": "dispatch",
+    "FRAME_FORMATS": "frames",
+    "FramesSink": "frames",
+    "list_frame_files": "frames",
+    "read_frames": "frames",
+    "write_frames": "frames",
+    "GltfSink": "gltf",
+    "GltfSource": "gltf",
+    "read_gltf": "gltf",
+    "MDDInfo": "mdd",
+    "MDDSource": "mdd",
+    "MDDWriter": "mdd",
+    "read_mdd_header": "mdd",
+    "write_mdd": "mdd",
+    "NpzSink": "npz",
+    "read_npz": "npz",
+    "write_npz": "npz",
+    "PC2Info": "pc2",
+    "PC2Source": "pc2",
+    "PC2Writer": "pc2",
+    "read_pc2_header": "pc2",
+    "write_pc2": "pc2",
+    "Sink": "sink",
+    "AnimationSource": "source",
+    "DEFAULT_CHUNK_VERTICES": "source",
+    "FrameWindow": "source",
+    "VertexSource": "source",
+    "iter_blocks": "source",
+    "DEFAULT_CHUNK_FRAMES": "store",
+    "StoreSource": "store",
+    "StoreWriter": "store",
+    "store_chunk_frames": "store",
+    "write_store": "store",
+    "USDSink": "usd",
+    "USDSource": "usd",
+}
+
+
+def __getattr__(name):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
 
 __all__ = [
     "Animation",
