@@ -8,6 +8,7 @@ from pathlib import Path
 import crc32c
 import numpy as np
 
+from coddyac_batch.archive import local
 from coddyac_batch.archive.local import LocalArray
 from coddyac_batch.errors import CorruptArchiveError, IncompleteArchiveError
 from coddyac_batch.storage.remote import filesystem, is_url, sizes, storage_call, url_options
@@ -103,7 +104,7 @@ class _DirectChunks:
         parts = []
         for j in range(-(-length // self.width)):
             try:
-                stored = _chunk_file_bytes(self.array.chunk_path((p, j)))
+                stored = local.chunk_file_bytes(self.array.chunk_path((p, j)))
             except FileNotFoundError:
                 raise IncompleteArchiveError(f"{what} is missing (array 'patches' chunk {p}/{j})") from None
             payload, checksum = stored[:-4], stored[-4:]
@@ -130,11 +131,6 @@ def _zstd_content_size(frame: bytes) -> int | None:
         return None
     size = int.from_bytes(frame[at:at + width], "little")
     return size + 256 if width == 2 else size
-
-
-def _chunk_file_bytes(path: Path) -> bytes:
-    """A chunk file's bytes (one place, where tests inject the storage's failures)."""
-    return path.read_bytes()
 
 
 #: What the crc32c codec appends to a chunk.

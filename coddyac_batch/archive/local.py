@@ -30,6 +30,11 @@ def _json(path: Path) -> dict | None:
     return value if isinstance(value, dict) else None
 
 
+def chunk_file_bytes(path: Path) -> bytes:
+    """A chunk file's bytes (one place, where tests inject the storage's failures)."""
+    return path.read_bytes()
+
+
 class LocalArray:
     """One array's metadata from its zarr.json, looking like the zarr array where the reader uses
     one (``shape``, ``ndim``, ``dtype``, ``chunks``, ``nbytes``, ``nchunks``,
@@ -87,7 +92,7 @@ class LocalArray:
                 or self.chunks != self.shape:
             raise NotImplementedError("a local array is read whole, from one chunk of bytes and crc32c")
         try:
-            stored = self.chunk_path((0,) * self.ndim).read_bytes()
+            stored = chunk_file_bytes(self.chunk_path((0,) * self.ndim))
         except FileNotFoundError:
             return np.zeros(self.shape, self.dtype)
         payload, checksum = stored[:-4], stored[-4:]

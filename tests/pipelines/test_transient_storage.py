@@ -69,11 +69,12 @@ def fail_local(monkeypatch, method: str, key: str, error, times: int | None = No
     return failures
 
 
-def fail_patch_file(monkeypatch, key: str, error, times: int | None = None) -> list:
-    """Make the reads of a local archive's patch chunk file ``key`` raise ``error()`` (the first
-    ``times``, or every one): local patch rows are read as files, not through the LocalStore."""
-    from coddyac_batch.archive import chunks
-    real, failures = chunks._chunk_file_bytes, []
+def fail_chunk_file(monkeypatch, key: str, error, times: int | None = None) -> list:
+    """Make the reads of a local archive's chunk file ``key`` raise ``error()`` (the first
+    ``times``, or every one): a local archive's chunks are read as files, not through the
+    LocalStore (coddyac_batch.archive.local)."""
+    from coddyac_batch.archive import local
+    real, failures = local.chunk_file_bytes, []
 
     def failing(path):
         if path.as_posix().endswith(key) and (times is None or len(failures) < times):
@@ -81,7 +82,7 @@ def fail_patch_file(monkeypatch, key: str, error, times: int | None = None) -> l
             raise error()
         return real(path)
 
-    monkeypatch.setattr(chunks, "_chunk_file_bytes", failing)
+    monkeypatch.setattr(local, "chunk_file_bytes", failing)
     return failures
 
 
@@ -97,7 +98,7 @@ def only_line(stderr: str) -> str:
 
 
 def test_a_local_read_error_that_passes_is_retried(sample_run, expected, tmp_path, monkeypatch):
-    failures = fail_patch_file(monkeypatch, PATCH_CHUNK, EIO, times=2)
+    failures = fail_chunk_file(monkeypatch, PATCH_CHUNK, EIO, times=2)
     decompress(sample_run.archive, tmp_path / "back.npz")
     assert len(failures) == 2
     assert np.array_equal(decoded(tmp_path / "back.npz"), expected)
@@ -105,7 +106,7 @@ def test_a_local_read_error_that_passes_is_retried(sample_run, expected, tmp_pat
 
 def test_a_lasting_local_read_error_ends_in_exit_3(sample_run, tmp_path, monkeypatch, capsys):
     archive = sample_run.archive
-    failures = fail_local(monkeypatch, "get", STREAMS_CHUNK, EIO)
+    failures = fail_chunk_file(monkeypatch, STREAMS_CHUNK, EIO)
     with pytest.raises(StorageError) as caught:
         decompress(archive, tmp_path / "back.npz")
     assert not isinstance(caught.value, FormatError)
@@ -118,7 +119,7 @@ def test_a_lasting_local_read_error_ends_in_exit_3(sample_run, tmp_path, monkeyp
 
 def test_permission_denied_is_a_storage_error_and_not_retried(sample_run, tmp_path, monkeypatch):
     denied = functools.partial(PermissionError, errno.EACCES, "Permission denied")
-    failures = fail_patch_file(monkeypatch, PATCH_CHUNK, denied)
+    failures = fail_chunk_file(monkeypatch, PATCH_CHUNK, denied)
     with pytest.raises(StorageError, match=r"patch 1: the storage refused \(PermissionError"):
         decompress(sample_run.archive, tmp_path / "back.npz")
     assert len(failures) == 1
