@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from coddyac_batch.common.determinism import single_threaded_blas
 
@@ -54,6 +53,8 @@ def eigenbasis(gram: np.ndarray) -> Eigenbasis:
     """
     if gram.ndim != 2 or gram.shape[0] != gram.shape[1]:
         raise ValueError(f"gram must be square, got shape {gram.shape}")
+    import scipy.linalg  # here: decoding, which never decomposes, need not import it (0.18 s)
+
     values, vectors = scipy.linalg.eigh(gram)
     order = np.argsort(values)[::-1]
     values = np.clip(values[order], 0.0, None)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
-import scipy.linalg
 
 from coddyac_batch.common.determinism import single_threaded_blas
 from coddyac_batch.pca import _kernels
@@ -70,6 +69,8 @@ class Projection:
                 raise ValueError(f"basis column {int(np.argmin(shares))} of {self.n} is (nearly) a "
                                  "combination of the columns before it: the least-squares refit "
                                  "is ill-posed")
+            import scipy.linalg  # here, as in basis.py: not on a decoder's path
+
             self.left = scipy.linalg.solve_triangular(r, q.T)
         else:
             self.left = np.zeros((0, b.shape[0]))

@@ -20,7 +20,6 @@ import functools
 import os
 
 import numpy as np
-import zarr
 
 from coddyac_batch.storage.remote import filesystem, is_url, storage_call, url_options
 
@@ -36,6 +35,8 @@ class TrajectoryScratch:
     def write(self, chunk: int, block: np.ndarray) -> int:
         """Store the (F, k, 3) trajectories of chunk ``chunk``; returns ``chunk`` (the reference
         :meth:`read` takes)."""
+        import zarr  # here: a decode, which never samples, need not import it (0.15 s)
+
         def write():
             arr = zarr.create_array(f"{self.root}/{chunk}", shape=block.shape, dtype=block.dtype,
                                     chunks=tuple(max(s, 1) for s in block.shape), fill_value=0,
@@ -48,6 +49,8 @@ class TrajectoryScratch:
         return chunk
 
     def read(self, chunk: int) -> np.ndarray:
+        import zarr
+
         return storage_call(lambda: zarr.open_array(f"{self.root}/{chunk}", mode="r",
                                                     storage_options=self.storage_options)[...],
                             self.root, f"scratch chunk {chunk}")
