@@ -53,3 +53,8 @@ class WorkerMemoryError(CoddyacError):
     """A dask cluster's workers cannot run the job: a worker's memory limit is below what one
     task needs (names the task's size and the memory it needs), or every worker stayed paused
     at its limit."""
+
+
+class TargetError(CoddyacError):
+    """The error target asked for (``--target-kg``) cannot be met by this input with these
+    settings (names the target and the closest error reached)."""

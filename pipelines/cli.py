@@ -26,8 +26,8 @@ EXIT_STORAGE = 3
 EXIT_STATUSES = """exit status:
   0    done
   2    an error in the input, the options or an archive, an existing output, another
-       compress writing the same output, or cluster workers too small for the job (one line
-       on stderr)
+       compress writing the same output, an error target that cannot be met, or cluster
+       workers too small for the job (one line on stderr)
   3    the storage failed: an I/O error, a timeout, a lost connection, a server error or a
        refused access, after a few retries; rerun later (compress resumes what it finished)
   130  interrupted"""

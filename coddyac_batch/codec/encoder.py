@@ -69,7 +69,7 @@ from coddyac_batch.codec.tasks import (
     serial_map,
 )
 from coddyac_batch.common.validate import check_scale
-from coddyac_batch.errors import InputError
+from coddyac_batch.errors import InputError, TargetError
 from coddyac_batch.io import Animation, AnimationSource, FrameWindow
 from coddyac_batch.pca import gram_combine
 from coddyac_batch.pca.storage import join_bases
@@ -211,10 +211,27 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
         result = _encode_segments(source, settings, map_fn, builder, mesh, plan, segments_at_once)
     else:
         result = _encode_one_segment(source, settings, map_fn, builder, mesh)
+    check_target_met(settings, result.error, source.source)
     # What a USD or glTF reader says of its input (timing, file, prim, clip): kept beside the
     # header, for decompress to write the same timing back and inspect to show.
     result.contents.description = getattr(source, "metadata", None) or None
     return result
+
+
+#: How far above a KG target the achieved error may round (the header's figures are rounded).
+KG_TARGET_SLACK = 1e-6
+
+
+def check_target_met(settings: Settings, error: dict, what: str) -> None:
+    """Refuse a result that misses the KG target the encoder chose N and q for: never a larger
+    error than asked, silently. (A fixed step or a bit target does not aim at a KG.)"""
+    if settings.target_bpvf is not None or settings.step is not None:
+        return
+    if error["kg"] > settings.target_kg * (1 + KG_TARGET_SLACK):
+        fixed = f" with --basis {settings.basis_size}" if settings.basis_size is not None else ""
+        raise TargetError(f"{what}: --target-kg {settings.target_kg:g} cannot be met{fixed}: the closest "
+                          f"reached is KG {error['kg']:.4g}; ask for a larger target"
+                          + (", or leave the basis size to the encoder" if fixed else ""))
 
 
 def _encode_one_segment(source, settings: Settings, map_fn, builder: ArchiveBuilder, mesh: CodedMesh) -> EncodeResult:

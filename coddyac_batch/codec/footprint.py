@@ -15,7 +15,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from coddyac_batch.codec.ratecontrol.policy import MAX_BASIS
 from coddyac_batch.codec.settings import Settings
 
 MB = 1 << 20
@@ -28,6 +27,9 @@ CHUNK_BYTES_PER_VALUE = 48
 #: A patch's coding: per vertex (its mesh, traversal and prediction) and per coefficient.
 PATCH_BYTES_PER_VERTEX = 1024
 PATCH_BYTES_PER_COEFFICIENT = 24
+#: Coefficients a vertex is assumed to have at most: more than any shared set needs at KG 0.005
+#: (99); the basis may grow to 3F for a motion of high rank, beyond this estimate.
+FOOTPRINT_BASIS = 256
 #: The cut into standalone patches, per vertex of the mesh, and for its blocks of faces.
 CUT_BYTES_PER_VERTEX = 32
 CUT_FACE_BLOCKS = 96 * MB
@@ -52,7 +54,7 @@ def largest_task(settings: Settings, n_vertices: int, n_frames: int, cut_on_work
     frames = min(n_frames, settings.segment_frames)
     chunk = min(n_vertices, settings.read_vertices)
     patch = min(n_vertices, settings.patch_vertices)
-    basis = min(3 * frames, settings.basis_size or MAX_BASIS)
+    basis = min(3 * frames, settings.basis_size or FOOTPRINT_BASIS)
     tasks = [
         Footprint(f"a chunk of {chunk:,} vertices x {frames} frames",
                   TASK_OVERHEAD + CHUNK_BYTES_PER_VALUE * 3 * frames * chunk),

@@ -122,4 +122,4 @@ def meet_max_error(passes: Pass3, choice: list, budget: float, scale: float, res
     sizes = "/".join(str(n) for n, _ in result.choice)
     raise InputError(f"max error {settings.max_error:g} not reached in {policy.MAX_ERROR_ATTEMPTS} attempts (the "
                      f"closest: {error['max_error']:g} at KG {error['kg']:.4g} with N={sizes}; a vertex whose motion "
-                     f"needs more than {policy.MAX_BASIS} basis vectors cannot be bounded closer)")
+                     f"needs every one of the {3 * passes.source.n_frames} basis vectors cannot be bounded closer)")

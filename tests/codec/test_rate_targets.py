@@ -119,3 +119,43 @@ def test_shared_data_meets_a_max_error(name, tmp_path):
     bound = 0.5 * plain.header["error"]["max_error"]  # half what the KG target alone gives
     contents, _ = _compress(vertices, faces, Settings(max_error=bound), tmp_path / "a.zarr")
     assert _largest_distance(vertices, contents) <= bound
+
+
+def _high_rank_motion(frames: int = 100):
+    """A 20 x 20 grid whose every vertex jitters on its own (1% of the extent a frame): a motion
+    of full rank, whose low targets need more basis vectors than the 256 once allowed."""
+    from coddyac_batch.testing.strategies import grid
+
+    faces, n = grid(19, 19)
+    u, v = np.meshgrid(np.linspace(0, 1, 20), np.linspace(0, 1, 20), indexing="ij")
+    rest = np.stack([u.ravel(), v.ravel(), np.zeros(n)], axis=1)
+    jitter = np.random.default_rng(7).normal(scale=0.01, size=(frames, n, 3))
+    return (rest[None] + jitter).astype(np.float32), np.asarray(faces, dtype=np.int64)
+
+
+def test_every_kg_target_is_met_on_a_motion_of_full_rank(tmp_path):
+    vertices, faces = _high_rank_motion()
+    errors = []
+    for target in (0.5, 0.05, 0.005):
+        contents, _ = _compress(vertices, faces, Settings(target_kg=target), tmp_path / f"{target}.zarr")
+        kg = contents.header["error"]["kg"]
+        assert kg <= target, (target, contents.header["error"])
+        errors.append(kg)
+    assert errors == sorted(errors, reverse=True), "the error falls with the target"
+    assert contents.header["basis_size"] > 256, "beyond the cap this sequence once hit silently"
+
+
+def test_a_target_that_cannot_be_met_is_refused_in_one_line(tmp_path):
+    import subprocess
+    import sys
+
+    vertices, faces = _high_rank_motion(40)
+    npz = tmp_path / "jitter.npz"
+    np.savez(npz, vertices=vertices, faces=faces)
+    command = Path(sys.executable).parent / "coddyac"
+    proc = subprocess.run([str(command), "compress", str(npz), str(tmp_path / "out.zarr"), "--target-kg", "0.01",
+                           "--basis", "3", "--quiet"], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert "--target-kg 0.01 cannot be met with --basis 3: the closest reached is KG" in proc.stderr
+    assert not (tmp_path / "out.zarr").exists()

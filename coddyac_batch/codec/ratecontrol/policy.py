@@ -22,9 +22,6 @@ from coddyac_batch.patches import Partition, mesh_patches, partition
 from coddyac_batch.patches.cells import CellLevel
 from coddyac_batch.pca.gram import centered_energy, weighted_energy
 
-#: Most basis vectors considered when choosing N.
-MAX_BASIS = 256
-
 #: The lowest KG error a bit target searches down to.
 LOWEST_KG = 1e-4
 
@@ -89,10 +86,11 @@ def level_options(levels, n_vertices: int, faces: np.ndarray, predictor: str, ma
 
 def largest_useful_basis(eig, budget: float, rows: int) -> int:
     """Past the size where truncation leaves under 2% of the error budget, more basis vectors
-    cannot pay for themselves: consider a few beyond it, no more (at most MAX_BASIS)."""
+    cannot pay for themselves: consider a few beyond it, no more (at most the full basis, 3F:
+    a motion of high rank and a low target may need every vector)."""
     tails = np.concatenate([np.cumsum(eig.values[::-1])[::-1], [0.0]])
     enough = int(np.argmax(tails <= 0.02 * budget))
-    return max(1, min(rows, MAX_BASIS, enough + 8))
+    return max(1, min(rows, enough + 8))
 
 
 def basis_limits(eigs: list, counts: np.ndarray, settings: Settings, lowest: float, n_vertices: int,
