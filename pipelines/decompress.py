@@ -78,6 +78,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
         else:
             decoded = decoder.SegmentCoefficients(contents, map_fn)
             faces = decoded.decode_faces(wanted[0])
+            decoded[wanted[0]]  # its streams check the header's sizes before the sink is sized by them
 
             def rebuild_block(a, f, g, out):
                 return decoded.rebuild(f, g, out, threads)

@@ -324,7 +324,9 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     decoded = SegmentCoefficients(contents)
     # The faces first: reading the pieces checks the header's sizes against the bytes, before
     # the output those sizes declare is allocated.
-    faces = decoded.decode_faces(covering(decoded.segments, start, stop)[0])
+    first = covering(decoded.segments, start, stop)[0]
+    faces = decoded.decode_faces(first)
+    decoded[first]  # and its basis, whose stream checks the header's frame count
     out = np.empty((stop - start, contents.header["vertices"], 3), dtype=np.float32)
     decoded.rebuild(start, stop, out)
     return out, faces

@@ -227,7 +227,8 @@ def check_target_met(settings: Settings, error: dict, what: str) -> None:
     error than asked, silently. (A fixed step or a bit target does not aim at a KG.)"""
     if settings.target_bpvf is not None or settings.step is not None:
         return
-    if error["kg"] > settings.target_kg * (1 + KG_TARGET_SLACK):
+    # A sequence that never moves has no KG (it is relative to the motion): nothing to miss.
+    if math.isfinite(error["kg"]) and error["kg"] > settings.target_kg * (1 + KG_TARGET_SLACK):
         fixed = f" with --basis {settings.basis_size}" if settings.basis_size is not None else ""
         raise TargetError(f"{what}: --target-kg {settings.target_kg:g} cannot be met{fixed}: the closest "
                           f"reached is KG {error['kg']:.4g}; ask for a larger target"
