@@ -2,7 +2,6 @@
 with :func:`open_archive`; the batch jobs are in ``pipelines``."""
 
 
-
 def _installed_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 

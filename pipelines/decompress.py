@@ -77,8 +77,7 @@ def decompress(archive, output, fmt: str | None = None, overwrite: bool = False,
                                               lambda k, rows, target: states[k].rebuild(rows, target, threads), out)
         else:
             decoded = decoder.SegmentCoefficients(contents, map_fn)
-            faces = decoded.decode_faces(wanted[0])
-            decoded[wanted[0]]  # its streams check the header's sizes before the sink is sized by them
+            faces = decoded.decode_first(wanted[0])  # the header's sizes checked before the sink takes them
 
             def rebuild_block(a, f, g, out):
                 return decoded.rebuild(f, g, out, threads)

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import crc32c
 import numpy as np
 
 from coddyac_batch.archive import local
@@ -107,8 +106,8 @@ class _DirectChunks:
                 stored = local.chunk_file_bytes(self.array.chunk_path((p, j)))
             except FileNotFoundError:
                 raise IncompleteArchiveError(f"{what} is missing (array 'patches' chunk {p}/{j})") from None
-            payload, checksum = stored[:-4], stored[-4:]
-            if len(stored) < 4 or crc32c.crc32c(payload).to_bytes(4, "little") != checksum:
+            payload = local.checked_payload(stored)
+            if payload is None:
                 raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} fails its checksum)")
             declared = _zstd_content_size(payload)
             if declared != self.width:  # checked before decoding: a frame may claim any size
@@ -131,10 +130,6 @@ def _zstd_content_size(frame: bytes) -> int | None:
         return None
     size = int.from_bytes(frame[at:at + width], "little")
     return size + 256 if width == 2 else size
-
-
-#: What the crc32c codec appends to a chunk.
-CRC_BYTES = 4
 
 
 def chunk_bytes(root, name: str, key: str, storage_options: dict | None) -> int:

@@ -18,6 +18,8 @@ from pathlib import Path
 import crc32c
 import numpy as np
 
+#: What the crc32c codec appends to a chunk.
+CRC_BYTES = 4
 #: The codec chains read here, by their names in zarr.json.
 PLAIN_CODECS = (["bytes", "crc32c"], ["bytes", "zstd", "crc32c"])
 
@@ -33,6 +35,15 @@ def _json(path: Path) -> dict | None:
 def chunk_file_bytes(path: Path) -> bytes:
     """A chunk file's bytes (one place, where tests inject the storage's failures)."""
     return path.read_bytes()
+
+
+def checked_payload(stored: bytes) -> bytes | None:
+    """A stored chunk's bytes without the crc32c codec's trailing checksum, or None where it does
+    not match."""
+    payload, checksum = stored[:-CRC_BYTES], stored[-CRC_BYTES:]
+    if len(stored) < CRC_BYTES or crc32c.crc32c(payload).to_bytes(CRC_BYTES, "little") != checksum:
+        return None
+    return payload
 
 
 class LocalArray:
@@ -95,8 +106,8 @@ class LocalArray:
             stored = chunk_file_bytes(self.chunk_path((0,) * self.ndim))
         except FileNotFoundError:
             return np.zeros(self.shape, self.dtype)
-        payload, checksum = stored[:-4], stored[-4:]
-        if len(stored) < 4 or crc32c.crc32c(payload).to_bytes(4, "little") != checksum:
+        payload = checked_payload(stored)
+        if payload is None:
             raise ValueError("the chunk fails its crc32c checksum")
         if len(payload) != self.nbytes:
             raise ValueError(f"the chunk holds {len(payload)} bytes, not {self.nbytes}")

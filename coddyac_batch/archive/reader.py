@@ -14,12 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.archive.blob import BLOB_HEADER_MAX, blob_fields, patch_lengths, patch_spans, unpack_blob
-from coddyac_batch.archive.chunks import CRC_BYTES, ArchivePatches, chunk_bytes, chunk_keys, corruption
+from coddyac_batch.archive.chunks import ArchivePatches, chunk_bytes, chunk_keys, corruption
 from coddyac_batch.archive.contents import ArchiveContents
 from coddyac_batch.archive.description import read_description
 from coddyac_batch.archive.format import STREAM_NAMES, layout, layout_of, segment_stream
 from coddyac_batch.archive.header import read_header
-from coddyac_batch.archive.local import open_local_group
+from coddyac_batch.archive.local import CRC_BYTES, open_local_group
 from coddyac_batch.errors import CorruptArchiveError, FormatError, IncompleteArchiveError
 from coddyac_batch.storage.remote import exists, is_url, sizes, storage_call, url_options
 

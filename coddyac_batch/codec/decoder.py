@@ -271,6 +271,14 @@ class SegmentCoefficients:
                 self.faces = mesh_faces
         return self.faces
 
+    def decode_first(self, k: int) -> np.ndarray:
+        """The mesh's faces and segment k's coefficients and basis (the first segment needed):
+        their streams check the header's vertex and frame counts against the bytes, before
+        anything those counts size is allocated."""
+        faces = self.decode_faces(k)
+        self.__getitem__(k)
+        return faces
+
     def rebuild(self, start: int, stop: int, out: np.ndarray, threads: int = 1) -> np.ndarray:
         """Frames ``start .. stop - 1`` into ``out`` ((stop - start, V, 3) float32)."""
         return rebuild_frames(self.segments, start, stop,
@@ -324,9 +332,7 @@ def decode(contents: ArchiveContents, frames: tuple[int, int] | None = None) -> 
     decoded = SegmentCoefficients(contents)
     # The faces first: reading the pieces checks the header's sizes against the bytes, before
     # the output those sizes declare is allocated.
-    first = covering(decoded.segments, start, stop)[0]
-    faces = decoded.decode_faces(first)
-    decoded[first]  # and its basis, whose stream checks the header's frame count
+    faces = decoded.decode_first(covering(decoded.segments, start, stop)[0])
     out = np.empty((stop - start, contents.header["vertices"], 3), dtype=np.float32)
     decoded.rebuild(start, stop, out)
     return out, faces

@@ -53,7 +53,7 @@ from coddyac_batch.archive.chunks import ArchivePatches
 from coddyac_batch.archive.format import segment_stream, writer_version
 from coddyac_batch.codec import decoder
 from coddyac_batch.codec.footprint import Footprint, largest_task
-from coddyac_batch.codec.mesh import CodedMesh, code_mesh, code_patch_meshes, codes_patch_meshes
+from coddyac_batch.codec.mesh import CodedMesh, code_mesh, code_patch_meshes, codes_patch_meshes, cut_runs_on_a_worker
 from coddyac_batch.codec.pass3 import Pass3, meet_max_error
 from coddyac_batch.codec.ratecontrol import policy
 from coddyac_batch.codec.ratecontrol.cells import CellRates
@@ -169,7 +169,7 @@ class _CodedSegment:
 def job_footprint(source, settings: Settings) -> Footprint:
     """The memory a worker needs for the largest task of encoding ``source`` with ``settings``."""
     segments = len(plan_segments(source.n_frames, settings.segment_frames))
-    cut_on_worker = codes_patch_meshes(source, settings, segments) and hasattr(source.faces, "blocks")
+    cut_on_worker = codes_patch_meshes(source, settings, segments) and cut_runs_on_a_worker(source)
     return largest_task(settings, source.n_vertices, source.n_frames, cut_on_worker)
 
 

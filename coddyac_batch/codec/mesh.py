@@ -70,6 +70,12 @@ def codes_patch_meshes(source, settings: Settings, segments: int) -> bool:
             and getattr(source, "polygons", None) is None and segments == 1)
 
 
+def cut_runs_on_a_worker(source) -> bool:
+    """Whether the cut into standalone patches is a task of its own: where the faces are on disk
+    (a spooled faces file travels to a worker as its path), else it runs beside them, here."""
+    return hasattr(source.faces, "blocks")
+
+
 def code_patch_meshes(source, settings: Settings, map_fn, scratch_root: str, storage_options) -> CodedMesh:
     """The mesh cut out of core into standalone patches (:mod:`coddyac_batch.patches.spatial`),
     each patch's mesh coded by a task of its own into the scratch; one level of cells (one basis),
@@ -77,9 +83,8 @@ def code_patch_meshes(source, settings: Settings, map_fn, scratch_root: str, sto
     profile = PROFILES[settings.profile]
     n_vertices = source.n_vertices
     n_patches = max(1, -(-n_vertices // settings.patch_vertices))
-    # The cut runs where the faces are: on a worker when they are on disk (spooled), else here.
     job = (source, n_patches, scratch_root, storage_options)
-    if hasattr(source.faces, "blocks"):
+    if cut_runs_on_a_worker(source):
         meshes, = map_fn(split_task, [job], stage="cut into patches", vertices=n_vertices)
     else:
         meshes = split_task(job)

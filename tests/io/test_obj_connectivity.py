@@ -3,6 +3,8 @@ trimesh reads (the general path, its reference), block by block; anything not pl
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -44,12 +46,17 @@ def plain_meshes(draw):
     return faces, n, style, draw(st.sampled_from([9, 16, 33, 1 << 20]))
 
 
+def _plain_file(tmp_path_factory, faces: np.ndarray, n_vertices: int, style: dict) -> Path:
+    path = tmp_path_factory.mktemp("obj") / "plain.obj"
+    path.write_bytes(_plain_obj(faces, n_vertices, style))
+    return path
+
+
 @settings(max_examples=60)
 @given(plain_meshes())
 def test_a_plain_file_reads_as_trimesh_reads_it_across_block_borders(tmp_path_factory, mesh):
     faces, n, style, block = mesh
-    path = tmp_path_factory.mktemp("obj") / "plain.obj"
-    path.write_bytes(_plain_obj(faces, n, style))
+    path = _plain_file(tmp_path_factory, faces, n, style)
     got = read_obj_connectivity(path, block)
     assert got is not None
     n_vertices, read = got
@@ -131,8 +138,7 @@ def test_any_text_is_read_or_handed_on_never_a_crash(tmp_path_factory, text, blo
 @given(plain_meshes())
 def test_a_spooled_file_reads_the_same_faces(tmp_path_factory, mesh):
     faces, n, style, block = mesh
-    path = tmp_path_factory.mktemp("obj") / "plain.obj"
-    path.write_bytes(_plain_obj(faces, n, style))
+    path = _plain_file(tmp_path_factory, faces, n, style)
     n_vertices, spooled = read_obj_connectivity(path, block, spool_bytes=0)
     assert isinstance(spooled, FacesFile) and n_vertices == n and spooled.shape == (len(faces), 3)
     np.testing.assert_array_equal(np.asarray(spooled), faces)
