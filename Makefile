@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# The table of the decoder's kernels compiled ahead of time, and what they are compiled from.
+COMPILED       := coddyac_batch/common/_compiled_kernels.json
+KERNEL_SOURCES := $(shell find coddyac_batch -name '_*kernels*.py' -o -name '_*constants.py')
 
 DATA    ?=
 ARGS    ?=
@@ -21,7 +24,7 @@ DECODED ?= out/$(NAME)-decoded.npz
 
 .PHONY: install lint test test-blender compress decompress inspect bench bench-scale bench-vertices bench-long bench-millions bench-evaluate bench-polygons golden fuzz clean
 
-install: $(STAMP)
+install: $(STAMP) $(COMPILED)
 
 # The numba kernels are compiled into their caches once, here, by a compress (both profiles) and
 # decompresses (frame-major and store outputs) of a generated sample, and a compress and
@@ -30,7 +33,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[test,peers]'
+	$(BIN)/python -m pip install --quiet -e '.[test,peers,compiled]'
 	@echo "compiling the numba kernels (once)"
 	@tmp=$$(mktemp -d) && $(BIN)/coddyac sample $$tmp/s.npz --frames 24 > /dev/null && \
 	  $(BIN)/coddyac compress $$tmp/s.npz $$tmp/s.zarr --quiet > /dev/null && \
@@ -43,6 +46,13 @@ $(STAMP): pyproject.toml
 	  status=$$?; rm -rf $$tmp; exit $$status
 	touch $(STAMP)
 
+# The decoder's kernels compiled ahead of time into an extension module (tools/compile_kernels.py,
+# about 20 s): a decode then starts without numba, whose import and first call cost about 0.6 s a
+# process (a seek of 10 frames: 1.45 -> 0.43 s). Rebuilt when a kernel source changes; a stale or
+# missing module is never used (its calls go to numba).
+$(COMPILED): $(STAMP) $(KERNEL_SOURCES) tools/compile_kernels.py
+	$(BIN)/python -m tools.compile_kernels
+
 # A 6-frame, 8 x 8 quad grid growing, as an .npz of polygons (argv[1]): the warm-up's.
 QUAD_SAMPLE := import sys, numpy as np; \
   from coddyac_batch.testing.polygons import quad_grid; \
@@ -52,21 +62,21 @@ QUAD_SAMPLE := import sys, numpy as np; \
   v = np.stack([p * (1 + 0.05 * k) for k in range(6)]).astype(np.float32); \
   write_animation(sys.argv[1], Animation(v, triangulate(s, c, v[0])[0], 'warm-up', (s, c)))
 
-$(SAMPLE): | $(STAMP)
+$(SAMPLE): | $(STAMP) $(COMPILED)
 	@mkdir -p $(dir $(SAMPLE))
 	$(BIN)/coddyac sample $(SAMPLE) --overwrite
 
 # The default output under out/ is the project's own scratch space, so it is replaced; an OUT you
 # name is protected unless ARGS has --overwrite.
-compress: $(STAMP) $(if $(strip $(DATA)),,$(SAMPLE))
+compress: $(STAMP) $(COMPILED) $(if $(strip $(DATA)),,$(SAMPLE))
 	@mkdir -p $(dir $(OUT))
 	$(BIN)/coddyac compress $(INPUT) $(OUT) $(if $(filter $(OUT),$(DEFAULT_OUT)),--overwrite,) $(ARGS)
 	$(BIN)/coddyac inspect $(OUT)
 
-decompress: $(STAMP)
+decompress: $(STAMP) $(COMPILED)
 	$(BIN)/coddyac decompress $(ARCHIVE) $(DECODED) $(if $(filter $(DECODED),out/$(NAME)-decoded.npz),--overwrite,) $(ARGS)
 
-inspect: $(STAMP)
+inspect: $(STAMP) $(COMPILED)
 	$(BIN)/coddyac inspect $(ARCHIVE) $(ARGS)
 
 # The report's player is looked at in headless Chromium (tests/evaluate/test_report.py): Debian's
@@ -75,7 +85,7 @@ inspect: $(STAMP)
 # Over every core (pytest-xdist; TEST_WORKERS=0 runs in this process, e.g. for a debugger).
 TEST_WORKERS ?= auto
 
-test: $(STAMP)
+test: $(STAMP) $(COMPILED)
 	@if ! (command -v chromium || command -v chromium-browser || command -v google-chrome) > /dev/null 2>&1 && \
 	  [ "$$(id -u)" = 0 ] && command -v apt-get > /dev/null 2>&1; then \
 	  echo "installing chromium (apt-get), for the report's player tests"; \

@@ -2,8 +2,9 @@
 
 ``map_fn(function, items, stage=..., vertices=...)`` is the one hook the library's encoder and
 decoder take (they name each stage and the vertices its items cover); here it becomes one dask
-task per item, gathered in item order (so results, and the archive's bytes, do
-not depend on the scheduler or on the order tasks finish in). Each call is one stage of a job: it
+task per item (on a local pool, a stage of one item runs in the calling thread), gathered in item
+order (so results, and the archive's bytes, do not depend on the scheduler or on the order tasks
+finish in). Each call is one stage of a job: it
 logs a line with its time and throughput, and shows a progress bar on a terminal.
 """
 
@@ -14,8 +15,6 @@ import os
 import sys
 import time
 
-import dask
-import dask.threaded
 from threadpoolctl import threadpool_limits
 
 from coddyac_batch.common.memory import pin_mmap_threshold
@@ -48,13 +47,20 @@ class Reporter:
 def _mapper(scheduler, reporter: Reporter, local: bool, **options):
     def map_fn(function, items, stage: str = "", vertices: int | None = None):
         items = list(items)
-        tasks = [dask.delayed(function, pure=False)(item) for item in items]
         start = time.perf_counter()
-        with reporter.bar(local):
-            if local:
-                results = list(dask.compute(*tasks, scheduler=scheduler, **options))
-            else:
-                results = _watched(scheduler, tasks, stage)
+        if local and len(items) <= 1:
+            # One task has nothing to run beside it: in this thread, without importing dask
+            # (0.085 s, most of the start-up of a seek of a few frames).
+            results = [function(item) for item in items]
+        else:
+            import dask
+
+            tasks = [dask.delayed(function, pure=False)(item) for item in items]
+            with reporter.bar(local):
+                if local:
+                    results = list(dask.compute(*tasks, scheduler=scheduler or _threaded_get(), **options))
+                else:
+                    results = _watched(scheduler, tasks, stage)
         reporter.done(stage, len(items), vertices, time.perf_counter() - start)
         return results
     if not local:
@@ -111,6 +117,8 @@ def require_fit(map_fn, footprint) -> None:
     limits = [int(w["memory_limit"]) for w in workers if w.get("memory_limit")]
     if not limits:
         return  # no worker has a limit (or none has joined yet: the job waits for them)
+    import dask
+
     pause = dask.config.get("distributed.worker.memory.pause", 0.8) or \
         dask.config.get("distributed.worker.memory.terminate", 0.95) or 1.0
     usable = int(min(limits) * pause)
@@ -149,4 +157,12 @@ def dask_map(address: str | None = None, workers: int | None = None, quiet: bool
     with threadpool_limits(max(1, cores // workers), user_api="blas"):
         # The threaded scheduler itself, not its name: given the name, dask imports distributed
         # (0.35 s) to look for a client first.
-        yield _mapper(dask.threaded.get, reporter, local=True, num_workers=workers)
+        # None: dask.threaded.get, imported at the first stage of several tasks.
+        yield _mapper(None, reporter, local=True, num_workers=workers)
+
+
+def _threaded_get():
+    """dask's threaded scheduler (a local job's, where ``_mapper`` is given None)."""
+    import dask.threaded
+
+    return dask.threaded.get

@@ -22,7 +22,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from coddyac_batch.connectivity import _manifold_kernels as K
+from coddyac_batch.common.kernels import Kernels
+
+K = Kernels("coddyac_batch.connectivity._manifold_kernels")
 
 
 @dataclass(frozen=True)

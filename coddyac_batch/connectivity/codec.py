@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coddyac_batch.common.kernels import Kernel
 from coddyac_batch.common.varint import get_varint, put_varint
 from coddyac_batch.connectivity._constants import (
     CLERS_BASE_MAX_ORDER,
@@ -35,11 +36,12 @@ from coddyac_batch.connectivity._constants import (
     ST_OPS_LONG,
     ST_OPS_SHORT,
 )
-from coddyac_batch.connectivity._edgebreaker_decode_kernels import _eb_decode
-from coddyac_batch.connectivity._edgebreaker_offset_kernels import _derive_offsets
 from coddyac_batch.connectivity.traversal import DecodedConnectivity, _check_faces, _side_int_layout, _traverse
 from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols, encode_symbols_shortest
 from coddyac_batch.errors import CorruptArchiveError
+
+_eb_decode = Kernel("coddyac_batch.connectivity._edgebreaker_decode_kernels", "_eb_decode")
+_derive_offsets = Kernel("coddyac_batch.connectivity._edgebreaker_offset_kernels", "_derive_offsets")
 
 __all__ = [
     "ConnectivityEncoding",

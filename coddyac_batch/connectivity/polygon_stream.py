@@ -26,10 +26,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from coddyac_batch.common.kernels import Kernel
 from coddyac_batch.common.varint import get_varint, put_varint
-from coddyac_batch.connectivity import _polygon_kernels as K
+from coddyac_batch.connectivity import _polygon_constants as P
 from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
 from coddyac_batch.errors import CorruptArchiveError, InputError
+
+_code_polygons = Kernel("coddyac_batch.connectivity._polygon_kernels", "_code_polygons")
 
 __all__ = ["PolygonEncoding", "decode_polygons", "edge_mates", "encode_mesh_polygons", "encode_polygons",
            "pack_polygon_stream", "polygon_of_triangle", "polygon_symbols", "polygons_of_restored_faces"]
@@ -55,14 +58,14 @@ SIZE_INT_CONTEXTS = 2
 EXPLICIT_CONTEXTS = 3
 
 _MESSAGES = {
-    K.ST_POLYGONS: "more polygons than triangles",
-    K.ST_SYMBOLS: "a sub-stream ends before the polygons do",
-    K.ST_SIZE: "a polygon has more corners than the triangles left can hold",
-    K.ST_GROWTH: "a polygon's triangles cannot be reached from its first one",
-    K.ST_CYCLE: "a polygon's triangles do not bound one simple cycle",
-    K.ST_RANK: "a start corner beyond the polygon's corners",
-    K.ST_EXPLICIT: "an explicit polygon names a taken or missing triangle, or a vertex out of range",
-    K.ST_LEFTOVER: "triangles left in no polygon",
+    P.ST_POLYGONS: "more polygons than triangles",
+    P.ST_SYMBOLS: "a sub-stream ends before the polygons do",
+    P.ST_SIZE: "a polygon has more corners than the triangles left can hold",
+    P.ST_GROWTH: "a polygon's triangles cannot be reached from its first one",
+    P.ST_CYCLE: "a polygon's triangles do not bound one simple cycle",
+    P.ST_RANK: "a start corner beyond the polygon's corners",
+    P.ST_EXPLICIT: "an explicit polygon names a taken or missing triangle, or a vertex out of range",
+    P.ST_LEFTOVER: "triangles left in no polygon",
 }
 
 
@@ -193,7 +196,7 @@ def encode_polygons(faces, n_vertices: int, sizes, corners, polygon_of_face) -> 
     """
     arrays = polygon_symbols(faces, n_vertices, sizes, corners, polygon_of_face)
     stream, values = pack_polygon_stream(len(arrays[0]), *arrays)
-    stats = {"polygons": len(arrays[0]), "explicit": int(np.count_nonzero(arrays[0] == K.SIZE_EXPLICIT)),
+    stats = {"polygons": len(arrays[0]), "explicit": int(np.count_nonzero(arrays[0] == P.SIZE_EXPLICIT)),
              "stream_bytes": len(stream), **{k: v for k, v in values.items() if k != "n_polygons"}}
     return PolygonEncoding(stream, stats)
 
@@ -214,14 +217,14 @@ def polygon_symbols(faces, n_vertices: int, sizes, corners, polygon_of_face) -> 
     offsets = np.concatenate([[0], np.cumsum(sizes)])
     by_polygon = np.argsort(truth, kind="stable")  # each polygon's triangles in increasing index
     triangle_offsets = np.concatenate([[0], np.cumsum(sizes - 2)])
-    streams = K.Streams(np.zeros(n_polygons, np.uint8), np.zeros(n_polygons, np.int64),
+    streams = P.Streams(np.zeros(n_polygons, np.uint8), np.zeros(n_polygons, np.int64),
                         np.zeros(n_polygons, np.uint8), np.zeros(n_faces, np.uint8), np.zeros(n_polygons, np.uint8),
                         np.zeros(n_polygons, np.uint8), np.zeros(2 * n_faces + 2 * n_polygons, np.int64),
                         np.zeros(n_polygons, np.int64), np.zeros(8, np.int64))
-    status, at = K._code_polygons(True, K.Mesh(faces, edge_mates(faces, n_vertices), int(n_vertices)), n_polygons,
-                                  int(sizes.max()), K.Truth(truth, offsets, corners, by_polygon, triangle_offsets),
+    status, at = _code_polygons(True, P.Mesh(faces, edge_mates(faces, n_vertices), int(n_vertices)), n_polygons,
+                                  int(sizes.max()), P.Truth(truth, offsets, corners, by_polygon, triangle_offsets),
                                   streams, np.zeros(0, np.int64), np.zeros(0, np.int64))
-    if status != K.ST_OK:  # pragma: no cover - every polygon has an explicit coding
+    if status != P.ST_OK:  # pragma: no cover - every polygon has an explicit coding
         raise AssertionError(f"internal error in the polygon encoder (status {status} at polygon {at})")
     return tuple(a[:n] for a, n in zip(streams[:-1], streams.pos))
 
@@ -276,16 +279,16 @@ def encode_mesh_polygons(triangles, restored, n_vertices: int, sizes, corners,
 
 def _size_int_contexts(size_symbols: np.ndarray) -> np.ndarray:
     """One int per explicit (context 0) or escaped (context 1) size symbol, in polygon order."""
-    escaped = size_symbols[(size_symbols == K.SIZE_EXPLICIT) | (size_symbols == K.SIZE_ESCAPE)]
-    return (escaped == K.SIZE_ESCAPE).astype(np.int32)
+    escaped = size_symbols[(size_symbols == P.SIZE_EXPLICIT) | (size_symbols == P.SIZE_ESCAPE)]
+    return (escaped == P.SIZE_ESCAPE).astype(np.int32)
 
 
 def _explicit_contexts(size_symbols: np.ndarray, size_ints: np.ndarray, n_long_ranks: int) -> np.ndarray:
     """Each explicit polygon's n - 3 triangle gaps (context 0) and n corner differences
     (context 1), in polygon order, then the escaped start ranks (context 2)."""
-    escaped = size_symbols[(size_symbols == K.SIZE_EXPLICIT) | (size_symbols == K.SIZE_ESCAPE)]
+    escaped = size_symbols[(size_symbols == P.SIZE_EXPLICIT) | (size_symbols == P.SIZE_ESCAPE)]
     # (A negative size is refused before the explicit ints are read; it counts as none here.)
-    n = np.maximum(size_ints[escaped == K.SIZE_EXPLICIT], 0) + 3
+    n = np.maximum(size_ints[escaped == P.SIZE_EXPLICIT], 0) + 3
     per_polygon = np.repeat(np.tile([0, 1], len(n)), np.stack([n - 3, n], axis=1).reshape(-1))
     return np.concatenate([per_polygon, np.full(n_long_ranks, 2)]).astype(np.int32)
 
@@ -293,9 +296,9 @@ def _explicit_contexts(size_symbols: np.ndarray, size_ints: np.ndarray, n_long_r
 def _largest(size_symbols: np.ndarray, size_ints: np.ndarray) -> int:
     """The most corners the size symbols and ints give a polygon (at least 3). The ints are
     within [0, T]: the walk's arrays of this size are bounded by the triangles."""
-    small = size_symbols[(size_symbols != K.SIZE_EXPLICIT) & (size_symbols != K.SIZE_ESCAPE)]
-    escaped = size_symbols[(size_symbols == K.SIZE_EXPLICIT) | (size_symbols == K.SIZE_ESCAPE)]
-    n = size_ints[:len(escaped)] + np.where(escaped[:len(size_ints)] == K.SIZE_EXPLICIT, 3, K.SIZE_SMALLEST_ESCAPED)
+    small = size_symbols[(size_symbols != P.SIZE_EXPLICIT) & (size_symbols != P.SIZE_ESCAPE)]
+    escaped = size_symbols[(size_symbols == P.SIZE_EXPLICIT) | (size_symbols == P.SIZE_ESCAPE)]
+    n = size_ints[:len(escaped)] + np.where(escaped[:len(size_ints)] == P.SIZE_EXPLICIT, 3, P.SIZE_SMALLEST_ESCAPED)
     return int(max(3, small.max(initial=0) + 2, n.max(initial=0)))
 
 
@@ -364,11 +367,11 @@ def decode_polygons(stream, faces, n_vertices: int, what: str = "polygon stream"
     size_ints = decode_ints(parts[5], _size_int_contexts(sizes_s), SIZE_INT_CONTEXTS)
     if size_ints.size and (size_ints.min() < 0 or size_ints.max() > n_faces):
         raise CorruptArchiveError(f"{what}: a polygon size out of range")
-    explicit_n = size_ints[sizes_s[(sizes_s == K.SIZE_EXPLICIT) | (sizes_s == K.SIZE_ESCAPE)] == K.SIZE_EXPLICIT] + 3
+    explicit_n = size_ints[sizes_s[(sizes_s == P.SIZE_EXPLICIT) | (sizes_s == P.SIZE_ESCAPE)] == P.SIZE_EXPLICIT] + 3
     # Each explicit polygon holds n - 2 triangles: their ints number at most 2 T + 2 P.
     if int(explicit_n.sum()) - 2 * len(explicit_n) > n_faces:
         raise CorruptArchiveError(f"{what}: explicit polygons of more corners than the triangles hold")
-    n_long = int(np.count_nonzero(starts_p == K.RANK_ESCAPE) + np.count_nonzero(starts == K.RANK_ESCAPE))
+    n_long = int(np.count_nonzero(starts_p == P.RANK_ESCAPE) + np.count_nonzero(starts == P.RANK_ESCAPE))
     explicit = decode_ints(parts[6], _explicit_contexts(sizes_s, size_ints, n_long), EXPLICIT_CONTEXTS)
     n_explicit_values = len(explicit) - n_long
     arrays = [sizes_s, size_ints, joins_p, joins, starts_p, starts, explicit[:n_explicit_values],
@@ -378,10 +381,10 @@ def decode_polygons(stream, faces, n_vertices: int, what: str = "polygon stream"
     out_corners = np.zeros(n_faces + 2 * n_polygons, np.int64)
     read = np.zeros(8, np.int64)
     empty = np.zeros(0, np.int64)
-    status, at = K._code_polygons(False, K.Mesh(faces, edge_mates(faces, n_vertices), int(n_vertices)), n_polygons,
-                                  _largest(sizes_s, size_ints), K.Truth(empty, empty, empty, empty, empty),
-                                  K.Streams(*arrays, read), out_sizes, out_corners)
-    if status != K.ST_OK:
+    status, at = _code_polygons(False, P.Mesh(faces, edge_mates(faces, n_vertices), int(n_vertices)), n_polygons,
+                                  _largest(sizes_s, size_ints), P.Truth(empty, empty, empty, empty, empty),
+                                  P.Streams(*arrays, read), out_sizes, out_corners)
+    if status != P.ST_OK:
         raise CorruptArchiveError(f"{what}: {_MESSAGES.get(status, f'status {status}')} (polygon {at})")
     left = [len(a) - int(n) for a, n in zip(arrays, read)]
     if any(left):

@@ -11,11 +11,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coddyac_batch.common.kernels import Kernel
 from coddyac_batch.connectivity._constants import INT_CTX_OFFSET, INT_CTX_SPLIT, INT_CTX_STACK, OP_M, OP_S, OP_X, ST_OK
-from coddyac_batch.connectivity._edgebreaker_encode_kernels import _eb_encode
-from coddyac_batch.connectivity._edgebreaker_offset_kernels import _derive_offsets
 from coddyac_batch.connectivity._manifold import build_closed_manifold
 from coddyac_batch.errors import InputError
+
+_eb_encode = Kernel("coddyac_batch.connectivity._edgebreaker_encode_kernels", "_eb_encode")
+_derive_offsets = Kernel("coddyac_batch.connectivity._edgebreaker_offset_kernels", "_derive_offsets")
 
 __all__ = ["DecodedConnectivity", "traverse"]
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from coddyac_batch.common.kernels import Kernels
 from coddyac_batch.common.varint import get_varint, put_varint
-from coddyac_batch.connectivity import _order_kernels as K
 from coddyac_batch.connectivity._constants import (
     N_ORDER_MODES,
     ORDER_CLASSES,
@@ -37,6 +37,8 @@ from coddyac_batch.connectivity._constants import (
 from coddyac_batch.connectivity.codec import require_archive_version
 from coddyac_batch.entropy import decode_ints, decode_symbols, encode_ints, encode_symbols_shortest
 from coddyac_batch.errors import CorruptArchiveError
+
+K = Kernels("coddyac_batch.connectivity._order_kernels")
 
 __all__ = ["encode_vertex_order", "decode_vertex_order"]
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from coddyac_batch.entropy import _kernels as K
+from coddyac_batch.common.kernels import Kernels
 from coddyac_batch.entropy._constants import (
     INT_EXP_SYMBOLS,
     INT_MAIN_SYMBOLS,
@@ -18,11 +18,20 @@ from coddyac_batch.entropy._constants import (
     INT_MAX_CONTEXTS,
     MODEL_INIT,
     RES_CONTEXTS,
+    ST_BAD_END,
+    ST_BAD_RAW,
+    ST_BAD_SYMBOL,
+    ST_BAD_VALUE,
+    ST_OK,
+    ST_OUTPUT_FULL,
+    ST_TRUNCATED,
     SYM_MAX_ALPHABET,
     SYM_MAX_MODEL,
     SYM_MAX_ORDER,
 )
 from coddyac_batch.errors import CorruptArchiveError
+
+K = Kernels("coddyac_batch.entropy._kernels")
 
 __all__ = [
     "INTS_PER_BYTE",
@@ -39,11 +48,11 @@ __all__ = [
 _NO_CONTEXTS = np.zeros(0, dtype=np.int32)
 
 _DECODE_MESSAGES = {
-    K.ST_TRUNCATED: "stream truncated (decoder read past the end of the data)",
-    K.ST_BAD_SYMBOL: "code value outside every symbol of the model (impossible symbol)",
-    K.ST_BAD_RAW: "raw-bits chunk out of range",
-    K.ST_BAD_VALUE: "escaped value out of range (|v| > 2**62 - 1)",
-    K.ST_BAD_END: "stream does not end with the canonical flush (trailing or missing bytes)",
+    ST_TRUNCATED: "stream truncated (decoder read past the end of the data)",
+    ST_BAD_SYMBOL: "code value outside every symbol of the model (impossible symbol)",
+    ST_BAD_RAW: "raw-bits chunk out of range",
+    ST_BAD_VALUE: "escaped value out of range (|v| > 2**62 - 1)",
+    ST_BAD_END: "stream does not end with the canonical flush (trailing or missing bytes)",
 }
 
 
@@ -129,17 +138,17 @@ def _run_encoder(call, capacity: int) -> bytes:
     """
     out = np.empty(capacity + 1, dtype=np.uint8)
     pos, st = call(out)
-    if st == K.ST_OUTPUT_FULL:
+    if st == ST_OUTPUT_FULL:
         out = np.empty(pos, dtype=np.uint8)
         pos, st = call(out)
-    if st != K.ST_OK:  # pragma: no cover - internal invariant of the coder
+    if st != ST_OK:  # pragma: no cover - internal invariant of the coder
         raise RuntimeError(f"range encoder internal error (status {st})")
     # Byte 0 is the carry slot above the first 32-bit window; it is always 0 and not stored.
     return out[1:pos].tobytes()
 
 
 def _raise_decode(st: int, index: int, what: str, n: int) -> None:
-    if st != K.ST_OK:
+    if st != ST_OK:
         msg = _DECODE_MESSAGES.get(st, f"unknown decoder status {st}")
         raise CorruptArchiveError(f"{what}: {msg} (at value {index} of {n})")
 

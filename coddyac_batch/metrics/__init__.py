@@ -32,7 +32,9 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from coddyac_batch.metrics._kernels import error_chunk_kernel
+from coddyac_batch.common.kernels import Kernel
+
+error_chunk_kernel = Kernel("coddyac_batch.metrics._kernels", "error_chunk_kernel")
 
 __all__ = [
     "REPORT_BLOCK_VERTICES",

@@ -10,11 +10,10 @@ so the encoder cuts the mesh on a thread while it codes the connectivity.
 import numpy as np
 from numba import njit
 
+from coddyac_batch.patches._constants import MAX_TAG  # noqa: F401 - the kernels' tag bound
+
 #: Runs (vertex stars, level sets) up to this length are sorted by insertion, longer in numba.
 _SMALL_ROW = 32
-
-#: Largest search tag before the int32 stamps are cleared (a split uses tags ``tag .. tag + 3``).
-MAX_TAG = 2 ** 31 - 8
 
 
 @njit(cache=True, nogil=True)

@@ -54,7 +54,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coddyac_batch.patches import _kernels as _k
+from coddyac_batch.common.kernels import Kernels
+from coddyac_batch.patches._constants import MAX_TAG
+
+_k = Kernels("coddyac_batch.patches._kernels")
 
 
 @dataclass
@@ -154,7 +157,7 @@ def _scratch(n: int) -> tuple:
             np.empty(n, dtype=np.int64))
 
 
-def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = _k.MAX_TAG,
+def _bisect(faces: np.ndarray, n: int, n_patches: int, max_tag: int = MAX_TAG,
             parallel_from: int = PARALLEL_BISECTION_VERTICES) -> np.ndarray:
     """The bisection cell (n,) int32 of every vertex, cells 0 .. n_patches - 1 (``max_tag``:
     see ``_kernels.bisect``). From ``parallel_from`` vertices the halves of the first cut are

@@ -27,11 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from coddyac_batch.archive.format import PATCH_MESHES_VERSION
-from coddyac_batch.patches import _spatial_kernels as _k
+from coddyac_batch.common.kernels import Kernels
 from coddyac_batch.patches.coding import compact_faces
 from coddyac_batch.patches.standalone import PatchMesh, PatchView, encode_patch_mesh, patch_view
 from coddyac_batch.storage.remote import storage_call
 from coddyac_batch.storage.scratch import BlobScratch, CoefficientScratch, ScratchRows, row_starts
+
+_k = Kernels("coddyac_batch.patches._spatial_kernels")
 
 #: Faces read, assigned and written to the scratch at a time.
 FACE_BLOCK = 1 << 20

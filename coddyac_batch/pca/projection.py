@@ -7,8 +7,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from coddyac_batch.common.determinism import single_threaded_blas
-from coddyac_batch.pca import _kernels
+from coddyac_batch.common.kernels import Kernels
 from coddyac_batch.pca.gram import trajectories
+
+_kernels = Kernels("coddyac_batch.pca._kernels")
 
 #: Most vertices reconstructed at a time: bounds the float64 temporaries whatever the input size.
 RECONSTRUCT_BLOCK = 4096

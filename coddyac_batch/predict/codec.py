@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from coddyac_batch.predict import _kernels
+from coddyac_batch.common.kernels import Kernels
 from coddyac_batch.predict.plan import PredictionPlan
+
+_kernels = Kernels("coddyac_batch.predict._kernels")
 
 
 def _check_plan(plan: PredictionPlan, rows: int) -> None:

@@ -16,7 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coddyac_batch.predict import _kernels
+from coddyac_batch.common.kernels import Kernels
+
+_kernels = Kernels("coddyac_batch.predict._kernels")
 
 
 @dataclass

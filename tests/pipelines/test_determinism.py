@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import textwrap
+import types
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,6 @@ import pytest
 import scipy.linalg
 from threadpoolctl import threadpool_info, threadpool_limits
 
-import coddyac_batch.pca._kernels as pca_kernels
 import coddyac_batch.pca.gram as gram_module
 import coddyac_batch.pca.projection as projection_module
 from coddyac_batch.common import determinism
@@ -128,9 +128,9 @@ def pca_bits() -> dict:
         patch.setattr(projection_module, "trajectories", trajectories)
         patch.setattr(np, "matmul", _fake_matmul)
         patch.setattr(scipy.linalg, "eigh", _fake_eigh)
-        products, put = [], pca_kernels.put_trajectories
-        patch.setattr(pca_kernels, "put_trajectories",
-                      lambda product, *rest: products.append(product.copy()) or put(product, *rest))
+        products, put = [], projection_module._kernels.put_trajectories
+        patch.setattr(projection_module, "_kernels", types.SimpleNamespace(
+            put_trajectories=lambda product, *rest: products.append(product.copy()) or put(product, *rest)))
         for guard in ("guarded", "no-op"):
             if guard == "no-op":  # BLAS keeps the caller's count
                 patch.setattr(determinism._SingleThreadedBlas, "__enter__", lambda self: self)
