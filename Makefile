@@ -205,7 +205,7 @@ fuzz: $(FUZZ_STAMP)
 	done
 
 # Regenerates the golden archives of the current format versions, 7, 8 (temporal segments), 9 and 10 (polygons),
-# 11 (standalone patches),
+# 11 (standalone patches), 12 to 15 (--any-order),
 # never run by tests or CI; ARGS="--out DIR" writes them elsewhere, ARGS="NAME ..." only those cases.
 golden: $(STAMP)
 	$(BIN)/python tests/fixtures/regenerate.py $(ARGS)

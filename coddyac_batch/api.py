@@ -34,6 +34,9 @@ def inspect_archive(archive, storage_options: dict | None = None) -> dict:
         "profile": h["profile"],
         "frames": h["frames"],
         "vertices": h["vertices"],
+        # Versions 12 to 15 (--any-order): "traversal", the vertices numbered as the decoder
+        # restores them; "input" otherwise.
+        "vertex_order": version_field(h, "vertex_order", "input"),
         "triangles": h["triangles"],
         # Versions 9 and 10: the input's polygons (None: triangles only) and their stream's bits.
         "polygons": version_field(h, "polygons", None),

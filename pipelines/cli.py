@@ -178,6 +178,10 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"from this many vertices, code each patch's own mesh (format version 11) so that no "
                         f"process holds the whole mesh (default {defaults.patch_meshes_from}; below it the whole "
                         "mesh's connectivity codes in fewer bits)")
+    c.add_argument("--any-order", action="store_true",
+                   help="number the vertices in the order the decoder restores them instead of the input's "
+                        "(the faces renumbered alike): saves the bits of the input's order, up to 40%% of an "
+                        "archive; inspect says so")
     c.add_argument("--faces", default=None, metavar="MESH",
                    help="OBJ or PLY holding the connectivity of a .pc2/.mdd point cache")
     _input_options(c)
@@ -254,6 +258,8 @@ def _table(info: dict) -> str:
         ("format version", info["format_version"]),
         ("profile", info["profile"]),
         ("frames x vertices", f"{info['frames']} x {info['vertices']}"),
+        ("vertex order", "the input's" if info["vertex_order"] == "input" else
+         f"{info['vertex_order']} (--any-order: not the input's)"),
         ("patches", f"{info['patches']} of at most {info['chunk_vertices']} vertices, "
                     f"{info['ghost_vertices']} ghost vertices"),
         ("triangles", info["triangles"]),
@@ -361,7 +367,7 @@ def _run(args) -> int:
                                 max_error=args.max_error, basis_size=args.basis, step=args.step,
                                 patch_vertices=args.patch_vertices, read_vertices=args.read_vertices,
                                 max_cells=args.max_cells, segment_frames=args.segment_frames,
-                                patch_meshes_from=args.patch_meshes_from)
+                                patch_meshes_from=args.patch_meshes_from, any_order=args.any_order)
         except ValueError as exc:  # options that contradict each other
             return _fail(exc, EXIT_USAGE)
         from .compress import compress

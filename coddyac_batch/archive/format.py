@@ -83,6 +83,14 @@ SEGMENT_FIELDS = {"first": int, "frames": int, "chunk_vertices": int, "patches":
 HEADER_FIELDS_V9 = dict(HEADER_FIELDS_V7, polygons=int)
 HEADER_FIELDS_V10 = dict(HEADER_FIELDS_V8, polygons=int)
 
+#: Versions 12 to 15: versions 7 to 10 whose vertices are numbered in the order the traversal
+#: decodes them, not the input's (``coddyac compress --any-order``): ``vertex_order`` is
+#: "traversal", the faces are renumbered alike, and the 'order' stream codes that numbering.
+VERTEX_ORDERS = ("traversal",)
+HEADER_FIELDS_V12, HEADER_FIELDS_V13, HEADER_FIELDS_V14, HEADER_FIELDS_V15 = (
+    dict(fields, vertex_order=str)
+    for fields in (HEADER_FIELDS_V7, HEADER_FIELDS_V8, HEADER_FIELDS_V9, HEADER_FIELDS_V10))
+
 
 #: What a version may have, in the order versions added them (FORMAT.md's table of versions).
 FEATURES = {
@@ -98,6 +106,8 @@ FEATURES = {
     "patch_meshes": "no whole-mesh streams: each patch blob codes its own connectivity, the global ids "
                     "of its vertices and its ghosts, as versions 3 and 4 did, with version 7's cells "
                     "(version 11)",
+    "traversal_order": "the vertices numbered in the traversal's order, not the input's: header field "
+                       "'vertex_order' (versions 12 to 15)",
 }
 
 
@@ -166,6 +176,12 @@ LAYOUTS = {
     # as version 7 without the whole mesh: every patch blob codes its own mesh, as in versions 3
     # and 4, so that neither side ever holds the whole mesh's faces
     11: Layout((_V7 - {"partition"}) | {"patch_meshes"}, HEADER_FIELDS_V7, ("patch_index",), _GLOBAL_ID_BLOBS),
+    # as versions 7 to 10, the vertices numbered in the traversal's order (--any-order)
+    12: Layout(_V7 | {"traversal_order"}, HEADER_FIELDS_V12, _MESH_STREAMS, ("residuals",)),
+    13: Layout(_V7 | {"segments", "traversal_order"}, HEADER_FIELDS_V13, _MESH_STREAMS, ("residuals",)),
+    14: Layout(_V7 | {"polygons", "traversal_order"}, HEADER_FIELDS_V14, _POLYGON_STREAMS, ("residuals",)),
+    15: Layout(_V7 | {"segments", "polygons", "traversal_order"}, HEADER_FIELDS_V15, _POLYGON_STREAMS,
+               ("residuals",)),
 }
 READABLE_VERSIONS = tuple(LAYOUTS)
 #: Features -> the version that has exactly them (no two versions have the same).
@@ -182,12 +198,14 @@ def layout_of(header: dict) -> Layout:
     return LAYOUTS[header["format_version"]]
 
 
-def writer_version(segments: bool = False, polygons: bool = False, patch_meshes: bool = False) -> int:
+def writer_version(segments: bool = False, polygons: bool = False, patch_meshes: bool = False,
+                   traversal_order: bool = False) -> int:
     """The version a writer gives an archive: :data:`BASE_VERSION` with the features
-    "segments" (several temporal segments) and "polygons" (an input of polygons) where wanted,
-    or, for "patch_meshes" (a mesh too large to code whole), version 11, looked up in
-    :data:`LAYOUTS`."""
-    wanted = {name for name, needed in (("segments", segments), ("polygons", polygons)) if needed}
+    "segments" (several temporal segments), "polygons" (an input of polygons) and
+    "traversal_order" (vertices renumbered by the traversal) where wanted, or, for
+    "patch_meshes" (a mesh too large to code whole), version 11, looked up in :data:`LAYOUTS`."""
+    wanted = {name for name, needed in (("segments", segments), ("polygons", polygons),
+                                        ("traversal_order", traversal_order)) if needed}
     features = LAYOUTS[BASE_VERSION].features | wanted
     if patch_meshes:
         features = (features - {"partition"}) | {"patch_meshes"}
@@ -199,8 +217,10 @@ def writer_version(segments: bool = False, polygons: bool = False, patch_meshes:
 def contents_version(header: dict, streams) -> int:
     """The version a writer gives an archive of ``header`` and ``streams`` (names): segmented
     where the header lists segments, with polygons where the streams hold them, and with patch
-    meshes (version 11) where they hold no whole-mesh connectivity."""
-    return writer_version("segments" in header, "polygons" in streams, "connectivity" not in streams)
+    meshes (version 11) where they hold no whole-mesh connectivity, renumbered by the traversal
+    where the header says so."""
+    return writer_version("segments" in header, "polygons" in streams, "connectivity" not in streams,
+                          "vertex_order" in header)
 
 
 #: What the writers write (:func:`writer_version`, FORMAT.md's table of versions).

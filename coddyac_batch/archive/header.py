@@ -16,6 +16,7 @@ from coddyac_batch.archive.format import (
     PROFILES,
     READABLE_VERSIONS,
     SEGMENT_FIELDS,
+    VERTEX_ORDERS,
     header_cells,
     layout,
     segment_header,
@@ -108,6 +109,9 @@ def read_header(path: Path, group) -> dict:
         _check_segments(path, header)
     else:
         _check_coding(path, header, version)
+    if version_layout.has("traversal_order") and header["vertex_order"] not in VERTEX_ORDERS:
+        raise FormatError(f"{path}: header field 'vertex_order' is {header['vertex_order']!r}, not one of "
+                          f"{list(VERTEX_ORDERS)}")
     if version_layout.has("polygons") and not 1 <= header["polygons"] <= header["triangles"]:
         raise FormatError(f"{path}: header field 'polygons' is {header['polygons']}, not 1 to the "
                           f"{header['triangles']} triangles they are cut into")

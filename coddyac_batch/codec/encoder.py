@@ -46,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from coddyac_batch import metrics
+from coddyac_batch import connectivity, metrics
 from coddyac_batch.archive import ArchiveBuilder, ArchiveContents, read_archive
 from coddyac_batch.archive.blob import patch_index
 from coddyac_batch.archive.chunks import ArchivePatches
@@ -71,6 +71,7 @@ from coddyac_batch.codec.tasks import (
 from coddyac_batch.common.validate import check_scale
 from coddyac_batch.errors import InputError, TargetError
 from coddyac_batch.io import Animation, AnimationSource, FrameWindow
+from coddyac_batch.io.reordered import ReorderedSource
 from coddyac_batch.pca import gram_combine
 from coddyac_batch.pca.storage import join_bases
 from coddyac_batch.storage.remote import remove_location
@@ -199,6 +200,13 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
     """
     profile = PROFILES[settings.profile]
     plan = plan_segments(source.n_frames, settings.segment_frames)
+    if settings.any_order:
+        if codes_patch_meshes(source, settings, len(plan)):
+            raise InputError(f"{source.source}: --any-order numbers the vertices by the whole mesh's traversal, "
+                             f"and {source.n_vertices} vertices are coded as standalone patches (from "
+                             f"{settings.patch_meshes_from}): leave --any-order out")
+        with renumbered_by_traversal(source) as renumbered:
+            return encode_source(renumbered, replace(settings, any_order=False), map_fn, builder, segments_at_once)
     if len(plan) > 1 and profile.basis_codec != "quantized":
         raise InputError(f"{source.source}: {source.n_frames} frames are more than one segment of "
                          f"{settings.segment_frames}, and the {profile.name} profile keeps the paper's one basis: "
@@ -216,6 +224,25 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
     # header, for decompress to write the same timing back and inspect to show.
     result.contents.description = getattr(source, "metadata", None) or None
     return result
+
+
+def renumbered_by_traversal(source) -> ReorderedSource:
+    """``source`` with its vertices numbered in the order the mesh's traversal decodes them
+    (``--any-order``): its archive's vertex-order stream then codes 0, 1, 2, ... in next to no
+    bits, and its header says the numbering is the traversal's."""
+    return ReorderedSource(source, renumbered_numbering(source.faces, source.n_vertices))
+
+
+def renumbered_numbering(faces, n_vertices: int) -> np.ndarray:
+    """The original id of each vertex of ``--any-order``'s numbering: (V,) int64."""
+    coded = connectivity.encode_connectivity(np.asarray(faces, np.int64), n_vertices)
+    return connectivity.traversal_numbering(coded.decoded_to_original, n_vertices)
+
+
+def _numbering_fields(source) -> dict:
+    """The header's ``vertex_order`` where the source is renumbered (versions 12 to 15)."""
+    order = getattr(source, "vertex_order", None)
+    return {} if order is None else {"vertex_order": order}
 
 
 #: How far above a KG target the achieved error may round (the header's figures are rounded).
@@ -241,7 +268,9 @@ def _encode_one_segment(source, settings: Settings, map_fn, builder: ArchiveBuil
     coded = _encode_segment(source, settings, map_fn, builder, mesh, f"{builder.root}/scratch", builder.start)
     fields = _segment_fields(coded)
     header = {
-        "format_version": writer_version(False, mesh.polygons is not None, mesh.standalone is not None),
+        "format_version": writer_version(False, mesh.polygons is not None, mesh.standalone is not None,
+                                         bool(_numbering_fields(source))),
+        **_numbering_fields(source),
         "profile": profile.name,
         "frames": int(source.n_frames),
         "vertices": int(source.n_vertices),
@@ -334,7 +363,8 @@ def _encode_segments(source, settings: Settings, map_fn, builder: ArchiveBuilder
             streams[segment_stream(name, k)] = data
     first_row = sum(done.option.parts.n_patches for done in coded)
     header = {
-        "format_version": writer_version(True, mesh.polygons is not None),
+        "format_version": writer_version(True, mesh.polygons is not None, False, bool(_numbering_fields(source))),
+        **_numbering_fields(source),
         "profile": profile.name,
         "frames": int(source.n_frames),
         "vertices": int(source.n_vertices),

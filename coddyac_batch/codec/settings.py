@@ -73,6 +73,9 @@ class Settings:
     patch_meshes_from : int | None -- from this many vertices, a sequence of triangles in one
         segment is coded as standalone patches (format version 11): each patch codes its own
         mesh, and no process holds the whole mesh's faces (None: never)
+    any_order : bool -- number the vertices in the order the traversal decodes them instead of
+        the input's (``--any-order``): the bits that restore the input's order are saved, and
+        the decoded mesh's faces are renumbered alike (format versions 12 to 15)
     """
 
     profile: str = "default"
@@ -86,6 +89,7 @@ class Settings:
     max_cells: int = 16
     segment_frames: int = DEFAULT_SEGMENT_FRAMES
     patch_meshes_from: int | None = PATCH_MESHES_FROM
+    any_order: bool = False
 
     def __post_init__(self):
         if self.profile not in PROFILES:

@@ -8,6 +8,7 @@ restore_faces(decoded, decoded_to_original) -> (T, 3) int64
 traverse(faces, n_vertices) -> (DecodedConnectivity, decoded_to_original)
 encode_vertex_order(decoded_to_original, n_original) -> bytes
 decode_vertex_order(data, decoded, n_original, complete=True, format_version=None) -> (V',) int64
+traversal_numbering(decoded_to_original, n_original) -> (V,) int64 (--any-order's numbering)
 
 Byte format: ``docs/format/connectivity.md`` (format version 1).
 """
@@ -20,7 +21,7 @@ from coddyac_batch.connectivity.codec import (
     restore_faces,
 )
 from coddyac_batch.connectivity.traversal import DecodedConnectivity, traverse
-from coddyac_batch.connectivity.vertex_order import decode_vertex_order, encode_vertex_order
+from coddyac_batch.connectivity.vertex_order import decode_vertex_order, encode_vertex_order, traversal_numbering
 
 __all__ = [
     "ConnectivityEncoding",
@@ -31,5 +32,6 @@ __all__ = [
     "traverse",
     "encode_vertex_order",
     "decode_vertex_order",
+    "traversal_numbering",
     "clers_string",
 ]

@@ -40,7 +40,7 @@ from coddyac_batch.errors import CorruptArchiveError
 
 K = Kernels("coddyac_batch.connectivity._order_kernels")
 
-__all__ = ["encode_vertex_order", "decode_vertex_order"]
+__all__ = ["encode_vertex_order", "decode_vertex_order", "traversal_numbering"]
 
 _WHAT = "vertex-order stream"
 
@@ -323,3 +323,22 @@ def _decode_recent(buf: bytes, n: int) -> np.ndarray:
     ids = np.empty(n, dtype=np.int64)
     K._order_unrecent(slot, delta, n_slots, near_bits, ids)
     return ids
+
+
+def traversal_numbering(decoded_to_original: np.ndarray, n_original: int) -> np.ndarray:
+    """A numbering of the vertices in the order the traversal decodes them: (V,) int64, the
+    original id of new vertex i. A vertex split by the traversal takes the place of its first
+    copy; vertices in no face (which the traversal never reaches) come last, in their order.
+    Renumbered so, a mesh's vertex-order stream codes ids 0, 1, 2, ... (``--any-order``).
+
+    Parameters
+    ----------
+    decoded_to_original : (V',) int64, from :func:`coddyac_batch.connectivity.encode_connectivity`
+    n_original : int
+    """
+    ids = np.asarray(decoded_to_original, dtype=np.int64)
+    ids = ids[ids >= 0]
+    seen, first = np.unique(ids, return_index=True)
+    reached = ids[np.sort(first)]
+    unreached = np.setdiff1d(np.arange(n_original, dtype=np.int64), seen, assume_unique=True)
+    return np.concatenate([reached, unreached])

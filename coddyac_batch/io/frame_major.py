@@ -219,7 +219,7 @@ class FrameMajorSource(VertexSource):
 
     def __init__(self, path: str, n_frames: int, n_points: int, data_offset: int, dtype: str,
                  faces) -> None:
-        self.source = path
+        self.source = self.path = path  # the file read; ``source`` is what messages name
         self.n_frames = int(n_frames)
         self.n_vertices = int(n_points)
         self.chunk_vertices = DEFAULT_CHUNK_VERTICES
@@ -229,13 +229,13 @@ class FrameMajorSource(VertexSource):
         self.faces_source = os.fspath(faces) if isinstance(faces, (str, os.PathLike)) else None
 
     def _read(self, start: int, stop: int) -> np.ndarray:
-        return read_frame_major(self.source, self._data_offset, self.n_frames, self.n_vertices,
+        return read_frame_major(self.path, self._data_offset, self.n_frames, self.n_vertices,
                                 self._dtype, start, stop)
 
     def _read_frames(self, start: int, stop: int, first: int, last: int) -> np.ndarray:
         # The file is frame-major: each frame's part of the range is one read, the other frames
         # are skipped.
-        return read_frame_major(self.source, self._data_offset, self.n_frames, self.n_vertices,
+        return read_frame_major(self.path, self._data_offset, self.n_frames, self.n_vertices,
                                 self._dtype, start, stop, first, last)
 
 

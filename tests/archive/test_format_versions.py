@@ -37,6 +37,10 @@ EXPECTED_FEATURES = {
     9: _V7 | {"polygons"},
     10: _V7 | {"segments", "polygons"},
     11: (_V7 - {"partition"}) | {"patch_meshes"},
+    12: _V7 | {"traversal_order"},
+    13: _V7 | {"segments", "traversal_order"},
+    14: _V7 | {"polygons", "traversal_order"},
+    15: _V7 | {"segments", "polygons", "traversal_order"},
 }
 
 
@@ -55,6 +59,7 @@ def test_the_features_fit_the_fields_and_streams():
         assert ("cells" in v.header) == (v.has("cells") and not v.has("segments"))
         assert ("segments" in v.header) == v.has("segments")
         assert ("polygons" in v.header) == v.has("polygons") == ("polygons" in v.streams)
+        assert ("vertex_order" in v.header) == v.has("traversal_order")
         assert ("patches" in v.streams) == (v.has("patches") and not v.has("patch_rows"))
         assert v.predictors == (PREDICTORS if version >= 6 else PREDICTORS[:2])
 
@@ -64,11 +69,13 @@ def test_an_unknown_feature_is_an_error_not_absent():
         layout(8).has("segment")
 
 
-@pytest.mark.parametrize("segments, polygons, version", [
-    (False, False, 7), (True, False, 8), (False, True, 9), (True, True, 10)])
-def test_writer_version_of_each_combination(segments, polygons, version):
-    assert writer_version(segments, polygons) == version
-    wanted = {name for name, on in (("segments", segments), ("polygons", polygons)) if on}
+@pytest.mark.parametrize("segments, polygons, any_order, version", [
+    (False, False, False, 7), (True, False, False, 8), (False, True, False, 9), (True, True, False, 10),
+    (False, False, True, 12), (True, False, True, 13), (False, True, True, 14), (True, True, True, 15)])
+def test_writer_version_of_each_combination(segments, polygons, any_order, version):
+    assert writer_version(segments, polygons, traversal_order=any_order) == version
+    wanted = {name for name, on in (("segments", segments), ("polygons", polygons),
+                                    ("traversal_order", any_order)) if on}
     assert layout(version).features == layout(BASE_VERSION).features | wanted
 
 
@@ -82,7 +89,8 @@ def test_standalone_patches_are_version_11_and_only_without_segments_or_polygons
 
 
 @pytest.mark.parametrize("version, segments, polygons", [(7, False, False), (8, True, False), (9, False, True),
-                                                         (10, True, True), (11, False, False)])
+                                                         (10, True, True), (11, False, False), (12, False, False),
+                                                         (13, True, False), (14, False, True), (15, True, True)])
 def test_the_golden_archives_have_their_versions_features(version, segments, polygons):
     archives = sorted((FIXTURES / f"v{version}").glob("*.zarr"))
     assert archives
@@ -91,6 +99,7 @@ def test_the_golden_archives_have_their_versions_features(version, segments, pol
         assert header["format_version"] == version
         assert layout_of(header).has("segments") == segments and layout_of(header).has("polygons") == polygons
         assert layout_of(header).has("cells")
+        assert header.get("vertex_order") == ("traversal" if version >= 12 else None)
 
 
 #: Header fields that some versions have and others lack: testing for one of them tells the

@@ -12,6 +12,7 @@ from coddyac_batch.archive.format import (
     READABLE_VERSIONS,
     SEGMENTED_POLYGONS_VERSION,
     SEGMENTED_VERSION,
+    writer_version,
 )
 from coddyac_batch.codec.readers import READERS, SEGMENTED_VERSIONS
 
@@ -28,12 +29,14 @@ def test_every_readable_version_has_a_layout_a_reader_and_golden_fixtures():
     # Versions 8 and 10 are read segment by segment, each a version-7 archive (readers.segment_views).
     assert tuple(LAYOUTS) == READABLE_VERSIONS == tuple(sorted({*READERS, *SEGMENTED_VERSIONS}))
     assert not set(READERS) & set(SEGMENTED_VERSIONS)
-    assert SEGMENTED_VERSIONS == (SEGMENTED_VERSION, SEGMENTED_POLYGONS_VERSION)
+    renumbered = {writer_version(s, p, traversal_order=True) for s in (False, True) for p in (False, True)}
+    renumbered_segments = sorted(v for v in renumbered if LAYOUTS[v].has("segments"))
+    assert (SEGMENTED_VERSION, SEGMENTED_POLYGONS_VERSION, *renumbered_segments) == SEGMENTED_VERSIONS
     # What writers write: the newest of each kind (triangles or polygons, segments or not, the
-    # mesh coded whole or in standalone patches).
-    whole_mesh = [v for v in READERS if v not in (POLYGONS_VERSION, PATCH_MESHES_VERSION)]
-    assert max(whole_mesh) == BASE_VERSION and max(READERS) == PATCH_MESHES_VERSION
-    assert max(SEGMENTED_VERSIONS) == SEGMENTED_POLYGONS_VERSION
+    # mesh coded whole or in standalone patches, the input's numbering or --any-order's).
+    whole_mesh = [v for v in READERS if v not in (POLYGONS_VERSION, PATCH_MESHES_VERSION, *renumbered)]
+    assert max(whole_mesh) == BASE_VERSION and max(v for v in READERS if v not in renumbered) == PATCH_MESHES_VERSION
+    assert max(v for v in SEGMENTED_VERSIONS if v not in renumbered) == SEGMENTED_POLYGONS_VERSION
     assert {int(p.name[1:]) for p in FIXTURES.glob("v*") if p.is_dir()} == set(READABLE_VERSIONS)
 
 

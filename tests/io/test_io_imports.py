@@ -23,6 +23,8 @@ IO_DIR = Path(__file__).resolve().parents[2] / "coddyac_batch" / "io"
 #: its own layer or of a layer before it, except that a format imports no other format.
 BASE = {"animation", "source", "sink", "mesh", "_obj_kernels", "frame_major", "triangulate", "faces_file"}
 FORMATS = {"npz", "frames", "pc2", "mdd", "store", "gltf", "usd"}
+#: Sources over other sources, which may use any format (``reordered`` spools into a PC2 file).
+OVER_SOURCES = {"reordered"}
 DISPATCH = {"dispatch"}
 #: What other code imports: the package (nothing inside it may import it).
 TOP = {"__init__"}
@@ -45,7 +47,7 @@ def _io_graph() -> dict[str, set[str]]:
 
 
 def test_every_module_has_a_layer():
-    unknown = {m for m in _io_graph() if _layer_name(m) not in BASE | FORMATS | DISPATCH | TOP}
+    unknown = {m for m in _io_graph() if _layer_name(m) not in BASE | FORMATS | OVER_SOURCES | DISPATCH | TOP}
     assert not unknown, f"give {sorted(unknown)} a layer in {Path(__file__).name}"
 
 
