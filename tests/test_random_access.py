@@ -120,3 +120,19 @@ def test_frames_from_the_integers_when_a_float_copy_would_be_too_large(golden, m
     assert anim._segments[0].steps is not None
     assert np.array_equal(anim[:], written) and np.array_equal(anim.frame(1), written[1])
     assert_within_max_error(anim[:], _input(path), anim)
+
+
+@pytest.mark.parametrize("fixture", ["v7/messy-default.zarr", "v8/segments.zarr"])
+def test_a_header_claiming_more_frames_than_its_bytes_hold_is_refused_before_the_output(fixture, tmp_path):
+    """frames(0, F) checks the header's frame count against the first segment's streams before it
+    allocates F frames: a header saying 10^9 frames is an archive error, not a MemoryError."""
+    from coddyac_batch.errors import CorruptArchiveError
+    from tests.archive.header_edit import with_header
+
+    archive = with_header(Path(__file__).parent / "fixtures" / fixture, tmp_path, frames=10 ** 9)
+    try:
+        opened = coddyac_batch.open_archive(archive)
+    except (FormatError, CorruptArchiveError):
+        return  # refused at the opening: as good
+    with pytest.raises((FormatError, CorruptArchiveError)):
+        opened.frames(0, len(opened))

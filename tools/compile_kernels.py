@@ -3,9 +3,10 @@
 
 The signatures are the ones the decoder really calls with: the golden archives of every
 version are decoded with numba (``CODDYAC_JIT_KERNELS=1``) to every frame output, by frame
-ranges and through ``open_archive``, and each kernel's compiled signatures are read back from
-its dispatcher. A signature this misses still works (its calls go to numba); one it finds that
-has a type the compiled module cannot take (a tuple, a record) is left to numba too.
+ranges and through ``open_archive``, and so is a generated mesh large enough for the paths of
+large meshes; each kernel's compiled signatures are then read back from its dispatcher. A
+signature this misses still works (its calls go to numba); one it finds that has a type the
+compiled module cannot take (a tuple, a record) is left to numba too.
 
 Usage: python -m tools.compile_kernels [--fixtures DIR]
 """
@@ -45,6 +46,29 @@ def decode_everything(fixtures: Path, scratch: Path) -> int:
                     "--frames", f"{start}:{min(len(opened), start + 2)}"])
         opened.frames(0, len(opened))
     return len(archives)
+
+
+#: Vertices of the generated mesh whose decoding takes the paths only large meshes take (the
+#: partition's first cut bisected on two threads from 65 536 vertices).
+LARGE_VERTICES = 70_000
+
+
+def decode_large(scratch: Path) -> None:
+    """Compress a generated grid of LARGE_VERTICES vertices (3 frames) and decode it."""
+    import numpy as np
+
+    from coddyac_batch.testing.strategies import grid
+    from pipelines.cli import main
+
+    side = int(LARGE_VERTICES ** 0.5)
+    faces, n = grid(side, side)
+    i, j = np.divmod(np.arange(n), side + 1)
+    rest = np.stack([i, j, np.zeros(n)], axis=1) / side
+    frames = np.stack([rest + 0.01 * k * np.sin(3 * rest[:, ::-1]) for k in range(3)]).astype(np.float32)
+    source, archive = scratch / "large.npz", scratch / "large.zarr"
+    np.savez(source, vertices=frames, faces=np.asarray(faces, dtype=np.int64))
+    _run(main, ["compress", str(source), str(archive), "--quiet"])
+    _run(main, ["decompress", str(archive), str(scratch / "large-out.npz"), "--overwrite", "--quiet"])
 
 
 def _run(main, argv: list[str]) -> None:
@@ -147,6 +171,7 @@ def main(argv=None) -> int:
     os.environ[kernels.JIT_ONLY_VARIABLE] = "1"  # every call through numba, which records its signatures
     with tempfile.TemporaryDirectory() as scratch, contextlib.redirect_stdout(io.StringIO()):
         count = decode_everything(args.fixtures, Path(scratch))
+        decode_large(Path(scratch))
     found = called_kernels()
     table_file = kernels.TABLE_FILE
     table_file.unlink(missing_ok=True)  # a half-built module is never taken for a built one

@@ -88,10 +88,7 @@ class _DirectChunks:
     cells reads a chunk a cell. Arrays of any other codecs are read through zarr."""
 
     def __init__(self, array: LocalArray):
-        from numcodecs import Zstd
-
         self.array, self.width = array, array.chunks[1]
-        self.zstd = Zstd()
 
     @classmethod
     def of(cls, array: LocalArray) -> _DirectChunks | None:
@@ -100,6 +97,12 @@ class _DirectChunks:
         return cls(array)
 
     def read(self, p: int, length: int, what: str) -> bytes:
+        # zstandard, not numcodecs: the same frames, and an import of 0.01 s instead of 0.05-0.1
+        # (numcodecs looks its codecs' entry points up), which inspect would pay. A decompressor
+        # a call: one is not safe to share between the threads that read patches side by side.
+        import zstandard
+
+        zstd = zstandard.ZstdDecompressor()
         parts = []
         for j in range(-(-length // self.width)):
             try:
@@ -113,7 +116,10 @@ class _DirectChunks:
             if declared != self.width:  # checked before decoding: a frame may claim any size
                 raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j} declares {declared} bytes, "
                                           f"not {self.width})")
-            parts.append(self.zstd.decode(payload, out=np.empty(self.width, dtype=np.uint8)))
+            try:
+                parts.append(zstd.decompress(payload, max_output_size=self.width))
+            except zstandard.ZstdError as exc:
+                raise CorruptArchiveError(f"{what} is corrupt (chunk {p}/{j}: {exc})") from None
         return b"".join(parts)[:length]
 
 

@@ -7,8 +7,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import crc32c
-
 from coddyac_batch.archive.format import (
     BASIS_CODECS,
     HEADER_KEY,
@@ -21,6 +19,7 @@ from coddyac_batch.archive.format import (
     layout,
     segment_header,
 )
+from coddyac_batch.common.checksum import crc32c
 from coddyac_batch.errors import CorruptArchiveError, FormatError, UnsupportedVersionError
 
 
@@ -59,7 +58,7 @@ def _canonical(obj) -> bytes:
 
 def header_checksum(header: dict) -> str:
     """The CRC32C of a header's canonical JSON (its fields but ``checksum``), as 8 hex digits."""
-    return f"{crc32c.crc32c(_canonical(header)):08x}"
+    return f"{crc32c(_canonical(header)):08x}"
 
 
 def read_header(path: Path, group) -> dict:

@@ -15,8 +15,9 @@ import json
 import math
 from pathlib import Path
 
-import crc32c
 import numpy as np
+
+from coddyac_batch.common.checksum import crc32c
 
 #: What the crc32c codec appends to a chunk.
 CRC_BYTES = 4
@@ -41,7 +42,7 @@ def checked_payload(stored: bytes) -> bytes | None:
     """A stored chunk's bytes without the crc32c codec's trailing checksum, or None where it does
     not match."""
     payload, checksum = stored[:-CRC_BYTES], stored[-CRC_BYTES:]
-    if len(stored) < CRC_BYTES or crc32c.crc32c(payload).to_bytes(CRC_BYTES, "little") != checksum:
+    if len(stored) < CRC_BYTES or crc32c(payload).to_bytes(CRC_BYTES, "little") != checksum:
         return None
     return payload
 

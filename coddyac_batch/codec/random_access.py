@@ -16,6 +16,7 @@ import numpy as np
 
 from coddyac_batch.archive import read_archive
 from coddyac_batch.codec import decoder
+from coddyac_batch.codec.segments import covering
 
 #: Vertex positions of a request above which its frames are rebuilt on every core.
 PARALLEL_VALUES = 1 << 20
@@ -61,6 +62,10 @@ class OpenArchive:
     def frames(self, start: int, stop: int) -> np.ndarray:
         """Frames ``start .. stop - 1`` (stop - start, V, 3) float32, each one product."""
         start, stop = decoder.frame_range(self.n_frames, (start, stop))
+        if stop > start:
+            # The first segment's streams check the header's counts against the bytes before the
+            # output those counts size is allocated (a header may claim 10^9 frames).
+            self._segments.decode_first(covering(self._segments.segments, start, stop)[0])
         # A run of frames is rebuilt on every core; one frame is too short to share.
         threads = (os.cpu_count() or 1) if (stop - start) * self.n_vertices >= PARALLEL_VALUES else 1
         out = np.empty((stop - start, self.n_vertices, 3), dtype=np.float32)

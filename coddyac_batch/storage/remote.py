@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import errno
 import functools
-import http.client
 import os
 import shutil
 import sys
@@ -41,9 +40,10 @@ _PERMANENT_ERRNOS = frozenset({errno.EACCES, errno.EPERM, errno.EROFS, errno.ENO
 def _client_error_types() -> tuple[type, ...]:
     """The exception bases of HTTP and object-store clients that do not derive from OSError
     (http.client's, aiohttp's, botocore's); of those clients only the ones already imported,
-    since the others cannot have raised anything."""
-    found = [http.client.HTTPException]
-    for module, names in (("aiohttp", ("ClientError",)),
+    since the others cannot have raised anything (and importing http.client costs 0.01-0.03 s of
+    every command)."""
+    found = []
+    for module, names in (("http.client", ("HTTPException",)), ("aiohttp", ("ClientError",)),
                           ("botocore.exceptions", ("BotoCoreError", "ClientError")),
                           ("botocore.parsers", ("ResponseParserError",))):
         loaded = sys.modules.get(module)

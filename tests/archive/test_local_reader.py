@@ -109,3 +109,24 @@ def test_a_group_that_is_not_plain_json_is_left_to_zarr(tmp_path):
     assert open_local_group(tmp_path) is None
     (tmp_path / "zarr.json").write_text(json.dumps({"zarr_format": 3, "node_type": "array"}))
     assert open_local_group(tmp_path) is None
+
+
+def test_patch_rows_read_from_many_threads_at_once_are_the_same_bytes(tmp_path):
+    """The patches' chunks are decoded by threads side by side (the decoder's patch tasks): each
+    read has its own zstd decompressor (one shared by 16 threads gave "Data corruption detected"
+    within 2000 reads of this archive)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from coddyac_batch.archive import write_archive
+    from coddyac_batch.codec import encoder
+    from coddyac_batch.codec.settings import Settings
+    from coddyac_batch.testing.sample import sample_animation
+
+    vertices, faces = sample_animation(24)[:2]
+    write_archive(tmp_path / "a.zarr", encoder.encode(vertices, faces, Settings(patch_vertices=300)).contents)
+    patches = read_archive(tmp_path / "a.zarr").patches
+    expected = [patches.read(p) for p in range(len(patches))]
+    rows = list(range(len(patches))) * 200
+    with ThreadPoolExecutor(16) as pool:
+        got = list(pool.map(patches.read, rows))
+    assert len(patches) >= 8 and got == [expected[p] for p in rows]
