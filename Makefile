@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# The JavaScript decoder's npm packages (web/, issue 28): `coddyac view` serves them and `make test`
+# runs its node tests; installed from web/package-lock.json.
+WEB_STAMP := web/node_modules/.installed
 # The table of the decoder's kernels compiled ahead of time, and what they are compiled from.
 COMPILED       := coddyac_batch/common/_compiled_kernels.json
 KERNEL_SOURCES := $(shell find coddyac_batch -name '_*kernels*.py' -o -name '_*constants.py')
@@ -22,9 +25,9 @@ OUT     ?= $(DEFAULT_OUT)
 ARCHIVE ?= $(DEFAULT_OUT)
 DECODED ?= out/$(NAME)-decoded.npz
 
-.PHONY: install lint test test-blender compress decompress inspect bench bench-scale bench-vertices bench-long bench-millions bench-evaluate bench-polygons golden fuzz clean
+.PHONY: install lint test test-web test-blender compress decompress inspect bench bench-web bench-scale bench-vertices bench-long bench-millions bench-evaluate bench-polygons golden fuzz clean
 
-install: $(STAMP) $(COMPILED)
+install: $(STAMP) $(COMPILED) $(WEB_STAMP)
 
 # The numba kernels are compiled into their caches once, here, by a compress (both profiles) and
 # decompresses (frame-major and store outputs) of a generated sample, and a compress and
@@ -52,6 +55,10 @@ $(STAMP): pyproject.toml
 # missing module is never used (its calls go to numba).
 $(COMPILED): $(STAMP) $(KERNEL_SOURCES) tools/compile_kernels.py
 	$(BIN)/python -m tools.compile_kernels
+
+$(WEB_STAMP): web/package.json web/package-lock.json
+	cd web && npm ci --no-audit --no-fund --loglevel=error
+	touch $(WEB_STAMP)
 
 # A 6-frame, 8 x 8 quad grid growing, as an .npz of polygons (argv[1]): the warm-up's.
 QUAD_SAMPLE := import sys, numpy as np; \
@@ -85,7 +92,7 @@ inspect: $(STAMP) $(COMPILED)
 # Over every core (pytest-xdist; TEST_WORKERS=0 runs in this process, e.g. for a debugger).
 TEST_WORKERS ?= auto
 
-test: $(STAMP) $(COMPILED)
+test: $(STAMP) $(COMPILED) $(WEB_STAMP)
 	@if ! (command -v chromium || command -v chromium-browser || command -v google-chrome) > /dev/null 2>&1 && \
 	  [ "$$(id -u)" = 0 ] && command -v apt-get > /dev/null 2>&1; then \
 	  echo "installing chromium (apt-get), for the report's player tests"; \
@@ -93,6 +100,13 @@ test: $(STAMP) $(COMPILED)
 	    echo "chromium could not be installed: the player tests will skip"; \
 	fi
 	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal $(ARGS)
+	$(MAKE) --no-print-directory test-web
+
+# The JavaScript decoder against the Python decoder (node's test runner, web/test; about 5 min):
+# every golden archive of the versions written today, the shared sets at two targets, damaged
+# archives, streaming over HTTP, a Web Worker and headless Chromium (skipped without it).
+test-web: $(STAMP) $(COMPILED) $(WEB_STAMP)
+	cd web && npm test
 
 # Tested against a real client (issue 15): Blender as a Python module (bpy, a 400 MB wheel, Python
 # 3.13 only) animates a quad mesh with modifiers, exports it to USD (and to Alembic, converted by
@@ -143,6 +157,11 @@ bench-scale: bench-vertices bench-long bench-millions
 # Loop-subdivided and copied, 20 frames, 4.9 GB of PC2 + OBJ at 16M in a temporary folder), local
 # threads and a loopback two-worker cluster; rewrites "Millions of vertices" in BENCHMARKS.md.
 # About 20 minutes on 2 cores; MILLIONS_ARGS="--cases 1:1 1:6 --no-cluster" for a quick look.
+# The JavaScript decoder's speed (issue 28): node on the 250k case and a shared set, and the first
+# frame of `coddyac view`'s page in headless Chromium; rewrites "JavaScript decoder" in BENCHMARKS.md.
+bench-web: $(BENCH_STAMP) $(COMPILED) $(WEB_STAMP)
+	$(BIN)/python -m benchmarks.web $(ARGS)
+
 bench-millions: $(BENCH_STAMP)
 	$(BIN)/python -m benchmarks.millions $(MILLIONS_ARGS)
 

@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import statistics
 import subprocess
@@ -240,6 +241,43 @@ def seek(archive: str, repeats: int) -> dict:
             "first_frame_s": statistics.median(r["first_frame_s"] for r in runs)}
 
 
+#: Issue 26's targets for whole commands on a long archive: a seek of SEEK_FRAMES frames from the
+#: middle (`decompress --frames`), and `inspect`.
+SEEK_FRAMES = 10
+SEEK_COMMAND_TARGET_S = 0.5
+INSPECT_TARGET_S = 0.3
+#: Fresh processes timing each whole command (after one not counted): their median is reported.
+COMMAND_REPEATS = 7
+
+
+def command_seconds(argv: list[str], repeats: int = COMMAND_REPEATS) -> float:
+    """Median wall time of ``argv`` over ``repeats`` runs after a warm-up, as a user's shell runs
+    it (bytecode caches written: this machine's environment may say not to)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    times = []
+    for k in range(repeats + 1):
+        start = time.perf_counter()
+        subprocess.run(argv, check=True, capture_output=True, env=env)
+        if k:
+            times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def whole_commands(archive: str, frames: int, scratch: Path, label: str) -> list[dict]:
+    """The seek (`decompress --frames` of SEEK_FRAMES frames from the middle, to .npz) and
+    `inspect` of ``archive``, each timed as a whole command."""
+    coddyac = _coddyac()
+    first = frames // 2
+    span = f"{first}:{min(frames, first + SEEK_FRAMES)}"
+    out = scratch / "seek.npz"
+    seek_s = command_seconds([coddyac, "decompress", archive, str(out), "--frames", span, "--overwrite", "--quiet"])
+    out.unlink(missing_ok=True)
+    inspect_s = command_seconds([coddyac, "inspect", archive])
+    return [{"label": label, "command": f"decompress --frames {span} to .npz", "seconds": seek_s,
+             "target": SEEK_COMMAND_TARGET_S},
+            {"label": label, "command": "inspect", "seconds": inspect_s, "target": INSPECT_TARGET_S}]
+
+
 #: Per-frame RMS error of a whole archive against its input, block of frames by block of frames
 #: (memory: two blocks, whatever the length).
 SEAM_ERRORS = r'''
@@ -381,6 +419,8 @@ def run(plan: Plan, scratch: Path) -> dict:
         main_run = by_key[("pc2", largest, False)]
         results["seeks"].append({"label": f"{name}, {largest} frames", "frames": largest,
                                  "segments": main_run.segments, **seek(main_run.archive, plan.seek_repeats)})
+        results["commands"] = whole_commands(main_run.archive, largest, scratch, f"{name}, {largest} frames")
+        _log(f"whole commands: {json.dumps(results['commands'])}")
         errors = frame_errors(main_run.archive, scratch / f"dense-F{largest}.pc2", dense_faces)
         results["seams"] = {"label": f"{name}, {largest} frames", **seam_figures(errors, _segments_of(main_run.summary))}
         _log(f"seams: {json.dumps(results['seams'])}")
@@ -465,6 +505,9 @@ def target_lines(results: dict) -> list[str]:
         lines.append(f"- Random access, {s['label']} ({s['segments']} segments): open "
                      f"{s['open_s']:.2f} s, then frame {s['frame']} in {s['first_frame_s']:.3f} s (reported; no "
                      "figure set).")
+    for c in results.get("commands", []):
+        lines.append(f"- `coddyac {c['command']}`, {c['label']}, whole command: "
+                     f"{_verdict(c['seconds'], c['target'], digits=2, unit=' s')} (issue 26: at most {c['target']:g} s).")
     seams = results.get("seams")
     if seams and seams["borders"]:
         lines.append(f"- Seams, {seams['label']} ({seams['borders']} borders): per-frame RMS error near the borders "
@@ -531,6 +574,12 @@ def render(results: dict) -> str:
                   "| archive | segments | open s (imports included) | frame F // 2 s |", "|---|---|---|---|"]
         for s in results["seeks"]:
             lines.append(f"| {s['label']} | {s['segments']} | {s['open_s']:.2f} | {s['first_frame_s']:.3f} |")
+    if results.get("commands"):
+        lines += ["", f"Whole commands on the same archive, as a user runs them (a fresh process each, bytecode "
+                  f"caches written, medians of {COMMAND_REPEATS} after a warm-up):", "",
+                  "| archive | command | s | target s |", "|---|---|---|---|"]
+        for c in results["commands"]:
+            lines.append(f"| {c['label']} | `coddyac {c['command']}` | {c['seconds']:.3f} | {c['target']:g} |")
     seams = results.get("seams")
     if seams:
         lines += ["", f"Seams, {seams['label']}: per-frame RMS error of the decoded frames (`open_archive`) against "

@@ -5,7 +5,13 @@ Each sequence is compressed from a trajectory store and from a PC2 point cache w
 mesh (the same vertices), each beside the bare PCA of the same input. Results are appended to
 BENCHMARKS.md (section "Scale").
 
-    python -m benchmarks.scale [--cases NAME:LEVELS:FRAMES ...] [--scratch DIR]
+    python -m benchmarks.scale [--cases NAME:LEVELS:FRAMES[:COPIES] ...] [--scratch DIR] [--no-profile]
+
+A case with COPIES > 1 places that many copies of the subdivided sequence side by side
+(``tools.point_cache_mesh``: a PC2 and an OBJ faces mesh; the store is ingested from them), so
+that the defaults land near issue 26's 250k and 1M vertices. Each case is also decompressed to
+.npz and .glb, and the 250k case's compress and decompress are profiled with py-spy (every
+thread; where the time goes, by function) when py-spy is installed.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,7 +31,7 @@ import numpy as np
 
 from .common import DATA, REPO, machine, today
 
-DEFAULT_CASES = ("elephant_gallop:1:200", "elephant_gallop:2:200", "dance:4:200")
+DEFAULT_CASES = ("horse_gallop:2:200:2", "elephant_gallop:1:200:6")
 #: Runs of the timed compress (2 workers) and of the bare PCA; their medians are reported.
 REPEATS = 3
 SECTION = "## Scale (out of core)"
@@ -100,16 +107,67 @@ print(json.dumps({"first_frame_s": first, "frames_per_s": (len(anim) - 1) / (tim
 '''
 
 
-def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
-    bin_dir = Path(sys.executable).parent
-    store = scratch / f"{name}-L{levels}-F{frames}.zarr"
+def _inputs(name: str, levels: int, frames: int, copies: int, scratch: Path, coddyac: str) -> tuple[Path, Path, Path]:
+    """(store, PC2, faces mesh) of a case, made once: one subdivided copy from tools.loop_subdivide
+    (its PC2 and PLY from the store), several side by side from tools.point_cache_mesh (the store
+    ingested from its PC2 and OBJ)."""
+    stem = scratch / f"{name}-L{levels}-F{frames}-x{copies}"
+    store, pc2 = stem.with_suffix(".zarr"), stem.with_suffix(".pc2")
+    npz = DATA / name / f"{name}.npz"
+    if copies == 1:
+        faces = stem.with_suffix(".faces.ply")
+        if not store.exists():
+            subprocess.run([sys.executable, "-m", "tools.loop_subdivide", str(npz), str(store), "--levels", str(levels),
+                            "--frames", str(frames), "--chunk-vertices", "8192"], check=True, capture_output=True)
+        if not pc2.exists():
+            point_cache_of(store, pc2, faces)
+        return store, pc2, faces
+    faces = stem.with_suffix(".faces.obj")
+    if not pc2.exists():
+        from tools.point_cache_mesh import write_point_cache_mesh
+        write_point_cache_mesh(npz, levels, frames, pc2, faces, copies)
     if not store.exists():
-        subprocess.run([sys.executable, "-m", "tools.loop_subdivide", str(DATA / name / f"{name}.npz"),
-                        str(store), "--levels", str(levels), "--frames", str(frames), "--chunk-vertices", "8192"], check=True,
-                       capture_output=True)
-    archive = scratch / f"{name}-L{levels}.coddyac.zarr"
+        subprocess.run([coddyac, "ingest", str(pc2), str(store), "--faces", str(faces), "--chunk-vertices", "8192"],
+                       check=True, capture_output=True)
+    return store, pc2, faces
+
+
+#: Functions a profile lists: the busiest, by samples in them or in what they call.
+PROFILE_LINES = 12
+
+
+def top_functions(cmd: list[str], lines: int = PROFILE_LINES) -> list[str] | str:
+    """Where ``cmd``'s time goes, every thread sampled by py-spy (100 Hz): the coddyac functions
+    with the most samples in them or below them, each with its share of the busy samples (idle
+    threads waiting left out); a reason string when py-spy is not installed."""
+    spy = shutil.which("py-spy", path=str(Path(sys.executable).parent)) or shutil.which("py-spy")
+    if spy is None:
+        return "py-spy is not installed (pip install py-spy): no profile"
+    out = Path(tempfile.mkdtemp()) / "profile.txt"
+    subprocess.run([spy, "record", "-r", "100", "-f", "raw", "-t", "-o", str(out), "--", *cmd], check=True,
+                   capture_output=True)
+    busy, below = 0, {}
+    idle = ("wait (threading.py", "_worker (concurrent", "get (queue.py", "select (selectors.py")
+    for line in out.read_text().splitlines():
+        stack, count = line.rsplit(" ", 1)
+        frames = stack.split(";")
+        if any(frames[-1].startswith(i) for i in idle):
+            continue
+        busy += int(count)
+        for name in {f.split(" (")[0] + " (" + f.split(" (")[1].split(":")[0].rsplit("/", 1)[-1] + ")"
+                     for f in frames if "coddyac_batch/" in f or "pipelines/" in f}:
+            below[name] = below.get(name, 0) + int(count)
+    shutil.rmtree(out.parent, ignore_errors=True)
+    ranked = sorted(below.items(), key=lambda kv: -kv[1])[:lines]
+    return [f"{100 * n / max(busy, 1):5.1f}% {name}" for name, n in ranked]
+
+
+def run_case(name: str, levels: int, frames: int, scratch: Path, copies: int = 1, profile: bool = False) -> dict:
+    bin_dir = Path(sys.executable).parent
     coddyac = str(bin_dir / "coddyac")
-    row = {"case": f"{name} x{4 ** levels} (Loop {levels})"}
+    store, pc2, ply = _inputs(name, levels, frames, copies, scratch, coddyac)
+    archive = scratch / f"{name}-L{levels}.coddyac.zarr"
+    row = {"case": f"{name} x{4 ** levels} (Loop {levels})" + (f", {copies} copies" if copies > 1 else "")}
     info = json.loads(subprocess.run([coddyac, "inspect", str(store), "--json"], capture_output=True,
                                      text=True, check=True).stdout)
     row.update(vertices=info["vertices"], frames=info["frames"], store_gb=info["bytes"] / 1e9)
@@ -121,9 +179,6 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     one = _timed([coddyac, "compress", str(store), str(archive), "--overwrite", "--quiet", "--workers", "1", *patches])
     bare = _median([_timed([sys.executable, "-c", BARE_PCA, str(store), str(summary["basis_size"])])
                     for _ in range(REPEATS)])
-    pc2, ply = scratch / f"{name}-L{levels}-F{frames}.pc2", scratch / f"{name}-L{levels}.faces.ply"
-    if not pc2.exists():
-        point_cache_of(store, pc2, ply)
     from_pc2 = _median([_timed([coddyac, "compress", str(pc2), str(archive), "--faces", str(ply), "--overwrite",
                                 "--quiet", "--json", "--workers", "2", *patches]) for _ in range(REPEATS)])
     if json.loads(from_pc2["stdout"])["total_bits"] != summary["total_bits"]:
@@ -143,11 +198,25 @@ def run_case(name: str, levels: int, frames: int, scratch: Path) -> dict:
     out = scratch / f"{name}-L{levels}.decoded.zarr"
     dec = _timed([coddyac, "decompress", str(archive), str(out), "--overwrite", "--quiet"])
     shutil.rmtree(out, ignore_errors=True)
-    pc2 = scratch / f"{name}-L{levels}.decoded.pc2"
-    dec_pc2 = _timed([coddyac, "decompress", str(archive), str(pc2), "--overwrite", "--quiet"])
-    pc2.unlink(missing_ok=True)
+    decoded = {}
+    for suffix in ("pc2", "npz", "glb"):
+        out = scratch / f"{name}-L{levels}.decoded.{suffix}"
+        decoded[suffix] = _timed([coddyac, "decompress", str(archive), str(out), "--overwrite", "--quiet"])
+        out.unlink(missing_ok=True)
+    dec_pc2 = decoded["pc2"]
     access = json.loads(_timed([sys.executable, "-c", RANDOM_ACCESS, str(archive)])["stdout"])
     vf = row["vertices"] * row["frames"]
+    for suffix in ("npz", "glb"):
+        row.update({f"decompress_{suffix}_s": decoded[suffix]["seconds"],
+                    f"decompress_{suffix}_rss_mb": decoded[suffix]["peak_rss_mb"],
+                    f"decompress_{suffix}_vf_per_s": vf / decoded[suffix]["seconds"]})
+    if profile:
+        row["profiles"] = {
+            "compress from PC2": top_functions([coddyac, "compress", str(pc2), str(archive), "--faces", str(ply),
+                                                "--overwrite", "--quiet", "--workers", "2", *patches]),
+            "decompress to .pc2": top_functions([coddyac, "decompress", str(archive),
+                                                 str(scratch / "profiled.pc2"), "--overwrite", "--quiet"])}
+        (scratch / "profiled.pc2").unlink(missing_ok=True)
     row.update(
         bpvf=summary["bpvf"], kg=summary["kg"], basis_size=summary["basis_size"], patches=summary["patches"],
         ghost_vertices=summary["ghost_vertices"],
@@ -201,7 +270,9 @@ def _target_lines(rows: list[dict]) -> list[str]:
         lines.append(f"- {r['case']}: compress / bare PCA {verdict(r['ratio_to_bare_pca'], ratio, True)} from the "
                      f"store, {verdict(r['pc2_ratio_to_bare_pca'], ratio, True)} from PC2 (target at most {ratio}); "
                      f"decompress M vertex-frames/s {verdict(r['decompress_vf_per_s'] / 1e6, rate, False)} to a "
-                     f"store, {verdict(r['decompress_pc2_vf_per_s'] / 1e6, rate, False)} to .pc2 (target at "
+                     f"store, {verdict(r['decompress_pc2_vf_per_s'] / 1e6, rate, False)} to .pc2, "
+                     f"{verdict(r['decompress_npz_vf_per_s'] / 1e6, rate, False)} to .npz, "
+                     f"{verdict(r['decompress_glb_vf_per_s'] / 1e6, rate, False)} to .glb (target at "
                      f"least {rate:.0f}).")
     for a, b in zip(rows, rows[1:]):
         if round(b["vertices"] / a["vertices"]) == 4:
@@ -221,9 +292,11 @@ def _target_lines(rows: list[dict]) -> list[str]:
 def render(rows: list[dict]) -> str:
     lines = [SECTION, "",
              f"Measured on {today()} on {machine()}, with `make bench-scale` (`/usr/bin/time -v`; "
-             "peak resident set of the whole process). Inputs are trajectory stores made by "
-             "`tools.loop_subdivide` (frames beyond a sequence's own are a ping-pong of "
-             "its real frames), and the same vertices as a PC2 point cache with a binary PLY faces mesh; "
+             "peak resident set of the whole process). Inputs are a shared set Loop-subdivided (frames beyond "
+             "its own are a ping-pong of its real frames), one copy as a trajectory store made by "
+             "`tools.loop_subdivide` and the same vertices as a PC2 point cache with a binary PLY faces mesh, or "
+             "several copies side by side as a PC2 with an OBJ faces mesh (`tools.point_cache_mesh`) and a "
+             "store ingested from them; "
              "default profile, --target-kg 0.5, 32768-vertex patches, 2 workers unless noted. Compress "
              f"(2 workers) and the bare PCA: medians of {REPEATS} runs (time and peak memory); the other "
              "figures: one run. \"bare PCA\" is the Gram matrix and the projection in numpy over the same "
@@ -243,19 +316,24 @@ def render(rows: list[dict]) -> str:
                      f"{r['ratio_to_bare_pca']:.2f} | {r['pc2_compress_s']:.1f} | {r['pc2_compress_rss_mb']:.0f} | "
                      f"{r['pc2_bare_pca_s']:.1f} | {r['pc2_ratio_to_bare_pca']:.2f} | "
                      f"{r['compress_1_worker_s']:.1f} | {r['speedup_1_to_2']:.2f} |")
-    lines += ["", "| input | to a store s | peak MB | M vertex-frames/s | to .pc2 s | peak MB | M vertex-frames/s | "
-              "open_archive: first frame s | frames/s after |", "|---|---|---|---|---|---|---|---|---|"]
+    lines += ["", "Decompress, M vertex-frames/s (s, peak MB):", "",
+              "| input | to a store | to .pc2 | to .npz | to .glb | open_archive: first frame s | frames/s after |",
+              "|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['case']} | {r['decompress_s']:.1f} | {r['decompress_rss_mb']:.0f} | "
-                     f"{r['decompress_vf_per_s'] / 1e6:.1f} | {r['decompress_pc2_s']:.1f} | "
-                     f"{r['decompress_pc2_rss_mb']:.0f} | {r['decompress_pc2_vf_per_s'] / 1e6:.1f} | "
-                     f"{r['first_frame_s']:.2f} | {r['frames_per_s']:.0f} |")
+        cells = [f"{r[f'decompress{k}_vf_per_s'] / 1e6:.1f} ({r[f'decompress{k}_s']:.1f} s, "
+                 f"{r[f'decompress{k}_rss_mb']:.0f} MB)" for k in ("", "_pc2", "_npz", "_glb")]
+        lines.append(f"| {r['case']} | {' | '.join(cells)} | {r['first_frame_s']:.2f} | {r['frames_per_s']:.0f} |")
     lines += ["", f"Peak memory growth, compress from a store: {growth(rows, 'compress_rss_mb')}; from PC2: "
               f"{growth(rows, 'pc2_compress_rss_mb')}; decompress to a store: {growth(rows, 'decompress_rss_mb')}; "
               f"to .pc2: {growth(rows, 'decompress_pc2_rss_mb')}.", ""]
     lines += [f"What the patches cost, by part (percent of the one-patch archive): {r['case']}: {excess(r)}."
               for r in rows if "excess_by_part" in r]
     lines += ["", "Against the targets:", *_target_lines(rows)]
+    for r in rows:
+        for what, found in r.get("profiles", {}).items():
+            lines += ["", f"Where the time goes, {r['case']}, {what} (py-spy, every thread, share of the busy samples "
+                      "in each function or below it):", ""]
+            lines += ["```", *found, "```"] if isinstance(found, list) else [found]
     return "\n".join(lines) + "\n"
 
 
@@ -284,17 +362,19 @@ def write_section(text: str, path: Path | None = None) -> None:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.scale")
-    parser.add_argument("--cases", nargs="*", default=list(DEFAULT_CASES), metavar="NAME:LEVELS:FRAMES")
+    parser.add_argument("--cases", nargs="*", default=list(DEFAULT_CASES), metavar="NAME:LEVELS:FRAMES[:COPIES]")
+    parser.add_argument("--no-profile", action="store_true", help="no py-spy profile of the first case")
     parser.add_argument("--scratch", default="/tmp/coddyac-scale")
     parser.add_argument("--keep", action="store_true", help="keep the generated stores")
     args = parser.parse_args(argv)
     scratch = Path(args.scratch)
     scratch.mkdir(parents=True, exist_ok=True)
     rows = []
-    for case in args.cases:
-        name, levels, frames = case.split(":")
+    for k, case in enumerate(args.cases):
+        name, levels, frames, *copies = case.split(":")
         start = time.perf_counter()
-        rows.append(run_case(name, int(levels), int(frames), scratch))
+        rows.append(run_case(name, int(levels), int(frames), scratch, int(copies[0]) if copies else 1,
+                             profile=k == 0 and not args.no_profile))
         print(json.dumps(rows[-1]), f"({time.perf_counter() - start:.0f} s)", flush=True)
     if not args.keep:
         shutil.rmtree(scratch, ignore_errors=True)

@@ -245,6 +245,14 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--segment-frames", type=_positive_int, default=defaults.segment_frames, metavar="S")
     _storage_option(e)
 
+    v = sub.add_parser("view", help="play an archive in a web browser (decoded there, by the JavaScript decoder)")
+    v.add_argument("archive", help="a local archive")
+    v.add_argument("--port", type=_port, default=0, metavar="P", help="the port on 127.0.0.1 (default: a free one)")
+    v.add_argument("--no-browser", action="store_true", help="print the URL only; open no browser")
+    v.add_argument("--export", default=None, metavar="DIR",
+                   help="write the page, the decoder and the archive into DIR (a static site) instead of serving")
+    v.add_argument("--overwrite", action="store_true", help="replace an existing --export folder")
+
     s = sub.add_parser("sample", help="write the built-in sample animation (.npz)")
     s.add_argument("output")
     s.add_argument("--frames", type=_positive_int, default=120)
@@ -417,6 +425,13 @@ def _run(args) -> int:
             print(_table(info))
     elif args.command == "evaluate":
         return _evaluate(args)
+    elif args.command == "view":
+        from coddyac_batch import view
+        if args.export is not None:
+            print(f"wrote {view.export_site(args.archive, args.export, args.overwrite)}: index.html, the decoder "
+                  "and the archive (serve the folder with any web server)")
+        else:
+            view.serve(args.archive, args.port, open_browser=not args.no_browser)
     elif args.command == "sample":
         from coddyac_batch.io import Animation, write_animation
         from coddyac_batch.testing.sample import sample_animation
@@ -449,6 +464,17 @@ def _evaluate(args) -> int:
         print(f"wrote {args.out}: results.json, results.csv, {len(results['pictures'])} pictures, report.html "
               f"({len(results['points'])} points)")
     return 0
+
+
+def _port(text: str) -> int:
+    """A TCP port, 0 (any free one) to 65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 0 to 65535, not {port}")
+    return port
 
 
 def _progress_line(done: int, total: int, label: str) -> None:

@@ -123,6 +123,7 @@ LAYERS = (
     ("patches",),
     ("codec",),
     ("api", "evaluate", "testing"),
+    ("view",),
     ("__init__",),
 )
 

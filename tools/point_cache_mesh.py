@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from coddyac_batch.io.pc2 import PC2Writer
-from tools.loop_subdivide import subdivide
+from tools.loop_subdivide import ping_pong_indices, subdivide
 
 #: Faces written to the OBJ file at a time.
 FACE_BLOCK = 1 << 20
@@ -22,10 +22,11 @@ FACE_BLOCK = 1 << 20
 
 def write_point_cache_mesh(npz: Path, levels: int, frames: int, pc2: Path, obj: Path,
                            copies: int = 1) -> tuple[int, int]:
-    """Write the first ``frames`` frames of ``npz`` subdivided ``levels`` times, ``copies``
-    times side by side; returns (vertices, triangles)."""
+    """Write ``frames`` frames of ``npz`` (the first ones, ping-ponged past its own) subdivided
+    ``levels`` times, ``copies`` times side by side; returns (vertices, triangles)."""
     data = np.load(npz)
-    vertices, faces = data["vertices"][:frames], data["faces"]
+    # Frames beyond the sequence's own are a ping-pong of its real frames (as tools.loop_subdivide's).
+    vertices, faces = data["vertices"][ping_pong_indices(len(data["vertices"]), frames)], data["faces"]
     faces, operator = subdivide(faces, vertices.shape[1], levels)
     n = operator.shape[0]
     # Each copy moved along x by the whole sequence's width and a tenth, so that none touch.
