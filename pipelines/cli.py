@@ -234,8 +234,8 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--kg", type=_number_list, default=",".join(f"{k:g}" for k in EVALUATE_KG), metavar="K,K,..",
                    help="the KG targets to compress at (default %(default)s)")
     e.add_argument("--peers", type=_name_list, default=",".join(EVALUATE_PEERS), metavar="NAME,..",
-                   help="peers measured the same way: draco (on every frame), zstd (float32, lossless), paper "
-                        "(--profile paper); '' for none (default %(default)s)")
+                   help="peers measured the same way: draco (on every frame), zstd (float32, lossless), gltfpack "
+                        "(glTF morph targets, -cc), paper (--profile paper); '' for none (default %(default)s)")
     e.add_argument("--out", default="evaluation", metavar="DIR",
                    help="where results.json, results.csv and the pictures go (default %(default)s)")
     _input_options(e)

@@ -127,4 +127,4 @@ class Settings:
 #: ``coddyac evaluate``: the KG targets swept by default, and the peers it can measure beside them
 #: (here, not in the evaluation stage, so that the command line names them without importing it).
 EVALUATE_KG = (2.0, 1.0, 0.5, 0.3, 0.15)
-EVALUATE_PEERS = ("draco", "zstd", "paper")
+EVALUATE_PEERS = ("draco", "zstd", "gltfpack", "paper")

@@ -137,6 +137,12 @@ def evaluate(input, faces=None, kg=DEFAULT_KG, peers=DEFAULT_PEERS, out=None, se
                    for p in peers if p in peer_points.PEER_MODULES and not peer_points.available(p)}
         if "draco" in peers and "draco" not in skipped:
             jobs += [("draco", bits) for bits in peer_points.DRACO_BITS]
+        if "gltfpack" in peers:
+            why = peer_points.gltfpack_missing()
+            if why is None:
+                jobs += [("gltfpack", bits) for bits in peer_points.GLTFPACK_BITS]
+            else:
+                skipped["gltfpack"] = why
         if "zstd" in peers and "zstd" not in skipped:
             jobs.append(("zstd", None))
         points, frames_error, parts, worst_frames = [], [], [], []
@@ -160,6 +166,8 @@ def evaluate(input, faces=None, kg=DEFAULT_KG, peers=DEFAULT_PEERS, out=None, se
                     worst_frames.append((value, *worst, source.faces))
             elif method == "draco":
                 point = peer_points.draco_point(source, value)[0]
+            elif method == "gltfpack":
+                point = peer_points.gltfpack_point(source, value)[0]
             else:
                 point = peer_points.zstd_point(source)
             point["bpvf"] = 8 * point["bytes"] / (source.n_frames * source.n_vertices)

@@ -3,7 +3,8 @@
    32-bit indices), no library. `window.coddyacViewer` is what a test reads: `ready` and
    `readyAt` (when the first frame was drawn, ms since the navigation started), `shown` (the
    frame on the canvas), `frameCount`, and `positions(i)` (frame i as decoded, an Array). */
-import { openArchiveInWorker } from './coddyac-web/src/index.js';
+// The worker client only: the decoder's own modules load in the worker, not here as well.
+import { openArchiveInWorker } from './coddyac-web/src/client.js';
 
 const FALLBACK_FPS = 25;
 const FIELD_OF_VIEW = (40 * Math.PI) / 180;
@@ -145,10 +146,8 @@ class Renderer {
     this.faceBuffer = gl.createBuffer();
     gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, this.faceBuffer);
     gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, faces, gl.STATIC_DRAW);
-    this.edgeList = edges(faces);
+    this.edgeList = null;  // the wireframe's edges, found when it is first shown
     this.edgeBuffer = gl.createBuffer();
-    gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, this.edgeBuffer);
-    gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, this.edgeList, gl.STATIC_DRAW);
     this.faces = faces;
     this.normals = new Float32Array(3 * vertexCount);
     this.yaw = 0;
@@ -206,6 +205,11 @@ class Renderer {
     bind(this.positionBuffer, 'a_position');
     bind(this.normalBuffer, 'a_normal');
     if (this.wireframe) {
+      if (this.edgeList === null) {
+        this.edgeList = edges(this.faces);
+        gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, this.edgeBuffer);
+        gl.bufferData(gl.ELEMENT_ARRAY_BUFFER, this.edgeList, gl.STATIC_DRAW);
+      }
       gl.uniform3fv(gl.getUniformLocation(p, 'u_colour'), [0.15, 0.25, 0.45]);
       gl.uniform1f(gl.getUniformLocation(p, 'u_lit'), 0);
       gl.bindBuffer(gl.ELEMENT_ARRAY_BUFFER, this.edgeBuffer);
@@ -251,8 +255,8 @@ function orbit(canvas, renderer, redraw) {
 }
 
 async function main() {
-  const info = await (await fetch('info.json')).json();
-  describe(info);
+  // The facts and the archive at once: the first frame waits for neither's round trip.
+  const facts = fetch('info.json').then((r) => r.json()).then(describe);
   const archive = await openArchiveInWorker(new URL('archive/', window.location.href).href);
   const count = archive.frameCount;
   const fps = archive.fps || FALLBACK_FPS;
@@ -302,6 +306,7 @@ async function main() {
   byId('play').textContent = playing ? 'Pause' : 'Play';
 
   await show(0);
+  await facts;
   const tick = (now) => {
     if (playing && !busy) {
       position = (position + ((now - clock) / 1000) * fps * speed) % count;

@@ -173,3 +173,25 @@ def test_inspect_plot_draws_one_archives_parts(sample, tmp_path):
     from coddyac_batch.evaluate.pictures import PARTS
     residuals = np.array([int(PARTS["residuals"][i:i + 2], 16) / 255 for i in (1, 3, 5)])
     assert (np.abs(image - residuals).max(axis=-1) < 0.02).sum() > 100  # the residuals' bar
+
+
+@pytest.mark.skipif(peers.gltfpack_missing() is not None, reason=str(peers.gltfpack_missing()))
+def test_gltfpack_is_measured_at_each_position_precision(evaluated, sample):
+    """Our .glb of the input through gltfpack -cc, decoded by meshoptimizer's decoder: more bits
+    cost more bytes and leave less error, within what the quantization step allows."""
+    points = [p for p in evaluated[0]["points"] if p["method"] == "gltfpack"]
+    assert [p["setting"] for p in points] == [f"{b} bits" for b in peers.GLTFPACK_BITS]
+    sizes, kgs = [p["bytes"] for p in points], [p["kg"] for p in points]
+    assert sizes == sorted(sizes) and kgs == sorted(kgs, reverse=True) and kgs[-1] > 0
+    vertices = sample[1]
+    extent = float((vertices.max(axis=(0, 1)) - vertices.min(axis=(0, 1))).max())
+    for bits, p in zip(peers.GLTFPACK_BITS, points):
+        assert p["max_error"] <= 2 * extent / (2 ** bits - 1), (bits, p["max_error"])
+        assert p["bpvf"] < 96 and p["merged_vertices"] >= 0
+
+
+def test_without_gltfpack_the_reason_is_reported_and_it_is_skipped(sample, monkeypatch):
+    monkeypatch.setattr(peers, "gltfpack_missing", lambda: "node is not on PATH (the gltfpack peer runs ...)")
+    results = evaluate(sample[0], kg=(1.0,), peers=("gltfpack",))
+    assert "node is not on PATH" in results["skipped"]["gltfpack"]
+    assert not any(p["method"] == "gltfpack" for p in results["points"])
