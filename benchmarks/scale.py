@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import DATA, REPO, machine, today
+from .common import DATA, machine, today, write_generated_section
 
 DEFAULT_CASES = ("horse_gallop:2:200:2", "elephant_gallop:1:200:6")
 #: Runs of the timed compress (2 workers) and of the bare PCA; their medians are reported.
@@ -137,28 +137,37 @@ PROFILE_LINES = 12
 
 
 def top_functions(cmd: list[str], lines: int = PROFILE_LINES) -> list[str] | str:
-    """Where ``cmd``'s time goes, every thread sampled by py-spy (100 Hz): the coddyac functions
-    with the most samples in them or below them, each with its share of the busy samples (idle
-    threads waiting left out); a reason string when py-spy is not installed."""
+    """Where ``cmd``'s time goes, every thread sampled by py-spy (100 Hz): each busy sample (idle
+    threads waiting left out) counted once, for the deepest function of the package on its stack
+    (a numba kernel's time for the wrapper that called it), as a share of the busy samples; a
+    reason string when py-spy is not installed."""
     spy = shutil.which("py-spy", path=str(Path(sys.executable).parent)) or shutil.which("py-spy")
     if spy is None:
         return "py-spy is not installed (pip install py-spy): no profile"
     out = Path(tempfile.mkdtemp()) / "profile.txt"
-    subprocess.run([spy, "record", "-r", "100", "-f", "raw", "-t", "-o", str(out), "--", *cmd], check=True,
-                   capture_output=True)
-    busy, below = 0, {}
+    # py-spy 0.4 may exit non-zero after its child has ("No child process"): the profile is
+    # written all the same, and its absence is the failure.
+    done = subprocess.run([spy, "record", "-r", "100", "-f", "raw", "-t", "-o", str(out), "--", *cmd],
+                          capture_output=True, text=True)
+    if not out.is_file():
+        raise RuntimeError(f"py-spy wrote no profile of {' '.join(cmd)}: {done.stderr[-500:]}")
+    busy, deepest = 0, {}
     idle = ("wait (threading.py", "_worker (concurrent", "get (queue.py", "select (selectors.py")
+    passing = ("common/kernels.py",)  # the compiled-or-numba dispatch: the time is its caller's
     for line in out.read_text().splitlines():
         stack, count = line.rsplit(" ", 1)
         frames = stack.split(";")
         if any(frames[-1].startswith(i) for i in idle):
             continue
         busy += int(count)
-        for name in {f.split(" (")[0] + " (" + f.split(" (")[1].split(":")[0].rsplit("/", 1)[-1] + ")"
-                     for f in frames if "coddyac_batch/" in f or "pipelines/" in f}:
-            below[name] = below.get(name, 0) + int(count)
+        ours = [f for f in frames if ("coddyac_batch/" in f or "pipelines/" in f) and not any(x in f for x in passing)]
+        name = "(outside the package: interpreter start, imports, libraries)"
+        if ours:
+            function, where = ours[-1].split(" (", 1)
+            name = f"{function} ({where.split(':')[0].split('coddyac_batch/')[-1].split('main/')[-1]})"
+        deepest[name] = deepest.get(name, 0) + int(count)
     shutil.rmtree(out.parent, ignore_errors=True)
-    ranked = sorted(below.items(), key=lambda kv: -kv[1])[:lines]
+    ranked = sorted(deepest.items(), key=lambda kv: -kv[1])[:lines]
     return [f"{100 * n / max(busy, 1):5.1f}% {name}" for name, n in ranked]
 
 
@@ -331,33 +340,26 @@ def render(rows: list[dict]) -> str:
     lines += ["", "Against the targets:", *_target_lines(rows)]
     for r in rows:
         for what, found in r.get("profiles", {}).items():
-            lines += ["", f"Where the time goes, {r['case']}, {what} (py-spy, every thread, share of the busy samples "
-                      "in each function or below it):", ""]
+            lines += ["", f"Where the time goes, {r['case']}, {what} (py-spy, every thread: the share of the busy "
+                      "samples whose deepest function of the package is this one, a numba kernel's counted for "
+                      "its caller):", ""]
             lines += ["```", *found, "```"] if isinstance(found, list) else [found]
     return "\n".join(lines) + "\n"
 
 
-#: The hand-written record of the fuzzing runs (make fuzz), kept after this section.
-FUZZ_SECTION = "## Fuzzing"
+#: The generated part of the section lies between these lines; the hand-written notes around
+#: them (the figures' reading, the subsections) are kept.
+BEGIN = "<!-- benchmarks.scale: begin -->"
+END = "<!-- benchmarks.scale: end -->"
 
 
 def write_section(text: str, path: Path | None = None) -> None:
-    """Replace this section (up to the next "## " heading), keeping every section after it
-    ("Long sequences", written by benchmarks.long, and the hand-written "Fuzzing"); a missing
-    section goes before "## Fuzzing"."""
-    path = REPO / "BENCHMARKS.md" if path is None else path
-    body = path.read_text() if path.exists() else "# Benchmarks\n"
-    if SECTION in body:
-        start = body.index(SECTION)
-        nxt = body.find("\n## ", start + len(SECTION))
-        after = body[nxt + 1:].rstrip() + "\n" if nxt >= 0 else ""
-        body = body[:start]
-    elif FUZZ_SECTION in body:
-        after = body[body.index(FUZZ_SECTION):].rstrip() + "\n"
-        body = body[:body.index(FUZZ_SECTION)]
-    else:
-        after = ""
-    path.write_text(body.rstrip() + "\n\n" + text.rstrip() + "\n" + ("\n" + after if after else ""))
+    """Put the generated table and targets between the section's markers (common's
+    write_generated_section: a section without them is replaced whole, its old text printed)."""
+    body = text.split("\n", 1)[1] if text.startswith(SECTION) else text
+    replaced = write_generated_section(body, SECTION, BEGIN, END, path)
+    if replaced:
+        print(f"replaced the hand-written section:\n{replaced}", file=sys.stderr)
 
 
 def main(argv=None) -> int:

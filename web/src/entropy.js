@@ -1,6 +1,8 @@
 // The adaptive range decoder of docs/format/entropy.md (coddyac_batch/entropy/_kernels.py):
 // integer streams, residual matrices and symbol streams. Every loop is bounded by the item
-// count, itself bounded by the stream's length before anything is allocated.
+// count, itself bounded by the stream's length before anything is allocated. The per-symbol
+// step (scan, renormalise, adapt) is written out in each decoder, as in the Python kernels: a
+// helper called per symbol would cost the hot loop its speed.
 import { CorruptArchiveError } from './errors.js';
 
 const TOP = 1 << 24;
