@@ -159,3 +159,20 @@ def test_a_target_that_cannot_be_met_is_refused_in_one_line(tmp_path):
     assert proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "--target-kg 0.01 cannot be met with --basis 3: the closest reached is KG" in proc.stderr
     assert not (tmp_path / "out.zarr").exists()
+
+
+#: Issue 27's sweep: targets from the coarsest to the near-lossless, on the sets of its baseline.
+SWEEP_TARGETS = (5.0, 0.3, 0.005)
+
+
+@pytest.mark.parametrize("name", ["dance", "chicken_crossing", "horse_gallop", "elephant_gallop", "cow"])
+def test_every_kg_target_from_5_to_0005_is_met_on_the_shared_sets(name, tmp_path):
+    """Each target met (within the header's rounding), and the error falls as the target does."""
+    vertices, faces = load_dataset(name)
+    errors = []
+    for target in SWEEP_TARGETS:
+        contents, _ = _compress(vertices, faces, Settings(target_kg=target), tmp_path / f"{target}.zarr")
+        kg = contents.header["error"]["kg"]
+        assert kg <= target * (1 + 1e-6), (name, target, kg)
+        errors.append(kg)
+    assert errors == sorted(errors, reverse=True), (name, errors)
