@@ -48,7 +48,7 @@ import numpy as np
 
 from coddyac_batch import connectivity, metrics
 from coddyac_batch.archive import ArchiveBuilder, ArchiveContents, read_archive
-from coddyac_batch.archive.blob import patch_index
+from coddyac_batch.archive.blob import patch_index, patch_lengths
 from coddyac_batch.archive.chunks import ArchivePatches
 from coddyac_batch.archive.format import segment_stream, writer_version
 from coddyac_batch.codec import decoder
@@ -220,6 +220,7 @@ def encode_source(source, settings: Settings, map_fn, builder: ArchiveBuilder,
     else:
         result = _encode_one_segment(source, settings, map_fn, builder, mesh)
     check_target_met(settings, result.error, source.source)
+    check_cheaper_than_floats(settings, result.contents, source)
     # What a USD or glTF reader says of its input (timing, file, prim, clip): kept beside the
     # header, for decompress to write the same timing back and inspect to show.
     result.contents.description = getattr(source, "metadata", None) or None
@@ -260,6 +261,34 @@ def check_target_met(settings: Settings, error: dict, what: str) -> None:
         raise TargetError(f"{what}: --target-kg {settings.target_kg:g} cannot be met{fixed}: the closest "
                           f"reached is KG {error['kg']:.4g}; ask for a larger target"
                           + (", or leave the basis size to the encoder" if fixed else ""))
+
+
+#: Bytes of an .npz's container beside its arrays (its zip entries and array headers): what
+#: storing the frames as they are costs beyond their float32 and int32 values.
+NPZ_OVERHEAD_BYTES = 1024
+
+
+def coded_bytes(contents: ArchiveContents) -> int:
+    """The archive's payload: its streams, its plain basis and mean, its patch blobs."""
+    arrays = sum(a.nbytes for a in (contents.basis, contents.mean) if a is not None)
+    index = contents.streams.get("patch_index")
+    blobs = 0 if index is None else sum(patch_lengths(index, contents.header["patches"], "stream 'patch_index'"))
+    return sum(len(s) for s in contents.streams.values()) + arrays + blobs
+
+
+def check_cheaper_than_floats(settings: Settings, contents: ArchiveContents, source) -> None:
+    """Refuse an archive, for a KG target, that is larger than the frames and faces stored as
+    they are (float32 and int32 in an .npz): such a target asks for more precision than the
+    method gives for its bits, and the user is better served by the floats."""
+    if settings.target_bpvf is not None or settings.step is not None:
+        return
+    floats = 12 * source.n_frames * source.n_vertices + 12 * source.n_faces + NPZ_OVERHEAD_BYTES
+    archive = coded_bytes(contents)
+    if archive > floats:
+        per = 8 * archive / (source.n_frames * source.n_vertices)
+        raise TargetError(f"{source.source}: --target-kg {settings.target_kg:g} would take {per:.1f} bits a vertex "
+                          f"per frame, more than the frames as float32 (96) with their faces: keep them as they are "
+                          f"(an .npz), or ask for a larger target")
 
 
 def _encode_one_segment(source, settings: Settings, map_fn, builder: ArchiveBuilder, mesh: CodedMesh) -> EncodeResult:

@@ -176,3 +176,25 @@ def test_every_kg_target_from_5_to_0005_is_met_on_the_shared_sets(name, tmp_path
         assert kg <= target * (1 + 1e-6), (name, target, kg)
         errors.append(kg)
     assert errors == sorted(errors, reverse=True), (name, errors)
+
+
+def test_a_target_costing_more_than_the_floats_is_refused_in_one_line(tmp_path):
+    """On a motion of full rank, KG 5e-8 would take 108 bits a vertex-frame, more than its float32
+    frames: refused, nothing written; 5e-7 (95 bits, the faces' bytes beside them) is not."""
+    import subprocess
+    import sys
+
+    from coddyac_batch.codec import encoder
+
+    vertices, faces = _high_rank_motion(40)
+    kept = encoder.encode(vertices, faces, Settings(target_kg=5e-7))
+    assert 8 * encoder.coded_bytes(kept.contents) > 90 * vertices.shape[0] * vertices.shape[1]
+    npz = tmp_path / "jitter.npz"
+    np.savez(npz, vertices=vertices, faces=faces)
+    command = Path(sys.executable).parent / "coddyac"
+    out = tmp_path / "out.zarr"
+    proc = subprocess.run([str(command), "compress", str(npz), str(out), "--target-kg", "5e-8", "--quiet"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and "more than the frames as float32" in proc.stderr
+    assert not out.exists()
