@@ -9,9 +9,10 @@ Inputs, compressed with the default settings at --target-kg 0.3 in a temporary f
 * elephant_gallop as it is (a shared set, 42 321 vertices, 48 frames).
 
 Node: ``web/bench/decode.js`` (time to the first frame from a fresh open, every frame from a
-fresh open, the reconstruction alone; medians of R). Chromium: ``coddyac view --export`` of the
-shared set served by a loopback HTTP server; the time from the navigation's start to the first
-frame drawn (``window.coddyacViewer.ready``, by the page's own clock), median of R page loads.
+fresh open, the reconstruction alone; medians of R). Chromium: ``coddyac view --export`` of each
+served by a loopback HTTP server; the time from the navigation's start to the first frame drawn
+(``window.coddyacViewer.ready``, by the page's own clock), then every frame decoded in the page's
+worker and brought to the page (``decodeAll``), medians of R page loads.
 """
 
 from __future__ import annotations
@@ -71,8 +72,9 @@ class _Quiet(SimpleHTTPRequestHandler):
         pass
 
 
-def page_first_frame(archive: Path, scratch: Path, repeats: int) -> list[float]:
-    """Seconds from each page load's start to its first frame drawn (the page's clock)."""
+def page_figures(archive: Path, scratch: Path, repeats: int) -> tuple[list[float], list[float]]:
+    """Seconds from each page load's start to its first frame drawn (the page's clock), and to
+    decode every frame in the page's worker once it is (``coddyacViewer.decodeAll``)."""
     from coddyac_batch.view import export_site
     from tests.evaluate import devtools
 
@@ -82,36 +84,39 @@ def page_first_frame(archive: Path, scratch: Path, repeats: int) -> list[float]:
     httpd = ThreadingHTTPServer(("127.0.0.1", 0), partial(_Quiet, directory=str(site)))
     threading.Thread(target=httpd.serve_forever, daemon=True).start()
     url = f"http://127.0.0.1:{httpd.server_address[1]}/"
-    times = []
+    firsts, wholes = [], []
     try:
         with devtools.Browser() as browser:
             browser.send("Network.enable")
             browser.send("Network.setCacheDisabled", cacheDisabled=True)
             for k in range(repeats + 1):
                 browser.open(url, "window.coddyacViewer && window.coddyacViewer.ready", timeout=120)
-                seconds = browser.evaluate("window.coddyacViewer.readyAt / 1000")
+                first = browser.evaluate("window.coddyacViewer.readyAt / 1000")
+                whole = browser.evaluate("window.coddyacViewer.decodeAll()", await_promise=True)
                 if k:
-                    times.append(seconds)
+                    firsts.append(first)
+                    wholes.append(whole)
     finally:
         httpd.shutdown()
-    return times
+    return firsts, wholes
 
 
 def render(results: dict) -> str:
     lines = [f"Measured on {results['date']} on {results['machine']}, node {results['node']}, with `make bench-web` "
              f"(`python -m benchmarks.web`): default settings, --target-kg 0.3; node figures from "
-             f"`web/bench/decode.js`, medians of {results['repeats']}; the page's first frame: `coddyac view --export` "
+             f"`web/bench/decode.js`, medians of {results['repeats']}; in the page: `coddyac view --export` "
              "served from a loopback HTTP server to headless Chromium (SwiftShader WebGL), the browser's cache "
-             f"off, from the navigation's start to the first frame drawn, median of {results['repeats']} loads after "
-             "one not counted.", "",
+             "off, from the navigation's start to the first frame drawn, then every frame decoded in the page's "
+             f"worker and brought to the page in runs of 64; medians of {results['repeats']} loads after one not "
+             "counted.", "",
              "| archive | vertices x frames | segments | node: first frame s | every frame from a fresh open, "
-             "M vertex-frames/s | reconstruction alone, M vertex-frames/s | Chromium: first frame s |",
-             "|---|---|---|---|---|---|---|"]
+             "M vertex-frames/s | reconstruction alone, M vertex-frames/s | Chromium: first frame s | "
+             "Chromium: every frame (worker to page), M vertex-frames/s |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in results["archives"].items():
-        page = r.get("page_first_frame_s")
         lines.append(f"| {name} | {r['vertices']} x {r['frames']} | {r['segments']} | {r['first_frame_s']:.2f} | "
                      f"{r['all_frames_mvf_s']:.1f} | {r['reconstruction_mvf_s']:.1f} | "
-                     f"{'-' if page is None else f'{page:.2f}'} |")
+                     f"{r['page_first_frame_s']:.2f} | {r['page_mvf_s']:.1f} |")
     big = results["archives"][next(iter(results["archives"]))]
     shared = results["archives"][list(results["archives"])[1]]
     verdict = lambda ok: "met" if ok else "missed"  # noqa: E731
@@ -133,10 +138,11 @@ def main(argv=None) -> int:
     results = {"date": today(), "machine": machine(), "node": node, "repeats": args.repeats, "archives": {}}
     with tempfile.TemporaryDirectory(prefix="coddyac-bench-web-") as scratch:
         scratch = Path(scratch)
-        for k, (name, archive) in enumerate(inputs(scratch).items()):
+        for name, archive in inputs(scratch).items():
             r = node_figures(archive, args.repeats)
-            if k == 1:
-                r["page_first_frame_s"] = statistics.median(page_first_frame(archive, scratch, args.repeats))
+            firsts, wholes = page_figures(archive, scratch, args.repeats)
+            r["page_first_frame_s"] = statistics.median(firsts)
+            r["page_mvf_s"] = r["vertices"] * r["frames"] / statistics.median(wholes) / 1e6
             results["archives"][name] = r
             print(name, json.dumps(r), flush=True)
     text = render(results)

@@ -2,7 +2,8 @@
    in a Web Worker, segment by segment as playback reaches them. Plain WebGL (2, else 1 with
    32-bit indices), no library. `window.coddyacViewer` is what a test reads: `ready` and
    `readyAt` (when the first frame was drawn, ms since the navigation started), `shown` (the
-   frame on the canvas), `frameCount`, and `positions(i)` (frame i as decoded, an Array). */
+   frame on the canvas), `frameCount`, `positions(i)` (frame i as decoded, an Array) and
+   `decodeAll()` (seconds to decode every frame in the worker and bring it here). */
 // The worker client only: the decoder's own modules load in the worker, not here as well.
 import { openArchiveInWorker } from './coddyac-web/src/client.js';
 
@@ -262,6 +263,13 @@ async function main() {
   const fps = archive.fps || FALLBACK_FPS;
   state.frameCount = count;
   state.positions = async (i) => Array.from(await archive.frame(i));
+  // Every frame decoded in the worker and brought to the page, in runs of 64: seconds (a
+  // benchmark's measure of the decoder in this browser).
+  state.decodeAll = async () => {
+    const start = performance.now();
+    for (let f = 0; f < count; f += 64) await archive.frames(f, Math.min(count, f + 64));
+    return (performance.now() - start) / 1000;
+  };
   const canvas = byId('view');
   const renderer = new Renderer(canvas, archive.faces, archive.vertexCount);
   const slider = byId('slider');
