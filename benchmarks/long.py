@@ -56,7 +56,7 @@ from coddyac_batch.codec.segments import (
 )
 from tools.long_sequence import DEFAULT_DRIFT, write_long_sequence
 
-from .common import DATA, REPO, machine, today, write_generated_section
+from .common import DATA, REPO, machine, median_seconds, today, write_generated_section
 from .scale import _timed
 
 SECTION = "## Long sequences (temporal segments)"
@@ -254,13 +254,7 @@ def command_seconds(argv: list[str], repeats: int = COMMAND_REPEATS) -> float:
     """Median wall time of ``argv`` over ``repeats`` runs after a warm-up, as a user's shell runs
     it (bytecode caches written: this machine's environment may say not to)."""
     env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
-    times = []
-    for k in range(repeats + 1):
-        start = time.perf_counter()
-        subprocess.run(argv, check=True, capture_output=True, env=env)
-        if k:
-            times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return median_seconds(lambda: subprocess.run(argv, check=True, capture_output=True, env=env), repeats)
 
 
 def whole_commands(archive: str, frames: int, scratch: Path, label: str) -> list[dict]:

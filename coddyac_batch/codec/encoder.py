@@ -250,10 +250,15 @@ def _numbering_fields(source) -> dict:
 KG_TARGET_SLACK = 1e-6
 
 
+def _aims_at_kg(settings: Settings) -> bool:
+    """Whether the encoder chose N and q for the KG target (a fixed step or a bit target does not)."""
+    return settings.target_bpvf is None and settings.step is None
+
+
 def check_target_met(settings: Settings, error: dict, what: str) -> None:
     """Refuse a result that misses the KG target the encoder chose N and q for: never a larger
-    error than asked, silently. (A fixed step or a bit target does not aim at a KG.)"""
-    if settings.target_bpvf is not None or settings.step is not None:
+    error than asked, silently."""
+    if not _aims_at_kg(settings):
         return
     # A sequence that never moves has no KG (it is relative to the motion): nothing to miss.
     if math.isfinite(error["kg"]) and error["kg"] > settings.target_kg * (1 + KG_TARGET_SLACK):
@@ -280,7 +285,7 @@ def check_cheaper_than_floats(settings: Settings, contents: ArchiveContents, sou
     """Refuse an archive, for a KG target, that is larger than the frames and faces stored as
     they are (float32 and int32 in an .npz): such a target asks for more precision than the
     method gives for its bits, and the user is better served by the floats."""
-    if settings.target_bpvf is not None or settings.step is not None:
+    if not _aims_at_kg(settings):
         return
     floats = 12 * source.n_frames * source.n_vertices + 12 * source.n_faces + NPZ_OVERHEAD_BYTES
     archive = coded_bytes(contents)

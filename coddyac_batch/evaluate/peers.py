@@ -75,11 +75,9 @@ def draco_point(source, bits: int) -> tuple[dict, np.ndarray, np.ndarray]:
     """Draco on every frame at ``bits`` position bits: the point, and its per-frame RMS and
     largest errors."""
     import DracoPy
-    from scipy.spatial import cKDTree
 
     faces = np.asarray(source.faces, dtype=np.uint32)
-    used = np.zeros(source.n_vertices, dtype=bool)
-    used[faces.ravel()] = True
+    used = _used_vertices(source)
     blobs, encode_seconds = [], 0.0
     for f in range(source.n_frames):
         frame = source.read_frames(0, source.n_vertices, f, f + 1)[0]
@@ -96,9 +94,7 @@ def draco_point(source, bits: int) -> tuple[dict, np.ndarray, np.ndarray]:
             mesh = DracoPy.decode(blobs[f])
             decode_seconds[0] += time.perf_counter() - start
             points = np.asarray(mesh.points, dtype=np.float32).reshape(-1, 3)
-            original = source.read_frames(0, source.n_vertices, f, f + 1)[0]
-            out[f - a] = original
-            out[f - a, used] = points[cKDTree(points).query(original[used])[1]]
+            out[f - a] = _matched(points, source.read_frames(0, source.n_vertices, f, f + 1)[0], used)
         return out
 
     error, _, rms, largest = measured_error(source, decoded)
@@ -106,6 +102,13 @@ def draco_point(source, bits: int) -> tuple[dict, np.ndarray, np.ndarray]:
              "compress_s": encode_seconds, "decompress_s": decode_seconds[0], **error,
              "dropped_vertices": int((~used).sum())}
     return point, rms, largest
+
+
+def _used_vertices(source) -> np.ndarray:
+    """(V,) bool: the vertices some face uses (the peers that renumber drop the others)."""
+    used = np.zeros(source.n_vertices, dtype=bool)
+    used[np.asarray(source.faces).ravel()] = True
+    return used
 
 
 def _matched(points: np.ndarray, original: np.ndarray, used: np.ndarray) -> np.ndarray:
@@ -127,8 +130,7 @@ def gltfpack_point(source, bits: int) -> tuple[dict, np.ndarray, np.ndarray]:
     from coddyac_batch.io import open_sink
 
     faces = np.asarray(source.faces)
-    used = np.zeros(source.n_vertices, dtype=bool)
-    used[faces.ravel()] = True
+    used = _used_vertices(source)
     with tempfile.TemporaryDirectory(prefix="coddyac-gltfpack-") as scratch:
         glb, packed, frames_file = (Path(scratch) / name for name in ("input.glb", "packed.glb", "frames.bin"))
         with open_sink(glb, source.n_frames, source.n_vertices, faces, overwrite=True) as sink:

@@ -1,4 +1,4 @@
-// The shared data sets (/work/shared/data/NAME/NAME.npz, or $CODDYAC_SHARED_DATA), each
+// The shared data sets (../shared/data/NAME/NAME.npz beside the repository, or $CODDYAC_SHARED_DATA), each
 // compressed at two error targets (coddyac compress --target-kg 1.0 and 0.3) into a temp dir,
 // decode to the Python decoder's frames and faces. $CODDYAC_WEB_DATASETS (comma-separated
 // names) picks some of them; $CODDYAC_WEB_SEGMENT_FRAMES (default 100) also writes each set of
@@ -10,10 +10,10 @@ import path from 'node:path';
 import { after, before, describe, test } from 'node:test';
 import { openArchive } from '../src/index.js';
 import {
-  coddyac, compareFloats, equalArrays, loadReference, python, removeDir, runReference, tempDir,
+  coddyac, compareFloats, equalArrays, loadReference, python, removeDir, REPO, runReference, tempDir,
 } from '../testing/helpers.js';
 
-const ROOT = process.env.CODDYAC_SHARED_DATA || '/work/shared/data';
+const ROOT = process.env.CODDYAC_SHARED_DATA || path.join(REPO, '..', 'shared', 'data');
 const wanted = process.env.CODDYAC_WEB_DATASETS ? process.env.CODDYAC_WEB_DATASETS.split(',').map((s) => s.trim()).filter(Boolean) : null;
 const segmentFrames = Number(process.env.CODDYAC_WEB_SEGMENT_FRAMES || 100);
 const present = existsSync(ROOT) ? readdirSync(ROOT).filter((n) => existsSync(path.join(ROOT, n, `${n}.npz`))).sort() : [];
